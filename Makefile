@@ -1,0 +1,33 @@
+# Two commands set up everything on a fresh machine with only Python 3:
+#   make demo   creates .venv, installs, runs the main job on the embedded default
+#   make test   creates .venv, installs, runs the tests
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+OUT    ?= out/demo
+
+.PHONY: demo test install bench clean
+
+$(BIN)/dkmpc: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --upgrade pip
+	# torch first, pinned to the CPU wheel: an unpinned torch pulls a CUDA build
+	$(BIN)/pip install "torch==2.13.0"
+	$(BIN)/pip install -e ".[test]"
+	touch $(BIN)/dkmpc
+
+install: $(BIN)/dkmpc
+
+demo: install
+	$(BIN)/dkmpc demo --out $(OUT)
+
+test: install
+	# pytest exits 5 when it collects no test: report it instead of failing obscurely
+	$(BIN)/python -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then echo 'no tests collected'; exit 0; fi; exit $$rc
+
+bench: install
+	$(BIN)/python benchmarks/control_step.py
+	$(BIN)/python benchmarks/train_throughput.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,1 @@
+"""dkmpc.koopman"""

@@ -1,0 +1,135 @@
+"""A trained deep Koopman model as plain NumPy: what the controllers run.
+
+This is the contract between :mod:`dkmpc.koopman` (which produces it from a
+trained ``DeepKoopman``, see ``DeepKoopman.to_numpy()``) and
+:mod:`dkmpc.control` (which uses it on the hot path, with no torch).
+
+Conventions:
+    * The *model state* ``s`` (``state_dim``,) is the 12-state of
+      :mod:`dkmpc.state`, followed by the 4 measured rotor speeds [rad/s] when
+      ``rotor_states`` is true (``state_dim == 16``). Names in ``state_names``.
+    * Scaling (min-max to [-1, 1]): ``s_sc = (s - s_center) / s_half`` and
+      ``u_sc = (u - u_center) / u_half``.
+    * Encoder: ``h = s_sc``; for each hidden layer ``h = act(W h + b)``; the last
+      layer is affine without activation. With ``state_inclusive`` the latent
+      is ``z = [s_sc, mlp(s_sc)] - z_offset``, else ``z = mlp(s_sc) - z_offset``.
+      ``z_offset`` (n,) is typically the encoding of hover so hover is z = 0.
+    * Latent dynamics: ``z[k+1] = A z[k] + B u_sc[k]`` (bias-free).
+    * Decoder: with ``decoder_layers`` an MLP on ``z + z_offset`` giving
+      ``s_sc``; with ``state_inclusive`` and no decoder layers, the linear read-out
+      ``s_sc = C z + c0`` (``C = [I 0]``, ``c0 = z_offset[:state_dim]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+ACTIVATIONS = {
+    "tanh": np.tanh,
+    "relu": lambda v: np.maximum(v, 0.0),
+    "elu": lambda v: np.where(v > 0, v, np.expm1(np.minimum(v, 0.0))),
+    "gelu_tanh": lambda v: 0.5 * v * (1 + np.tanh(0.7978845608028654 * (v + 0.044715 * v**3))),
+}
+
+
+def _mlp(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.ndarray:
+    for i, (w, b) in enumerate(layers):
+        h = h @ w.T + b
+        if i < len(layers) - 1:
+            h = act(h)
+    return h
+
+
+@dataclass
+class NumpyKoopman:
+    """A deep Koopman model in NumPy (see module docstring for the maths).
+
+    Attributes:
+        A: ``(n, n)`` latent transition matrix.
+        B: ``(n, 4)`` latent input matrix (acts on scaled inputs).
+        encoder_layers: ``[(W (out, in), b (out,)), ...]``.
+        decoder_layers: same for the decoder; empty when the read-out is linear.
+        activation: key of :data:`ACTIVATIONS`.
+        state_inclusive: latent starts with the scaled model state.
+        s_center, s_half: ``(state_dim,)`` state scaler.
+        u_center, u_half: ``(4,)`` input scaler.
+        z_offset: ``(n,)`` latent offset.
+        state_names: names of the model state entries.
+        dt_s: sample time the model was trained at [s].
+        meta: anything else worth keeping (motor time constant, training data).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    encoder_layers: list[tuple[np.ndarray, np.ndarray]]
+    decoder_layers: list[tuple[np.ndarray, np.ndarray]]
+    activation: str
+    state_inclusive: bool
+    s_center: np.ndarray
+    s_half: np.ndarray
+    u_center: np.ndarray
+    u_half: np.ndarray
+    z_offset: np.ndarray
+    state_names: tuple[str, ...]
+    dt_s: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def latent_dim(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def state_dim(self) -> int:
+        return int(self.s_center.shape[0])
+
+    @property
+    def rotor_states(self) -> bool:
+        return self.state_dim == 16
+
+    def encode(self, s: np.ndarray) -> np.ndarray:
+        """``(N, state_dim)`` physical model states -> ``(N, n)`` latents."""
+        s_sc = (np.asarray(s, dtype=float) - self.s_center) / self.s_half
+        feat = _mlp(s_sc, self.encoder_layers, ACTIVATIONS[self.activation])
+        if self.state_inclusive:
+            feat = np.concatenate([s_sc, feat], axis=-1)
+        return feat - self.z_offset
+
+    def decode(self, z: np.ndarray) -> np.ndarray:
+        """``(N, n)`` latents -> ``(N, state_dim)`` physical model states."""
+        z = np.asarray(z, dtype=float)
+        if self.decoder_layers:
+            s_sc = _mlp(z + self.z_offset, self.decoder_layers, ACTIVATIONS[self.activation])
+        else:
+            s_sc = z[..., : self.state_dim] + self.z_offset[: self.state_dim]
+        return s_sc * self.s_half + self.s_center
+
+    def scale_u(self, u: np.ndarray) -> np.ndarray:
+        """Physical rotor speeds [rad/s] -> scaled inputs."""
+        return (np.asarray(u, dtype=float) - self.u_center) / self.u_half
+
+    def unscale_u(self, u_sc: np.ndarray) -> np.ndarray:
+        """Scaled inputs -> physical rotor speeds [rad/s]."""
+        return np.asarray(u_sc, dtype=float) * self.u_half + self.u_center
+
+    def rollout(self, s0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Open-loop prediction.
+
+        Args:
+            s0: ``(N, state_dim)`` initial model states.
+            u: ``(N, L, 4)`` physical inputs.
+
+        Returns:
+            ``(N, L+1, state_dim)`` predicted model states, the first being the
+            reconstruction of ``s0``.
+        """
+        z = self.encode(s0)
+        u_sc = self.scale_u(u)
+        zs = [z]
+        for k in range(u_sc.shape[1]):
+            z = z @ self.A.T + u_sc[:, k] @ self.B.T
+            zs.append(z)
+        zz = np.stack(zs, axis=1)
+        return self.decode(zz.reshape(-1, zz.shape[-1])).reshape(zz.shape[0], zz.shape[1], -1)
