@@ -1,0 +1,179 @@
+"""Training windows ``(x_k, u_k..u_{k+L-1}, x_{k+1}..x_{k+L})`` and the split by whole flight.
+
+Windows never cross a flight boundary. They are stored as the flights'
+concatenated samples plus one start index per window, so a training loop can
+gather a batch (:meth:`Windows.batch`) without materialising all windows;
+:attr:`Windows.s` and :attr:`Windows.u` materialise (and cache) them all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from dkmpc.data.flight import Flight, FlightSet
+from dkmpc.errors import ConfigError, DataFormatError
+from dkmpc.state import NU, STATE_NAMES
+
+ROTOR_STATE_NAMES: tuple[str, ...] = ("rotor1", "rotor2", "rotor3", "rotor4")
+
+
+def model_state_names(rotor_states: bool) -> tuple[str, ...]:
+    """Names of the model state: the 12 of :mod:`dkmpc.state`, plus ``rotor1..4`` when ``rotor_states``."""
+    return STATE_NAMES + (ROTOR_STATE_NAMES if rotor_states else ())
+
+
+def model_states(flight: Flight, rotor_states: bool) -> np.ndarray:
+    """``(T, 12)`` states, or ``(T, 16)`` = ``[x, measured rotor speeds (rad/s)]`` when ``rotor_states``.
+
+    Raises:
+        DataFormatError: ``rotor_states`` and the flight has no measured rotor speeds.
+    """
+    if not rotor_states:
+        return flight.x
+    if flight.rotor_speeds is None:
+        raise DataFormatError(
+            f"{flight.meta.get('name', 'a flight')} has no measured rotor speeds; "
+            "rotor_states needs them (use rotor_states=False)"
+        )
+    return np.concatenate([flight.x, flight.rotor_speeds], axis=1)
+
+
+@dataclass
+class Windows:
+    """All windows of length ``L`` over a flight set.
+
+    Attributes:
+        states: ``(S, ds)`` concatenated model states of every flight (physical units).
+        inputs: ``(S, 4)`` concatenated commanded inputs [rad/s].
+        index: ``(N,)`` row in ``states`` where each window starts.
+        flight: ``(N,)`` flight index (in the source set) of each window.
+        start: ``(N,)`` start sample of each window inside its flight.
+        length: ``L`` (steps per window).
+        rotor_states: whether ``ds`` = 16 (``x`` then measured rotor speeds).
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+    index: np.ndarray
+    flight: np.ndarray
+    start: np.ndarray
+    length: int
+    rotor_states: bool = False
+
+    def __len__(self) -> int:
+        return int(self.index.size)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return model_state_names(self.rotor_states)
+
+    def batch(self, which: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        """Gather windows ``which`` (indices or slice into ``0..N-1``).
+
+        Returns:
+            ``s (B, L+1, ds)`` states ``x_k..x_{k+L}`` and ``u (B, L, 4)`` inputs ``u_k..u_{k+L-1}``.
+        """
+        idx = self.index[which]
+        rows = idx[:, None] + np.arange(self.length + 1)
+        return self.states[rows], self.inputs[rows[:, :-1]]
+
+    @cached_property
+    def s(self) -> np.ndarray:
+        """``(N, L+1, ds)`` every window's states (materialised once)."""
+        return self.batch(slice(None))[0]
+
+    @cached_property
+    def u(self) -> np.ndarray:
+        """``(N, L, 4)`` every window's inputs (materialised once)."""
+        return self.batch(slice(None))[1]
+
+
+def make_windows(fs: FlightSet, length: int, *, rotor_states: bool = False, stride: int = 1) -> Windows:
+    """Cut every flight into windows of ``length`` steps, starting every ``stride`` samples.
+
+    A flight of ``T`` samples gives ``ceil((T - L) / stride)`` windows (``T - L``
+    for stride 1), starts ``0, stride, ...`` up to ``T - L - 1``.
+
+    Args:
+        fs: the flights (e.g. one split).
+        length: ``L >= 1``.
+        rotor_states: 16-state windows (needs measured rotor speeds in every flight).
+        stride: step between window starts, ``>= 1``.
+
+    Raises:
+        ConfigError: ``length`` or ``stride`` < 1.
+        DataFormatError: no flight is long enough, or rotor speeds are missing.
+    """
+    if int(length) != length or length < 1:
+        raise ConfigError(f"window length = {length}; expected an integer >= 1")
+    if int(stride) != stride or stride < 1:
+        raise ConfigError(f"window stride = {stride}; expected an integer >= 1")
+    length, stride = int(length), int(stride)
+    states = [model_states(f, rotor_states) for f in fs]
+    lengths = np.array([s.shape[0] for s in states], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if lengths.size else lengths
+    counts = np.where(lengths > length, (lengths - length + stride - 1) // stride, 0)
+    if counts.sum() == 0:
+        longest = int(lengths.max()) if lengths.size else 0
+        raise DataFormatError(
+            f"no window of length {length}: the longest of {len(fs)} flights has {longest} samples; "
+            f"expected more than {length}"
+        )
+    flight = np.repeat(np.arange(lengths.size), counts)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    start = (np.arange(counts.sum()) - np.repeat(first, counts)) * stride
+    ds = states[0].shape[1]
+    return Windows(
+        states=np.concatenate(states) if states else np.empty((0, ds)),
+        inputs=np.concatenate([f.u for f in fs]).reshape(-1, NU),
+        index=offsets[flight] + start,
+        flight=flight,
+        start=start,
+        length=length,
+        rotor_states=rotor_states,
+    )
+
+
+def split_by_flight(
+    fs: FlightSet, val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0
+) -> tuple[FlightSet, FlightSet, FlightSet]:
+    """Split whole flights into train / validation / test, seeded.
+
+    Each split with a positive fraction gets ``round(fraction * n)`` flights, at
+    least one; training keeps the rest (at least one). Flights keep their order
+    inside each split; each split's meta records ``split`` and ``flight_indices``.
+
+    Raises:
+        ConfigError: a fraction outside [0, 1) or fractions summing to >= 1.
+        DataFormatError: too few flights for every requested split to be non-empty.
+    """
+    for name, v in (("val_fraction", val_fraction), ("test_fraction", test_fraction)):
+        if not 0.0 <= v < 1.0:
+            raise ConfigError(f"{name} = {v}; expected a value in [0, 1)")
+    if val_fraction + test_fraction >= 1.0:
+        raise ConfigError(f"val_fraction + test_fraction = {val_fraction + test_fraction}; expected < 1")
+    n = len(fs)
+    n_val = max(1, round(val_fraction * n)) if val_fraction > 0 else 0
+    n_test = max(1, round(test_fraction * n)) if test_fraction > 0 else 0
+    need = 1 + (n_val > 0) + (n_test > 0)
+    if n < need:
+        raise DataFormatError(
+            f"cannot split {n} flight(s) into train/validation/test by whole flight; need at least {need}"
+        )
+    while n - n_val - n_test < 1:  # many small fractions rounded up: shrink the larger held-out split
+        if n_val >= n_test and n_val > 1:
+            n_val -= 1
+        else:
+            n_test -= 1
+    perm = np.random.default_rng(seed).permutation(n)
+    parts = {"val": perm[:n_val], "test": perm[n_val:n_val + n_test], "train": perm[n_val + n_test:]}
+    out = {}
+    for name, idx in parts.items():
+        idx = np.sort(idx)
+        sub = fs.subset(idx)
+        sub.meta.update({"split": name, "split_seed": seed, "flight_indices": [int(i) for i in idx]})
+        out[name] = sub
+    return out["train"], out["val"], out["test"]
