@@ -1,0 +1,184 @@
+"""Configuration of a deep Koopman model and its training: :class:`KoopmanConfig`.
+
+Three presets (:data:`PRESETS`):
+
+* ``paper``: the paper's Table 1 exactly (Adam, lr 1e-4, batch 32, latent 8,
+  50 epochs, lambdas 1, 50, 1, 1e-4, one-step loss, 12-state, MLP decoder).
+  The paper does not state hidden sizes; we use 128-128 tanh.
+* ``fast``: a small state-inclusive model that trains in about a minute on
+  2 cores (demo and tests).
+* ``default``: the most accurate configuration we measured on held-out
+  simulated flights (see ``docs/MODEL.md`` for the numbers that chose it):
+  state-inclusive latent of 40 (16 scaled states incl. rotor speeds + 24 MLP
+  features), linear read-out, A and B started from a least-squares fit, hover
+  as latent origin, 25-step prediction loss.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from dkmpc.errors import ConfigError
+
+ACTIVATIONS = ("tanh", "relu", "elu", "gelu_tanh")
+INITS = ("random", "near_stable", "lstsq")
+SCHEDULES = ("constant", "cosine")
+
+
+@dataclass(frozen=True)
+class KoopmanConfig:
+    """Every choice that defines a deep Koopman model and how it is trained.
+
+    Attributes:
+        latent_dim: latent size n. With ``state_inclusive`` it includes the
+            ``state_dim`` scaled states, so it must exceed them.
+        hidden: hidden layer widths of the encoder MLP (the decoder MLP, when
+            there is one, uses them reversed).
+        activation: one of :data:`ACTIVATIONS`.
+        state_inclusive: latent ``z = [s_sc, psi(s_sc)]`` with a linear read-out.
+        rotor_states: model state = 12-state + 4 measured rotor speeds (16).
+        hover_origin: offset the latent so hover maps to ``z = 0`` and centre
+            the inputs at the hover rotor speed (hover is then an equilibrium
+            of the bias-free ``A, B``).
+        hover_input_rad_s: hover rotor speed [rad/s]; ``None`` estimates it as
+            the median commanded rotor speed of the training flights.
+        lr: Adam learning rate.
+        lr_schedule: ``constant`` or ``cosine`` (decay to 5 % of ``lr``).
+        batch_size: windows per gradient step.
+        epochs: passes over the training windows.
+        l1_recon, l2_linear, l3_stab, l4_weights: loss weights (paper's lambdas).
+        multistep_len: window length L (1 = the paper's one-step loss).
+        multistep_weight: weight of the L-step decoded prediction loss.
+        window_stride: stride between training window starts [samples].
+        init: ``random`` (PyTorch default), ``near_stable`` (A = 0.99 I + noise)
+            or ``lstsq`` (A, B fitted by least squares to the initial encoder's
+            latents of the training data).
+        ridge: ridge weight of the least-squares initialisation.
+        grad_clip: max gradient norm, or ``None``.
+        seed: seeds weights and shuffling.
+        val_fraction, test_fraction: share of whole flights held out.
+    """
+
+    latent_dim: int = 40
+    hidden: tuple[int, ...] = (128, 128)
+    activation: str = "tanh"
+    state_inclusive: bool = True
+    rotor_states: bool = True
+    hover_origin: bool = True
+    hover_input_rad_s: float | None = None
+    lr: float = 1e-3
+    lr_schedule: str = "cosine"
+    batch_size: int = 256
+    epochs: int = 30
+    l1_recon: float = 1.0
+    l2_linear: float = 1.0
+    l3_stab: float = 1.0
+    l4_weights: float = 1e-6
+    multistep_len: int = 25
+    multistep_weight: float = 1.0
+    window_stride: int = 2
+    init: str = "lstsq"
+    ridge: float = 1e-6
+    grad_clip: float | None = 1.0
+    seed: int = 0
+    val_fraction: float = 0.15
+    test_fraction: float = 0.15
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        ds = self.state_dim
+        _check(isinstance(self.latent_dim, int) and self.latent_dim >= 1, "latent_dim", "an int >= 1", self.latent_dim)
+        if self.state_inclusive and self.latent_dim <= ds:
+            raise ConfigError(
+                f"latent_dim is {self.latent_dim}; a state-inclusive latent needs more than the {ds} model states"
+            )
+        _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden", "widths >= 1", self.hidden)
+        _check(self.activation in ACTIVATIONS, "activation", f"one of {ACTIVATIONS}", self.activation)
+        _check(self.init in INITS, "init", f"one of {INITS}", self.init)
+        _check(self.lr_schedule in SCHEDULES, "lr_schedule", f"one of {SCHEDULES}", self.lr_schedule)
+        _check(self.lr > 0, "lr", "> 0", self.lr)
+        _check(isinstance(self.batch_size, int) and self.batch_size >= 1, "batch_size", "an int >= 1", self.batch_size)
+        _check(isinstance(self.epochs, int) and self.epochs >= 1, "epochs", "an int >= 1", self.epochs)
+        for name in ("l1_recon", "l2_linear", "l3_stab", "l4_weights", "multistep_weight", "ridge"):
+            _check(getattr(self, name) >= 0, name, ">= 0", getattr(self, name))
+        _check(isinstance(self.multistep_len, int) and self.multistep_len >= 1, "multistep_len", "an int >= 1",
+               self.multistep_len)
+        _check(isinstance(self.window_stride, int) and self.window_stride >= 1, "window_stride", "an int >= 1",
+               self.window_stride)
+        _check(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "None or > 0", self.grad_clip)
+        _check(self.hover_input_rad_s is None or self.hover_input_rad_s > 0, "hover_input_rad_s", "None or > 0",
+               self.hover_input_rad_s)
+        _check(0 <= self.val_fraction < 1 and 0 <= self.test_fraction < 1
+               and self.val_fraction + self.test_fraction < 1,
+               "val_fraction/test_fraction", "fractions in [0, 1) summing below 1",
+               (self.val_fraction, self.test_fraction))
+
+    @property
+    def state_dim(self) -> int:
+        """Model state size: 16 with rotor states, else 12."""
+        return 16 if self.rotor_states else 12
+
+    @property
+    def feature_dim(self) -> int:
+        """Output width of the encoder MLP."""
+        return self.latent_dim - self.state_dim if self.state_inclusive else self.latent_dim
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict of every field."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "KoopmanConfig":
+        """Build from a dict (e.g. a JSON file); unknown keys raise ConfigError."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"a config must be a JSON object; found {type(d).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ConfigError(f"unknown config keys {unknown}; expected a subset of {sorted(names)}")
+        try:
+            return cls(**d)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"invalid config: {exc}") from None
+
+    def replace(self, **changes: Any) -> "KoopmanConfig":
+        """A copy with ``changes`` applied (validated; unknown keys raise ConfigError)."""
+        d = self.to_dict()
+        d.update(changes)
+        return KoopmanConfig.from_dict(d)
+
+
+def _check(ok: bool, name: str, expected: str, found: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{name} is {found!r}; expected {expected}")
+
+
+PAPER = KoopmanConfig(
+    latent_dim=8, hidden=(128, 128), activation="tanh", state_inclusive=False, rotor_states=False,
+    hover_origin=False, lr=1e-4, lr_schedule="constant", batch_size=32, epochs=50,
+    l1_recon=1.0, l2_linear=50.0, l3_stab=1.0, l4_weights=1e-4,
+    multistep_len=1, multistep_weight=0.0, window_stride=1, init="random", grad_clip=None,
+)
+
+FAST = KoopmanConfig(
+    latent_dim=24, hidden=(64,), activation="tanh", state_inclusive=True, rotor_states=True,
+    hover_origin=True, lr=2e-3, lr_schedule="cosine", batch_size=256, epochs=4,
+    l1_recon=1.0, l2_linear=1.0, l3_stab=1.0, l4_weights=1e-6,
+    multistep_len=10, multistep_weight=1.0, window_stride=8, init="lstsq", grad_clip=1.0,
+)
+
+DEFAULT = KoopmanConfig()
+
+#: Named configurations.
+PRESETS: dict[str, KoopmanConfig] = {"paper": PAPER, "fast": FAST, "default": DEFAULT}
+
+
+def preset(name: str) -> KoopmanConfig:
+    """The preset called ``name`` (ConfigError if there is none)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
+    return PRESETS[name]

@@ -1,0 +1,110 @@
+"""Loss terms of the deep Koopman model, in scaled coordinates.
+
+``L = l1 L_recon + l2 L_linear + l3 L_stab + l4 ||W||^2 + w_ms L_pred`` with
+
+* ``L_recon = mean ||s_k - dec(enc(s_k))||^2`` over every state of a window;
+* ``L_linear = mean_j ||enc(s_{j+1}) - (A enc(s_j) + B u_j)||^2`` (one-step
+  latent consistency at every step of the window; the paper's term for L = 1);
+* ``L_stab = max(0, rho(A) - 1)^2``, rho the spectral radius (exact value,
+  analytic gradient of the dominant eigenvalue, see :func:`spectral_radius`);
+* ``||W||^2``: sum of squares of the encoder and decoder weight matrices
+  (biases and ``A, B`` excluded, so it does not pull the dynamics to zero);
+* ``L_pred = mean_{j=1..L} ||s_j - dec(A^j-propagated latent)||^2``: the
+  decoded multi-step prediction over the window (beyond the paper).
+
+"Mean" is over batch, steps and state channels (a mean squared error).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from dkmpc.koopman.config import KoopmanConfig
+
+TERMS = ("recon", "linear", "stab", "weights", "pred", "total")
+
+
+class _SpectralRadius(torch.autograd.Function):
+    """rho(A) with d rho / dA = Re(conj(lam) / |lam| * outer(w, v)) for the
+    dominant eigenvalue ``lam`` (right eigenvector ``v``, left ``w`` with
+    ``w v = 1``). When the eigenvector matrix is numerically singular (repeated
+    defective eigenvalues) the gradient falls back to that of the spectral norm
+    ``sigma_max(A) >= rho(A)``: ``outer(u1, v1)``."""
+
+    @staticmethod
+    def forward(ctx, a: torch.Tensor) -> torch.Tensor:  # noqa: D401
+        a64 = a.detach().double().cpu().numpy()
+        lam, vecs = np.linalg.eig(a64)
+        i = int(np.argmax(np.abs(lam)))
+        rho = float(np.abs(lam[i]))
+        grad = None
+        if rho > 0 and np.linalg.cond(vecs) < 1e8:
+            w = np.linalg.inv(vecs)[i]
+            g = np.real(np.conj(lam[i]) / rho * np.outer(w, vecs[:, i]))
+            if np.all(np.isfinite(g)):
+                grad = g
+        if grad is None:
+            uu, _, vt = np.linalg.svd(a64)
+            grad = np.outer(uu[:, 0], vt[0])
+        ctx.save_for_backward(torch.as_tensor(grad, dtype=a.dtype, device=a.device))
+        return torch.as_tensor(rho, dtype=a.dtype, device=a.device)
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor) -> torch.Tensor:
+        (g,) = ctx.saved_tensors
+        return grad_out * g
+
+
+def spectral_radius(a: torch.Tensor) -> torch.Tensor:
+    """Differentiable spectral radius of a square matrix ``a`` (n, n) -> ()."""
+    return _SpectralRadius.apply(a)
+
+
+def stability_loss(a: torch.Tensor) -> torch.Tensor:
+    """``max(0, rho(A) - 1)^2``: zero for stable A, smooth at the boundary."""
+    return torch.clamp(spectral_radius(a) - 1.0, min=0.0) ** 2
+
+
+def weight_penalty(model: torch.nn.Module) -> torch.Tensor:
+    """Sum of squares of encoder and decoder weight matrices."""
+    total = torch.zeros((), dtype=model.A.weight.dtype)
+    for part in (model.encoder, model.decoder):
+        if part is None:
+            continue
+        for name, p in part.named_parameters():
+            if name.endswith("weight"):
+                total = total + (p * p).sum()
+    return total
+
+
+def loss_terms(model, s_sc: torch.Tensor, u_sc: torch.Tensor, cfg: KoopmanConfig) -> dict[str, torch.Tensor]:
+    """Every loss term for a batch of windows.
+
+    Args:
+        model: a :class:`~dkmpc.koopman.model.DeepKoopman`.
+        s_sc: ``(B, L+1, ds)`` scaled model states.
+        u_sc: ``(B, L, 4)`` scaled inputs.
+        cfg: loss weights.
+
+    Returns:
+        ``{term: scalar tensor}`` for every name in :data:`TERMS` (unweighted
+        terms; ``total`` is the weighted sum).
+    """
+    off = model.z_offset()
+    z = model.encode_scaled(s_sc, off)  # (B, L+1, n)
+    zero = torch.zeros((), dtype=z.dtype)
+    if model.decoder is not None and cfg.l1_recon > 0:
+        recon = torch.mean((model.decode_scaled(z, off) - s_sc) ** 2)
+    else:
+        recon = zero  # linear read-out reconstructs exactly
+    z_next = model.step(z[:, :-1], u_sc)
+    linear = torch.mean((z[:, 1:] - z_next) ** 2)
+    stab = stability_loss(model.A.weight) if cfg.l3_stab > 0 else zero
+    weights = weight_penalty(model) if cfg.l4_weights > 0 else zero
+    with torch.set_grad_enabled(torch.is_grad_enabled() and cfg.multistep_weight > 0):
+        zz = model.rollout_latent(z[:, 0], u_sc)[:, 1:]  # always reported, trained on if weighted
+        pred = torch.mean((model.decode_scaled(zz, off) - s_sc[:, 1:]) ** 2)
+    total = (cfg.l1_recon * recon + cfg.l2_linear * linear + cfg.l3_stab * stab
+             + cfg.l4_weights * weights + cfg.multistep_weight * pred)
+    return {"recon": recon, "linear": linear, "stab": stab, "weights": weights, "pred": pred, "total": total}

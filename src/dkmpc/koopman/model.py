@@ -1,0 +1,223 @@
+"""The deep Koopman model: :class:`DeepKoopman` (encoder, decoder, ``A``, ``B``).
+
+The maths is that of :mod:`dkmpc.koopman.numpy_model` (the NumPy export the
+controllers run): scaled state ``s_sc = (s - s_center) / s_half``, scaled input
+``u_sc = (u - u_center) / u_half``, latent ``z = enc(s_sc) - z_offset`` (with
+``enc(s_sc) = [s_sc, mlp(s_sc)]`` when state-inclusive), ``z[k+1] = A z[k] +
+B u_sc[k]`` and a decoder (MLP on ``z + z_offset``, or the linear read-out
+``s_sc = z[:ds] + z_offset[:ds]``).
+
+With ``cfg.hover_origin`` the offset is ``z_offset = enc(hover_sc)``,
+recomputed from the current encoder at every call, so hover maps to ``z = 0``
+exactly during and after training; the inputs are then centred at the hover
+rotor speed by whoever builds the model (see :func:`dkmpc.koopman.train.build_model`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from dkmpc.errors import ConfigError
+from dkmpc.data.windows import model_state_names
+from dkmpc.koopman.config import KoopmanConfig
+from dkmpc.koopman.numpy_model import NumpyKoopman
+
+_ACT = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "gelu_tanh": lambda: nn.GELU(approximate="tanh"),
+}
+
+
+def _mlp(sizes: Sequence[int], activation: str) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(_ACT[activation]())
+    return nn.Sequential(*layers)
+
+
+class DeepKoopman(nn.Module):
+    """Encoder, decoder and linear latent dynamics, with the scaler inside.
+
+    Args:
+        cfg: the model's configuration (sizes, activation, options).
+        s_center, s_half: ``(state_dim,)`` state scaler (physical units).
+        u_center, u_half: ``(4,)`` input scaler [rad/s].
+        hover_state: ``(state_dim,)`` physical hover state (used when
+            ``cfg.hover_origin``); zeros if not given.
+        dt_s: sample time [s].
+        meta: free-form metadata kept in the model file.
+
+    Weights are initialised from ``cfg.seed`` without touching the global RNG.
+    """
+
+    def __init__(
+        self,
+        cfg: KoopmanConfig,
+        *,
+        s_center: np.ndarray,
+        s_half: np.ndarray,
+        u_center: np.ndarray,
+        u_half: np.ndarray,
+        hover_state: np.ndarray | None = None,
+        dt_s: float = 0.01,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.dt_s = float(dt_s)
+        self.meta = dict(meta or {})
+        ds = cfg.state_dim
+        for name, arr, size in (("s_center", s_center, ds), ("s_half", s_half, ds),
+                                ("u_center", u_center, 4), ("u_half", u_half, 4)):
+            a = np.asarray(arr, dtype=float)
+            if a.shape != (size,):
+                raise ConfigError(f"{name} has shape {a.shape}; expected ({size},) for this config")
+            if name.endswith("half") and np.any(a <= 0):
+                raise ConfigError(f"{name} must be > 0 everywhere; found {a}")
+            self.register_buffer(name, torch.tensor(a, dtype=torch.float32))
+        hs = np.zeros(ds) if hover_state is None else np.asarray(hover_state, dtype=float)
+        if hs.shape != (ds,):
+            raise ConfigError(f"hover_state has shape {hs.shape}; expected ({ds},)")
+        self.register_buffer("hover_state", torch.tensor(hs, dtype=torch.float32))
+        n = cfg.latent_dim
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(cfg.seed)
+            self.encoder = _mlp((ds, *cfg.hidden, cfg.feature_dim), cfg.activation)
+            self.decoder = None if cfg.state_inclusive else _mlp((n, *reversed(cfg.hidden), ds), cfg.activation)
+            self.A = nn.Linear(n, n, bias=False)
+            self.B = nn.Linear(4, n, bias=False)
+            if cfg.init == "near_stable":
+                with torch.no_grad():
+                    self.A.weight.copy_(0.99 * torch.eye(n) + 0.01 * torch.randn(n, n) / n**0.5)
+                    self.B.weight.mul_(0.1)
+
+    # --- scaled coordinates -------------------------------------------------
+    @property
+    def state_dim(self) -> int:
+        return self.cfg.state_dim
+
+    @property
+    def rotor_states(self) -> bool:
+        return self.cfg.rotor_states
+
+    @property
+    def latent_dim(self) -> int:
+        return self.cfg.latent_dim
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return model_state_names(self.cfg.rotor_states)
+
+    def _lift(self, s_sc: torch.Tensor) -> torch.Tensor:
+        feat = self.encoder(s_sc)
+        return torch.cat([s_sc, feat], dim=-1) if self.cfg.state_inclusive else feat
+
+    def z_offset(self) -> torch.Tensor:
+        """``(n,)`` latent offset: the lift of hover, or zeros."""
+        if not self.cfg.hover_origin:
+            return torch.zeros(self.latent_dim, dtype=self.s_half.dtype, device=self.s_half.device)
+        return self._lift(self.scale_s(self.hover_state)[None])[0]
+
+    def scale_s(self, s: torch.Tensor) -> torch.Tensor:
+        return (s - self.s_center) / self.s_half
+
+    def unscale_s(self, s_sc: torch.Tensor) -> torch.Tensor:
+        return s_sc * self.s_half + self.s_center
+
+    def scale_u(self, u: torch.Tensor) -> torch.Tensor:
+        return (u - self.u_center) / self.u_half
+
+    def encode_scaled(self, s_sc: torch.Tensor, z_offset: torch.Tensor | None = None) -> torch.Tensor:
+        """``(..., ds)`` scaled states -> ``(..., n)`` latents."""
+        off = self.z_offset() if z_offset is None else z_offset
+        return self._lift(s_sc) - off
+
+    def decode_scaled(self, z: torch.Tensor, z_offset: torch.Tensor | None = None) -> torch.Tensor:
+        """``(..., n)`` latents -> ``(..., ds)`` scaled states."""
+        off = self.z_offset() if z_offset is None else z_offset
+        if self.decoder is not None:
+            return self.decoder(z + off)
+        ds = self.state_dim
+        return z[..., :ds] + off[:ds]
+
+    def step(self, z: torch.Tensor, u_sc: torch.Tensor) -> torch.Tensor:
+        """One latent step ``A z + B u_sc``: ``(..., n), (..., 4) -> (..., n)``."""
+        return self.A(z) + self.B(u_sc)
+
+    def rollout_latent(self, z0: torch.Tensor, u_sc: torch.Tensor) -> torch.Tensor:
+        """``(N, n)`` and ``(N, L, 4)`` scaled inputs -> ``(N, L+1, n)`` latents."""
+        zs = [z0]
+        z = z0
+        for k in range(u_sc.shape[1]):
+            z = self.step(z, u_sc[:, k])
+            zs.append(z)
+        return torch.stack(zs, dim=1)
+
+    # --- physical units -----------------------------------------------------
+    def encode(self, s: torch.Tensor) -> torch.Tensor:
+        """``(..., ds)`` physical model states -> ``(..., n)`` latents."""
+        return self.encode_scaled(self.scale_s(s))
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """``(..., n)`` latents -> ``(..., ds)`` physical model states."""
+        return self.unscale_s(self.decode_scaled(z))
+
+    @torch.no_grad()
+    def rollout(self, s0: np.ndarray | torch.Tensor, u: np.ndarray | torch.Tensor) -> np.ndarray:
+        """Open-loop prediction in physical units.
+
+        Args:
+            s0: ``(N, ds)`` initial model states.
+            u: ``(N, L, 4)`` commanded rotor speeds [rad/s].
+
+        Returns:
+            ``(N, L+1, ds)`` predicted model states (the first is the
+            reconstruction of ``s0``), float64 NumPy, computed in the model's
+            dtype (float32 unless ``model.double()`` was called).
+        """
+        dtype = self.A.weight.dtype
+        s0 = torch.as_tensor(np.asarray(s0), dtype=dtype)
+        u = torch.as_tensor(np.asarray(u), dtype=dtype)
+        off = self.z_offset()
+        zz = self.rollout_latent(self.encode_scaled(self.scale_s(s0), off), self.scale_u(u))
+        return self.unscale_s(self.decode_scaled(zz, off)).double().numpy()
+
+    @torch.no_grad()
+    def eigenvalues(self) -> np.ndarray:
+        """``(n,)`` complex eigenvalues of ``A``."""
+        return np.linalg.eigvals(self.A.weight.double().numpy())
+
+    def to_numpy(self) -> NumpyKoopman:
+        """The model as a :class:`NumpyKoopman` (float64), exactly equivalent."""
+
+        def layers(seq: nn.Sequential | None) -> list[tuple[np.ndarray, np.ndarray]]:
+            if seq is None:
+                return []
+            return [(m.weight.detach().double().numpy().copy(), m.bias.detach().double().numpy().copy())
+                    for m in seq if isinstance(m, nn.Linear)]
+
+        with torch.no_grad():
+            return NumpyKoopman(
+                A=self.A.weight.detach().double().numpy().copy(),
+                B=self.B.weight.detach().double().numpy().copy(),
+                encoder_layers=layers(self.encoder),
+                decoder_layers=layers(self.decoder),
+                activation=self.cfg.activation,
+                state_inclusive=self.cfg.state_inclusive,
+                s_center=self.s_center.double().numpy().copy(),
+                s_half=self.s_half.double().numpy().copy(),
+                u_center=self.u_center.double().numpy().copy(),
+                u_half=self.u_half.double().numpy().copy(),
+                z_offset=self.z_offset().double().numpy().copy(),
+                state_names=self.state_names,
+                dt_s=self.dt_s,
+                meta=dict(self.meta),
+            )

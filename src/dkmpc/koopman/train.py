@@ -1,0 +1,354 @@
+"""Training: :func:`train` (Adam, checkpoints, history) and :func:`fit_from_flights`.
+
+Deterministic on CPU: weights come from ``cfg.seed`` (see
+:class:`~dkmpc.koopman.model.DeepKoopman`), batches from a ``torch.Generator``
+seeded with ``cfg.seed``, and the learning rate is a pure function of the step
+count, so a run resumed from its checkpoint is bit-identical to an
+uninterrupted one. Checkpoints are written atomically (temporary file, then
+``os.replace``) after every epoch and load with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dkmpc.data.flight import FlightSet
+from dkmpc.data.scaling import fit_flights
+from dkmpc.data.windows import make_windows, model_states, split_by_flight
+from dkmpc.errors import ConfigError, ModelFileError
+from dkmpc.koopman.config import KoopmanConfig
+from dkmpc.koopman.losses import TERMS, loss_terms
+from dkmpc.koopman.model import DeepKoopman
+
+EVAL_CHUNK = 4096
+CHECKPOINT_FORMAT = "dkmpc-koopman-checkpoint-1"
+
+
+@dataclass
+class TrainResult:
+    """What a training run did.
+
+    Attributes:
+        history: ``{"train_<term>" | "val_<term>": [value per epoch]}`` for every
+            term of :data:`~dkmpc.koopman.losses.TERMS`.
+        best_epoch: 1-based epoch whose validation loss was lowest (the model
+            returned by :func:`train` holds those weights).
+        best_val: that validation loss (``total`` without the weight penalty).
+        epochs_run: epochs completed (including ones before a resume).
+        train_time_s: wall time of the epochs of this call [s].
+        samples_per_s: training windows processed per second in this call.
+    """
+
+    history: dict[str, list[float]] = field(default_factory=dict)
+    best_epoch: int = 0
+    best_val: float = math.inf
+    epochs_run: int = 0
+    train_time_s: float = 0.0
+    samples_per_s: float = 0.0
+
+
+class ScaledWindows:
+    """Windows in the model's scaled coordinates, gathered per batch (no copies).
+
+    Args:
+        model: supplies the scaler.
+        windows: a :class:`dkmpc.data.windows.Windows` (physical units).
+    """
+
+    def __init__(self, model: DeepKoopman, windows) -> None:
+        states = np.asarray(windows.states, dtype=float)
+        if states.ndim != 2 or states.shape[1] != model.state_dim:
+            raise ConfigError(
+                f"windows hold {states.shape[-1]}-dim model states; this model expects {model.state_dim} "
+                f"(rotor_states={model.cfg.rotor_states})"
+            )
+        dtype = model.A.weight.dtype
+        with torch.no_grad():
+            self.states = model.scale_s(torch.as_tensor(states, dtype=dtype)).contiguous()
+            self.inputs = model.scale_u(torch.as_tensor(np.asarray(windows.inputs, float), dtype=dtype)).contiguous()
+        self.index = torch.as_tensor(np.asarray(windows.index, dtype=np.int64))
+        self.length = int(windows.length)
+        self._steps = torch.arange(self.length + 1)
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+    def batch(self, which: torch.Tensor | slice) -> tuple[torch.Tensor, torch.Tensor]:
+        """``s_sc (B, L+1, ds)``, ``u_sc (B, L, 4)`` for windows ``which``."""
+        rows = self.index[which][:, None] + self._steps
+        return self.states[rows], self.inputs[rows[:, :-1]]
+
+
+@torch.no_grad()
+def init_dynamics_lstsq(model: DeepKoopman, data: ScaledWindows, ridge: float = 1e-6,
+                        max_pairs: int = 200_000) -> None:
+    """Set ``A, B`` to the ridge least-squares fit ``z_{k+1} ~ A z_k + B u_k``
+    of the current encoder's latents over the first step of every window
+    (evenly thinned to at most ``max_pairs`` pairs)."""
+    which = torch.arange(len(data))
+    if len(data) > max_pairs:
+        which = torch.linspace(0, len(data) - 1, max_pairs).long()
+    rows = data.index[which]
+    off = model.z_offset()
+    z0 = model.encode_scaled(data.states[rows], off).double()
+    z1 = model.encode_scaled(data.states[rows + 1], off).double()
+    uu = data.inputs[rows].double()
+    x = torch.cat([z0, uu], dim=1)
+    g = x.T @ x / x.shape[0]
+    g = g + ridge * torch.eye(g.shape[0], dtype=g.dtype)
+    theta = torch.linalg.solve(g, x.T @ z1 / x.shape[0])  # (n+4, n)
+    n = z0.shape[1]
+    model.A.weight.copy_(theta[:n].T.to(model.A.weight.dtype))
+    model.B.weight.copy_(theta[n:].T.to(model.B.weight.dtype))
+
+
+@torch.no_grad()
+def evaluate_terms(model: DeepKoopman, data: ScaledWindows, cfg: KoopmanConfig) -> dict[str, float]:
+    """Every loss term averaged over all windows (in chunks, no gradients)."""
+    sums = dict.fromkeys(TERMS, 0.0)
+    n = len(data)
+    for i in range(0, n, EVAL_CHUNK):
+        terms = loss_terms(model, *data.batch(slice(i, i + EVAL_CHUNK)), cfg)
+        w = min(EVAL_CHUNK, n - i) / n
+        for k in TERMS:
+            sums[k] += float(terms[k]) * w
+    return sums
+
+
+def _lr_at(cfg: KoopmanConfig, step: int, total_steps: int) -> float:
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    frac = min(step / max(total_steps, 1), 1.0)
+    return cfg.lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * frac)))
+
+
+def _val_score(terms: dict[str, float], cfg: KoopmanConfig) -> float:
+    return terms["total"] - cfg.l4_weights * terms["weights"]
+
+
+def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def _load_checkpoint(path: Path, cfg: KoopmanConfig) -> dict[str, Any]:
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:  # truncated / foreign file
+        raise ModelFileError(f"{path}: not a readable training checkpoint ({exc})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ModelFileError(f"{path}: not a dkmpc training checkpoint")
+    if state["cfg"] != cfg.to_dict():
+        raise ConfigError(f"{path}: checkpoint was written with another config; refusing to resume")
+    return state
+
+
+def train(
+    model: DeepKoopman,
+    windows_train,
+    windows_val,
+    cfg: KoopmanConfig | None = None,
+    *,
+    checkpoint: str | os.PathLike | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    threads: int | None = None,
+) -> TrainResult:
+    """Train ``model`` in place on windows; on return it holds the best-validation weights.
+
+    Args:
+        model: a fresh (or resumed) :class:`DeepKoopman`; its scaler is used.
+        windows_train, windows_val: :class:`dkmpc.data.windows.Windows` in
+            physical units with ``length == cfg.multistep_len`` and the
+            model's ``rotor_states``. ``windows_val`` may be None (then the
+            best epoch is chosen on the training loss).
+        cfg: training configuration (default: ``model.cfg``).
+        checkpoint: file to write after every epoch (atomic).
+        resume: continue from ``checkpoint`` if it exists.
+        progress: show a tqdm bar (stderr) with the loss terms.
+        threads: torch CPU threads (default: up to 2).
+
+    Returns:
+        The :class:`TrainResult` (history of every term on train and val).
+    """
+    cfg = cfg or model.cfg
+    prev_threads = torch.get_num_threads()
+    torch.set_num_threads(threads or max(1, min(2, os.cpu_count() or 1)))
+    try:
+        return _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
+    finally:
+        torch.set_num_threads(prev_threads)
+
+
+def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress) -> TrainResult:
+    tr = ScaledWindows(model, windows_train)
+    if tr.length != cfg.multistep_len:
+        raise ConfigError(f"training windows have length {tr.length}; cfg.multistep_len is {cfg.multistep_len}")
+    if len(tr) == 0:
+        raise ConfigError("no training windows: the training flights are shorter than the window")
+    val = ScaledWindows(model, windows_val) if windows_val is not None and len(windows_val) else None
+    n = len(tr)
+    steps_per_epoch = math.ceil(n / cfg.batch_size)
+    total_steps = steps_per_epoch * cfg.epochs
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    result = TrainResult(history={f"{p}_{t}": [] for p in ("train", "val") for t in TERMS})
+    best_state = None
+    start_epoch = 0
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    if resume and ckpt is not None and ckpt.is_file():
+        st = _load_checkpoint(ckpt, cfg)
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        gen.set_state(st["generator"])
+        result.history = {k: list(v) for k, v in st["history"].items()}
+        result.best_epoch, result.best_val = int(st["best_epoch"]), float(st["best_val"])
+        best_state = st["best_model"]
+        start_epoch = int(st["epoch"])
+    elif cfg.init == "lstsq":
+        init_dynamics_lstsq(model, tr, cfg.ridge)
+
+    bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, disable=not progress,
+               desc="train", unit="batch", dynamic_ncols=True)
+    t0 = time.perf_counter()
+    processed = 0
+    for epoch in range(start_epoch, cfg.epochs):
+        model.train()
+        perm = torch.randperm(n, generator=gen)
+        sums = dict.fromkeys(TERMS, 0.0)
+        for b in range(steps_per_epoch):
+            idx = perm[b * cfg.batch_size:(b + 1) * cfg.batch_size]
+            for g in opt.param_groups:
+                g["lr"] = _lr_at(cfg, epoch * steps_per_epoch + b, total_steps)
+            terms = loss_terms(model, *tr.batch(idx), cfg)
+            opt.zero_grad(set_to_none=True)
+            terms["total"].backward()
+            if cfg.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            w = idx.shape[0] / n
+            for k in TERMS:
+                sums[k] += float(terms[k].detach()) * w
+            processed += idx.shape[0]
+            bar.update(1)
+            if b % 20 == 0:
+                bar.set_postfix(ep=epoch + 1, **{k: f"{float(terms[k].detach()):.2e}" for k in ("recon", "linear", "pred")})
+        model.eval()
+        vterms = evaluate_terms(model, val, cfg) if val is not None else sums
+        for k in TERMS:
+            result.history[f"train_{k}"].append(sums[k])
+            result.history[f"val_{k}"].append(vterms[k])
+        score = _val_score(vterms, cfg)
+        if not math.isfinite(score):
+            raise ConfigError(f"training diverged at epoch {epoch + 1} (loss {score}); lower lr")
+        if score < result.best_val:
+            result.best_val, result.best_epoch = score, epoch + 1
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        bar.set_postfix(ep=epoch + 1, val=f"{score:.3e}", best=result.best_epoch)
+        if ckpt is not None:
+            _save_checkpoint(ckpt, {
+                "format": CHECKPOINT_FORMAT, "cfg": cfg.to_dict(), "epoch": epoch + 1,
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": gen.get_state(),
+                "history": result.history, "best_epoch": result.best_epoch, "best_val": result.best_val,
+                "best_model": best_state,
+            })
+    bar.close()
+    result.train_time_s = time.perf_counter() - t0
+    result.samples_per_s = processed / result.train_time_s if result.train_time_s > 0 else 0.0
+    result.epochs_run = cfg.epochs
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    return result
+
+
+def build_model(cfg: KoopmanConfig, train_fs: FlightSet, *, dt_s: float | None = None,
+                meta: dict[str, Any] | None = None) -> DeepKoopman:
+    """A fresh :class:`DeepKoopman` whose scaler is fitted on ``train_fs`` only.
+
+    States are min-max scaled (:func:`dkmpc.data.scaling.fit_flights`). With
+    ``cfg.hover_origin`` the inputs are centred at the hover rotor speed
+    (``cfg.hover_input_rad_s``, else the median command of ``train_fs``) with
+    the half-range the largest deviation from it, and the hover state is: the
+    centre of the training positions, level, yaw 0, at rest, rotors at hover.
+    Otherwise the inputs are min-max scaled too.
+    """
+    s_scaler, u_scaler = fit_flights(train_fs, cfg.rotor_states)
+    u_center, u_half = u_scaler.center, u_scaler.half
+    hover_state = np.zeros(cfg.state_dim)
+    hover = float(cfg.hover_input_rad_s or np.median(np.concatenate([f.u for f in train_fs])))
+    if cfg.hover_origin:
+        u_all = np.concatenate([f.u for f in train_fs])
+        u_center = np.full(4, hover)
+        u_half = np.maximum(np.abs(u_all - hover).max(axis=0), 1.0)
+        hover_state[:3] = s_scaler.center[:3]
+        if cfg.rotor_states:
+            hover_state[12:] = hover
+    m = dict(meta or {})
+    m.setdefault("hover_input_rad_s", hover)
+    return DeepKoopman(cfg, s_center=s_scaler.center, s_half=s_scaler.half, u_center=u_center, u_half=u_half,
+                       hover_state=hover_state, dt_s=dt_s or train_fs.dt_s, meta=m)
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_from_flights` returns: the trained model, its training
+    record, and the three flight splits (each split's meta names its flights)."""
+
+    model: DeepKoopman
+    result: TrainResult
+    train: FlightSet
+    val: FlightSet
+    test: FlightSet
+
+
+def fit_from_flights(
+    fs: FlightSet,
+    cfg: KoopmanConfig,
+    *,
+    checkpoint: str | os.PathLike | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    threads: int | None = None,
+) -> FitResult:
+    """Split by whole flight, fit the scaler on the training flights, window, train.
+
+    Args:
+        fs: every flight (``cfg.val_fraction``/``cfg.test_fraction`` are held out,
+            split with ``cfg.seed``).
+        cfg: model and training configuration.
+        checkpoint, resume, progress, threads: as in :func:`train`.
+    """
+    train_fs, val_fs, test_fs = split_by_flight(fs, cfg.val_fraction, cfg.test_fraction, cfg.seed)
+    for f in train_fs:
+        model_states(f, cfg.rotor_states)  # DataFormatError early if rotor speeds are missing
+    meta = {
+        "data_fingerprint": fs.fingerprint(),
+        "data_source": fs.meta.get("source", ""),
+        "data_flights": len(fs),
+        "split": {k: v.meta.get("flight_indices", []) for k, v in (("train", train_fs), ("val", val_fs),
+                                                                     ("test", test_fs))},
+    }
+    for key in ("motor_time_constant_s", "plant"):
+        if key in fs.meta:
+            meta[key] = fs.meta[key]
+    model = build_model(cfg, train_fs, dt_s=fs.dt_s, meta=meta)
+    w_tr = make_windows(train_fs, cfg.multistep_len, rotor_states=cfg.rotor_states, stride=cfg.window_stride)
+    w_val = (make_windows(val_fs, cfg.multistep_len, rotor_states=cfg.rotor_states, stride=cfg.window_stride)
+             if len(val_fs) else None)
+    result = train(model, w_tr, w_val, cfg, checkpoint=checkpoint, resume=resume, progress=progress,
+                   threads=threads)
+    model.meta["train_time_s"] = result.train_time_s
+    model.meta["best_epoch"] = result.best_epoch
+    return FitResult(model, result, train_fs, val_fs, test_fs)
