@@ -100,7 +100,7 @@ def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     if t.size > 1 and np.any(np.diff(t) <= 0):
         bad = int(np.argmax(np.diff(t) <= 0)) + 1
         raise DataFormatError(
-            f"{path}, line {rows[bad][0]}, column t_s: {t[bad]!r} does not increase (previous {t[bad - 1]!r})"
+            f"{path}, line {rows[bad][0]}, column t_s: {float(t[bad])!r} does not increase (previous {float(t[bad - 1])!r})"
         )
     return {name: data[:, i] for i, name in enumerate(header)}, meta
 

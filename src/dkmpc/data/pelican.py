@@ -87,7 +87,8 @@ class AngleDetection:
 
     Attributes:
         euler_unit: ``"rad"``, ``"deg"`` or ``None`` (inconclusive).
-        rate_unit: ``"rad"`` (rad/s), ``"deg"`` (deg/s) or ``None``.
+        rate_unit: ``"rad"`` (rad/s), ``"deg"`` (deg/s), ``"same"`` (the
+            angles' unit, per second) or ``None``.
         reason: a sentence saying what decided it.
         max_tilt: max |roll|, |pitch| in the file's own numbers.
         rate_ratio: RMS(pqr) / RMS(body rates derived from Euler), or ``None``.
@@ -132,8 +133,10 @@ def detect_angle_units(euler: np.ndarray, pqr: np.ndarray, dt_s: float = 0.01) -
     360, the angles are degrees. (2) The body rates implied by differentiating
     the angles are compared with ``pqr``: their RMS ratio is about 1 when both
     share a unit, ``pi/180`` when the angles are degrees and ``pqr`` rad/s,
-    ``180/pi`` when the angles are radians and ``pqr`` deg/s. The rate test is
-    used only when the motion is large enough (RMS > 0.02 rad/s) and the two
+    ``180/pi`` when the angles are radians and ``pqr`` deg/s. A ratio of 1
+    says only that both share a unit (the rate unit is then ``"same"``: rad
+    and rad/s cannot be told from deg and deg/s at small angles, and the angle
+    unit stays inconclusive). The rate test is used only when the motion is large enough (RMS > 0.02 rad/s) and the two
     correlate (> 0.3). Inconclusive parts are ``None``.
 
     Args:
@@ -171,12 +174,14 @@ def detect_angle_units(euler: np.ndarray, pqr: np.ndarray, dt_s: float = 0.01) -
                     if rate_unit:
                         reasons.append(f"pqr / Euler-derived rates = {ratio:.3g}: pqr in {rate_unit}/s")
                 else:
-                    pair = _nearest(ratio, {1.0: ("rad", "rad"), np.pi / 180: ("deg", "rad"),
+                    pair = _nearest(ratio, {1.0: (None, "same"), np.pi / 180: ("deg", "rad"),
                                             180 / np.pi: ("rad", "deg")})
                     if pair:
                         euler_unit, rate_unit = pair
                         reasons.append(
-                            f"pqr / Euler-derived rates = {ratio:.3g}: Euler in {euler_unit}, pqr in {rate_unit}/s"
+                            f"pqr / Euler-derived rates = {ratio:.3g}: "
+                            + ("pqr shares the angles' unit" if rate_unit == "same"
+                               else f"Euler in {euler_unit}, pqr in {rate_unit}/s")
                         )
     if not reasons:
         reasons.append("inconclusive: small angles and no usable rate evidence")
@@ -368,7 +373,9 @@ def read_pelican_mat(
     detected_units = list(euler_units)
     if angle_unit != "auto":
         euler_units = [angle_unit] * len(raw)
-    rate_guess = [d.rate_unit for d in detections]
+    # pqr: explicit evidence first, "same" follows the flight's angles, the rest follow the file
+    rate_guess = [d.rate_unit if d.rate_unit in ("rad", "deg") else (eu if d.rate_unit == "same" else None)
+                  for d, eu in zip(detections, euler_units)]
     rate_units, rate_verdict = _resolve(rate_guess, "")
     if rate_verdict == "":  # no rate evidence anywhere: pqr follows the angles
         rate_units = list(euler_units)

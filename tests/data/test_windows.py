@@ -1,0 +1,87 @@
+"""Windows over flights (counts, no boundary crossing, content) and the split by whole flight."""
+
+import numpy as np
+import pytest
+
+from dkmpc.data.flight import Flight, FlightSet
+from dkmpc.data.windows import make_windows, split_by_flight
+from dkmpc.errors import DataFormatError, DkmpcError
+
+
+def marked_set(lengths, rotors=True):
+    """Flight i: x[k] = 1000 i + k in every column, u[k] = -(1000 i + k), rotor speeds 0.5 + x."""
+    flights = []
+    for i, n in enumerate(lengths):
+        k = np.arange(n, dtype=float) + 1000 * i
+        x = np.repeat(k[:, None], 12, axis=1)
+        u = -np.repeat(k[:, None], 4, axis=1)
+        flights.append(Flight(np.arange(n) * 0.01, x, u, (x[:, :4] + 0.5) if rotors else None, {"name": f"m{i}"}))
+    return FlightSet(flights)
+
+
+@pytest.mark.parametrize("length, stride", [(1, 1), (5, 1), (5, 3), (7, 4)])
+def test_counts_and_content(length, stride):
+    lengths = [30, 12, 7, 50]
+    fs = marked_set(lengths)
+    w = make_windows(fs, length, stride=stride)
+    expected = sum(len(range(0, max(0, n - length), stride)) for n in lengths)
+    if stride == 1:
+        assert expected == sum(max(0, n - length) for n in lengths)
+    assert len(w) == expected
+    s, u = w.s, w.u
+    assert s.shape == (expected, length + 1, 12) and u.shape == (expected, length, 4)
+    for j in range(len(w)):  # manual slicing, window by window
+        f, k = fs[w.flight[j]], w.start[j]
+        np.testing.assert_array_equal(s[j], f.x[k:k + length + 1])
+        np.testing.assert_array_equal(u[j], f.u[k:k + length])
+    # no window crosses a flight: every state in a window carries its flight's marker
+    np.testing.assert_array_equal(s[:, :, 0] // 1000, np.repeat(w.flight[:, None], length + 1, axis=1))
+    assert np.all(np.diff(s[:, :, 0], axis=1) == 1)
+    assert set(np.unique(w.start % stride)) == {0}
+
+
+def test_rotor_states_and_batch():
+    fs = marked_set([20, 15])
+    w = make_windows(fs, 3, rotor_states=True)
+    assert w.s.shape == (17 + 12, 4, 16) and w.state_names[12:] == ("rotor1", "rotor2", "rotor3", "rotor4")
+    np.testing.assert_array_equal(w.s[..., 12:], w.s[..., :4] + 0.5)
+    s, u = w.batch(np.array([0, 20, 5]))
+    np.testing.assert_array_equal(s, w.s[[0, 20, 5]])
+    np.testing.assert_array_equal(u, w.u[[0, 20, 5]])
+    with pytest.raises(DataFormatError, match="m0 has no measured rotor speeds"):
+        make_windows(marked_set([20], rotors=False), 3, rotor_states=True)
+
+
+def test_too_short_and_bad_args():
+    with pytest.raises(DataFormatError, match="longest of 2 flights has 6 samples"):
+        make_windows(marked_set([5, 6]), 6)
+    with pytest.raises(DkmpcError, match="window length = 0"):
+        make_windows(marked_set([5]), 0)
+    with pytest.raises(DkmpcError, match="stride = 0"):
+        make_windows(marked_set([5]), 1, stride=0)
+
+
+def test_split_by_flight_seeded_disjoint_nonempty():
+    fs = marked_set([10 + i for i in range(20)])
+    train, val, test = split_by_flight(fs, 0.15, 0.15, seed=3)
+    ids = [[int(f.x[0, 0] // 1000) for f in part] for part in (train, val, test)]
+    assert [len(i) for i in ids] == [14, 3, 3]
+    assert sorted(sum(ids, [])) == list(range(20))
+    assert ids[0] == train.meta["flight_indices"] and train.meta["split"] == "train"
+    again = split_by_flight(fs, 0.15, 0.15, seed=3)
+    assert [p.meta["flight_indices"] for p in again] == [p.meta["flight_indices"] for p in (train, val, test)]
+    other = split_by_flight(fs, 0.15, 0.15, seed=4)
+    assert [p.meta["flight_indices"] for p in other] != [p.meta["flight_indices"] for p in again]
+
+
+def test_split_small_sets():
+    train, val, test = split_by_flight(marked_set([5, 6, 7]), 0.15, 0.15)
+    assert (len(train), len(val), len(test)) == (1, 1, 1)
+    with pytest.raises(DkmpcError, match="cannot split 2 flight"):
+        split_by_flight(marked_set([5, 6]))
+    train, val, test = split_by_flight(marked_set([5, 6]), 0.5, 0.0)
+    assert (len(train), len(val), len(test)) == (1, 1, 0)
+    with pytest.raises(DkmpcError, match="expected < 1"):
+        split_by_flight(marked_set([5, 6, 7]), 0.6, 0.5)
+    with pytest.raises(DkmpcError, match=r"expected a value in \[0, 1\)"):
+        split_by_flight(marked_set([5, 6, 7]), -0.1)
