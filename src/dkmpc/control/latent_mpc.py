@@ -1,0 +1,379 @@
+"""DK-MPC: linear MPC on the deep Koopman latent model, condensed to a small QP.
+
+Decision variables: ``U = [u_0 .. u_{H-1}]`` in the model's *scaled* input
+coordinates, plus one slack per soft-constraint group (state box, obstacles).
+Cost (``z`` latent, ``r`` encoded reference, ``u`` scaled inputs)::
+
+    sum_{k=1}^{H-1} (z_k - r_k)' W (z_k - r_k) + (z_H - r_H)' P (z_H - r_H)
+  + sum_{k=0}^{H-1} (u_k - u_bar)' R (u_k - u_bar) + (u_k - u_{k-1})' S (u_k - u_{k-1})
+  + rho s^2 + w s   per slack s >= 0
+
+``W = C' diag(s_half^2 q) C`` with ``C`` the linear state read-out (exact for a
+state-inclusive encoder, the decoder's Jacobian at hover otherwise), or a
+latent diagonal given directly; ``P`` the latent DARE solution (default), ``W``
+or 0; ``u_bar`` the hover input ('hover') or 0 ('paper', the paper's u'Ru);
+``u_{-1}`` the previous command. The Hessian depends only on A, B and the
+weights and is factored once; each step only the linear term and the
+constraint bounds change (and the obstacle rows, which are re-linearised about
+the previous predicted trajectory).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dkmpc.control.base import STATUS_FALLBACK_HOVER, STATUS_FALLBACK_PLAN, STATUS_OK, ControlResult
+from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
+from dkmpc.control.lqr import dare, prediction_matrices
+from dkmpc.control.qp import INF, FixedHessianQP
+from dkmpc.errors import ConfigError
+from dkmpc.koopman.numpy_model import NumpyKoopman
+
+NU = 4
+
+
+class LatentMPC:
+    """The DK-MPC controller (implements :class:`~dkmpc.control.base.Controller`).
+
+    Args:
+        model: the latent model.
+        config: the controller's settings.
+
+    Raises:
+        ConfigError: weights or bounds that do not fit the model.
+        SolverError: the QP cannot be set up or the DARE has no solution.
+    """
+
+    def __init__(self, model: NumpyKoopman, config: LatentMPCConfig | None = None) -> None:
+        self.model = model
+        self.config = cfg = config or LatentMPCConfig()
+        self.dt_s = float(model.dt_s)
+        consts = resolve_model_constants(model, cfg)
+        self.C, self.c0 = consts.C, consts.c0  # s_sc ~ C z + c0
+        self.u_hover = consts.u_hover  # (4,) rad/s
+        self.lb_u, self.ub_u = consts.lb_sc, consts.ub_sc  # (4,) scaled
+        self.u_min, self.u_max = model.unscale_u(self.lb_u), model.unscale_u(self.ub_u)
+        self.W = consts.W  # (n, n) stage weight
+        self._stage_via_state = consts.stage_via_state
+        self.Wsc = consts.Wsc  # (ds, ds) stage weight on scaled states (fast path)
+        H, n, ds = cfg.horizon, model.latent_dim, model.state_dim
+        self.H, self.n, self.ds = H, n, ds
+        self._alpha = 1.0 - np.exp(-self.dt_s / float(model.meta.get("motor_tau_s", 0.02)))
+
+        A, B = np.asarray(model.A, float), np.asarray(model.B, float)
+        R = np.diag(np.broadcast_to(np.asarray(cfg.r_input, float), (NU,)))
+        S = np.diag(np.broadcast_to(np.asarray(cfg.r_rate, float), (NU,)))
+        self.dare_regularised = False
+        if cfg.terminal == "dare":
+            self.P, self.K, self.dare_regularised = dare(A, B, self.W, R)
+        elif cfg.terminal == "q":
+            self.P = self.W.copy()
+        else:
+            self.P = np.zeros((n, n))
+        phi, gam = prediction_matrices(A, B, H)
+        self._phi, self._gam = phi, gam
+        nU = NU * H
+        # Hessian (0.5 U'HU convention) and linear-term maps
+        hess = np.zeros((nU, nU))
+        fz = np.zeros((nU, n))
+        for k in range(1, H + 1):
+            w = self.P if k == H else self.W
+            gw = gam[k].T @ w
+            hess += 2.0 * gw @ gam[k]
+            fz += 2.0 * gw @ phi[k]
+        hess += 2.0 * np.kron(np.eye(H), R)
+        D = np.eye(nU) - np.eye(nU, k=-NU)  # (D U)_k = u_k - u_{k-1}, u_{-1} handled in f
+        hess += 2.0 * D.T @ np.kron(np.eye(H), S) @ D
+        self._fz = fz
+        # stage references: either scaled states (H-1, ds) or latents (H-1, n)
+        if self._stage_via_state:
+            self._fstage = np.concatenate(
+                [2.0 * gam[k].T @ self.C.T @ self.Wsc for k in range(1, H)], axis=1
+            ) if H > 1 else np.zeros((nU, 0))
+        else:
+            self._fstage = np.concatenate([2.0 * gam[k].T @ self.W for k in range(1, H)], axis=1) \
+                if H > 1 else np.zeros((nU, 0))
+        self._fterm = 2.0 * gam[H].T @ self.P
+        u_bar = self.model.scale_u(self.u_hover) if cfg.input_penalty == "hover" else np.zeros(NU)
+        self._f_const = -2.0 * np.tile(R @ u_bar, H)
+        self._f_prev = np.zeros((nU, NU))
+        self._f_prev[:NU] = -2.0 * S  # from (u_0 - u_prev)' S (u_0 - u_prev)
+        self._hess_u = hess
+        # linear read-out of the predicted states: s_sc = C z + c0, all k at once
+        self._cphi = np.einsum("sn,knm->ksm", self.C, phi).reshape(-1, n)
+        self._cgam = np.einsum("sn,knm->ksm", self.C, gam).reshape(-1, nU)
+        self._box = self._build_box()
+        self._obstacles = None  # (centers (H+1, M, 3), radii (M,))
+        self._qps: dict[int, FixedHessianQP] = {}
+        self.reset()
+
+    # ---------------------------------------------------------------- set-up
+    def _build_box(self):
+        """Soft state box rows: ``G U - s <= b0 - E z0`` (both sides, k=1..H)."""
+        cfg, H = self.config, self.H
+        if not cfg.state_abs_max:
+            return None
+        names = self.model.state_names
+        idx = np.array([names.index(nm) for nm in cfg.state_abs_max])
+        lim = np.array([cfg.state_abs_max[nm] for nm in cfg.state_abs_max], float)
+        sh, sc = self.model.s_half[idx], self.model.s_center[idx]
+        cphi = self._cphi.reshape(H + 1, self.ds, self.n)[1:, idx]  # (H, nb, n)
+        cgam = self._cgam.reshape(H + 1, self.ds, -1)[1:, idx]
+        g = (sh[None, :, None] * cgam).reshape(-1, cgam.shape[-1])
+        e = (sh[None, :, None] * cphi).reshape(-1, self.n)
+        off = np.tile(sh * self.c0[idx] + sc, H)
+        lim_t = np.tile(lim, H)
+        return dict(G=np.vstack([g, -g]), E=np.vstack([e, -e]),
+                    b0=np.concatenate([lim_t - off, lim_t + off]))
+
+    def _qp(self, n_obs_rows: int) -> FixedHessianQP:
+        """The QP for the current constraint structure (built once per structure)."""
+        key = n_obs_rows
+        if key in self._qps:
+            return self._qps[key]
+        cfg, nU = self.config, NU * self.H
+        n_box = 0 if self._box is None else self._box["G"].shape[0]
+        n_slack = int(n_box > 0) + int(n_obs_rows > 0)
+        nv = nU + n_slack
+        hess = np.zeros((nv, nv))
+        hess[:nU, :nU] = self._hess_u
+        hess[nU:, nU:] = 2.0 * cfg.slack_quadratic * np.eye(n_slack)
+        lb = np.concatenate([np.tile(self.lb_u, self.H), np.zeros(n_slack)])
+        ub = np.concatenate([np.tile(self.ub_u, self.H), np.full(n_slack, INF)])
+        G = np.zeros((n_box + n_obs_rows, nv))
+        if n_box:
+            G[:n_box, :nU] = self._box["G"]
+            G[:n_box, nU] = -1.0
+        if n_obs_rows:
+            G[n_box:, nv - 1] = -1.0
+        qp = FixedHessianQP(hess, lb, ub, G if G.shape[0] else None, solver=cfg.solver,
+                            eps=cfg.osqp_eps, time_limit_s=cfg.time_limit_s)
+        qp.n_box, qp.n_slack, qp.G_full = n_box, n_slack, G
+        self._qps[key] = qp
+        return qp
+
+    def set_obstacles(self, centers: np.ndarray | None, radii: np.ndarray | None = None) -> None:
+        """Keep-out spheres for the coming steps (soft, linearised each step).
+
+        Args:
+            centers: ``(H+1, M, 3)`` obstacle centres over the horizon [m]
+                (index 0 = now), or ``None`` to remove all obstacles.
+            radii: ``(M,)`` radii [m]; the vehicle keeps ``radius + margin``
+                from each centre (``config.obstacle_margin_m``).
+
+        Raises:
+            ConfigError: wrong shapes.
+        """
+        if centers is None:
+            self._obstacles = None
+            return
+        c = np.asarray(centers, float)
+        r = np.asarray(radii, float).reshape(-1)
+        if c.ndim != 3 or c.shape[0] != self.H + 1 or c.shape[2] != 3 or r.shape != (c.shape[1],):
+            raise ConfigError(
+                f"obstacles: centers {c.shape} and radii {r.shape}; expected ({self.H + 1}, M, 3) and (M,)"
+            )
+        self._obstacles = (c, r)
+
+    def reset(self) -> None:
+        """Forget the previous plan, command and rotor-speed estimate (start at hover)."""
+        self._plan = None  # (H, 4) scaled inputs
+        self._plan_age = 0
+        self._pred_pos = None  # (H+1, 3) last predicted positions [m]
+        self._u_prev = self.model.scale_u(self.u_hover)
+        self._rotor_hat = self.u_hover.copy()
+        self._ref_prev = None
+        self._zr_prev = None
+
+    # ------------------------------------------------------------------ step
+    def _model_states(self, x: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if x.shape != (12,) or ref.shape[0] != self.H + 1 or ref.shape[1] not in (12, 16) or ref.ndim != 2:
+            raise ConfigError(
+                f"compute got x {x.shape} and ref {ref.shape}; expected (12,) and ({self.H + 1}, 12 or 16)"
+            )
+        if not self.model.rotor_states:
+            return x, ref[:, :12]
+        s0 = np.concatenate([x, self._rotor_hat])
+        if ref.shape[1] == 16:
+            return s0, ref
+        sr = np.empty((self.H + 1, 16))
+        sr[:, :12] = ref
+        sr[:, 12:] = self.u_hover
+        return s0, sr
+
+    def _encode_refs(self, sr: np.ndarray) -> np.ndarray:
+        """Latent references, re-using last step's encodings when the window shifted by one."""
+        prev = self._ref_prev
+        if prev is not None and np.array_equal(sr[:-1], prev[1:]):
+            zr = np.empty_like(self._zr_prev)
+            zr[:-1] = self._zr_prev[1:]
+            zr[-1] = self.model.encode(sr[-1:])[0]
+        elif prev is not None and np.array_equal(sr, prev):
+            zr = self._zr_prev
+        else:
+            zr = self.model.encode(sr)
+        self._ref_prev, self._zr_prev = sr.copy(), zr
+        return zr
+
+    def _linear_term(self, z0: np.ndarray, sr: np.ndarray) -> np.ndarray:
+        m = self.model
+        if self._stage_via_state:
+            dsr = (sr[1:-1] - m.s_center) / m.s_half - self.c0
+            zr_h = m.encode(sr[-1:])[0]
+            stage = dsr.reshape(-1)
+        else:
+            zr = self._encode_refs(sr)
+            zr_h = zr[-1]
+            stage = zr[1:-1].reshape(-1)
+        f = self._fz @ z0 - self._fterm @ zr_h + self._f_const + self._f_prev @ self._u_prev
+        if stage.size:
+            f -= self._fstage @ stage
+        return f
+
+    def _obstacle_rows(self, z0, qp):
+        """Halfspaces ``n'(p_k - c_k) >= r + margin - s`` about the last predicted path."""
+        c, r = self._obstacles
+        H, nU, m = self.H, NU * self.H, self.model
+        ph = m.s_half[:3]
+        free = (self._cphi @ z0).reshape(H + 1, self.ds)[1:, :3]  # scaled, minus c0
+        p_free = ph * (free + self.c0[:3]) + m.s_center[:3]  # (H, 3) free-response positions
+        if self._pred_pos is None:
+            lin = np.tile(self._x_pos, (H, 1))  # no plan yet: linearise about where it is
+        else:
+            lin = np.vstack([self._pred_pos[2:], self._pred_pos[-1:]])
+        d = lin[:, None, :] - c[1:]  # (H, M, 3)
+        norm = np.linalg.norm(d, axis=-1, keepdims=True)
+        nrm = np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0]))
+        pg = (ph[None, :, None] * self._cgam.reshape(H + 1, self.ds, nU)[1:, :3])  # (H, 3, nU)
+        rows = -np.einsum("kmi,kiu->kmu", nrm, pg).reshape(-1, nU)
+        rhs = (-(r[None, :] + self.config.obstacle_margin_m)
+               + np.einsum("kmi,kmi->km", nrm, p_free[:, None, :] - c[1:])).reshape(-1)
+        G = qp.G_full.copy()
+        G[qp.n_box:, :nU] = rows
+        return G, rhs
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """``(4,)`` the command sent last [rad/s] (hover after ``reset``)."""
+        return self.model.unscale_u(self._u_prev)
+
+    @property
+    def rotor_estimate(self) -> np.ndarray:
+        """``(4,)`` the rotor speeds the observer expects now [rad/s]."""
+        return self._rotor_hat.copy()
+
+    def compute(self, x: np.ndarray, ref: np.ndarray) -> ControlResult:
+        """One DK-MPC step (see :class:`~dkmpc.control.base.Controller`).
+
+        Args:
+            x: ``(12,)`` current state.
+            ref: ``(H+1, 12)`` reference states (or ``(H+1, 16)`` with
+                reference rotor speeds for a rotor-state model).
+
+        Returns:
+            The first input of the plan, clipped to the bounds; a failed or
+            non-finite solve gives the shifted previous plan or hover.
+            ``predicted_x`` is ``(H+1, 12)``.
+        """
+        t0 = time.perf_counter()
+        s0, sr = self._model_states(np.asarray(x, float), np.asarray(ref, float))
+        res = self.compute_model_state(s0, sr)
+        if res.predicted_x is not None:
+            res.predicted_x = res.predicted_x[:, :12]
+        res.solve_time_s = time.perf_counter() - t0
+        return res
+
+    def compute_model_state(self, s0: np.ndarray, sref: np.ndarray) -> ControlResult:
+        """One step on model states (``compute`` without the 12-state wrapping).
+
+        Args:
+            s0: ``(state_dim,)`` current model state (rotor speeds included).
+            sref: ``(H+1, state_dim)`` reference model states.
+
+        Returns:
+            A :class:`ControlResult` whose ``predicted_x`` is ``(H+1, state_dim)``.
+        """
+        t0 = time.perf_counter()
+        self._x_pos = s0[:3]
+        z0 = self.model.encode(s0[None])[0]
+        f = self._linear_term(z0, sref)
+        n_obs = 0 if self._obstacles is None else self.H * self._obstacles[1].shape[0]
+        qp = self._qp(n_obs)
+        nU = NU * self.H
+        fv = np.empty(qp.n)
+        fv[:nU] = f
+        fv[nU:] = self.config.slack_linear
+        lbA = ubA = G = None
+        if qp.m:
+            parts = []
+            if self._box is not None:
+                parts.append(self._box["b0"] - self._box["E"] @ z0)
+            if n_obs:
+                G, rhs = self._obstacle_rows(z0, qp)
+                parts.append(rhs)
+            ubA = np.concatenate(parts)
+            lbA = self._lbA_inf(qp.m)
+        ok = bool(np.isfinite(fv).all()) and (ubA is None or bool(np.isfinite(ubA).all()))
+        res = qp.solve(fv, lbA=lbA, ubA=ubA, G=G) if ok else None
+        if res is not None and res.ok:
+            plan = np.clip(res.x[:nU].reshape(self.H, NU), self.lb_u, self.ub_u)
+            self._plan, self._plan_age, status = plan, 0, STATUS_OK
+            u_sc = plan[0]
+        elif self._plan is not None and self._plan_age < self.H - 1:
+            self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
+            self._plan_age += 1
+            u_sc, status = self._plan[0], STATUS_FALLBACK_PLAN
+        else:
+            self._plan = None
+            u_sc = np.clip(self.model.scale_u(self.u_hover), self.lb_u, self.ub_u)
+            status = STATUS_FALLBACK_HOVER
+        pred = self._predict(z0, self._plan) if ok else None
+        u = np.clip(self.model.unscale_u(u_sc), self.u_min, self.u_max)
+        self._u_prev = self.model.scale_u(u)
+        self._rotor_hat = self._rotor_hat + self._alpha * (u - self._rotor_hat)
+        return ControlResult(u=u, status=status, solve_time_s=time.perf_counter() - t0, predicted_x=pred)
+
+    def _lbA_inf(self, m: int) -> np.ndarray:
+        if getattr(self, "_lbA", None) is None or self._lbA.shape[0] != m:
+            self._lbA = np.full(m, -INF)
+        return self._lbA
+
+    def _predict(self, z0: np.ndarray, plan: np.ndarray | None) -> np.ndarray:
+        """``(H+1, 12)`` predicted physical states along ``plan`` (hover if none)."""
+        m = self.model
+        U = (np.tile(m.scale_u(self.u_hover), self.H) if plan is None else plan.reshape(-1))
+        if m.state_inclusive or not m.decoder_layers:
+            s_sc = (self._cphi @ z0 + self._cgam @ U).reshape(self.H + 1, self.ds) + self.c0
+            s = s_sc * m.s_half + m.s_center
+        else:
+            z = np.einsum("knm,m->kn", self._phi, z0) + np.einsum("knu,u->kn", self._gam, U)
+            s = m.decode(z)
+        self._pred_pos = s[:, :3].copy()
+        return s
+
+    # ------------------------------------------------------------------ info
+    def qp_info(self) -> dict:
+        """Size and conditioning of the QP (for the structure without obstacles)."""
+        qp = self._qp(0)
+        ev = np.linalg.eigvalsh(qp.H)
+        return {
+            "solver": self.config.solver,
+            "horizon": self.H,
+            "latent_dim": self.n,
+            "state_dim": self.ds,
+            "variables": qp.n,
+            "input_variables": NU * self.H,
+            "slack_variables": qp.n_slack,
+            "simple_bounds": qp.n,
+            "constraints": qp.m,
+            "obstacle_rows_per_obstacle": self.H,
+            "hessian_shape": list(qp.H.shape),
+            "hessian_condition": float(ev[-1] / ev[0]),
+            "terminal": self.config.terminal,
+            "dare_regularised": bool(self.dare_regularised),
+            "u_hover_rad_s": [float(v) for v in self.u_hover],
+            "u_min_rad_s": [float(v) for v in self.u_min],
+            "u_max_rad_s": [float(v) for v in self.u_max],
+        }
