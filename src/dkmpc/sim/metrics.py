@@ -4,8 +4,9 @@ Definitions (reference as truth, over every flown sample, a crashed run scored
 on what it flew):
 
 - **R2** per channel: ``sklearn.metrics.r2_score(ref[:, i], x[:, i])``; yaw is
-  compared modulo 2 pi. Over position: ``multioutput="variance_weighted"``, so a
-  channel whose reference is constant does not dominate. A channel whose
+  compared modulo 2 pi. Over position: ``multioutput="variance_weighted"``: each
+  channel weighs by its reference variance, so a channel whose reference is
+  constant (z on a flat circle) does not count at all; RMSE and max error do. A channel whose
   reference is constant scores 1.0 when tracked exactly and 0.0 otherwise
   (sklearn's ``force_finite``).
 - **RMSE / max error**: of the Euclidean position error ``|p - p_ref|`` [m].

@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+
+from dkmpc.errors import ConfigError
+from dkmpc.sim.closed_loop import Arena, run_closed_loop
+from dkmpc.sim.metrics import metrics_dict
+from dkmpc.sim.obstacles import Obstacle, ObstacleSet
+from dkmpc.sim.references import circle, step_sequence
+
+
+def _hold(pos=(0.0, 0.0, 1.0), seconds=2.0):
+    return step_sequence([[*pos, 0.0]], hold_s=seconds)
+
+
+def test_records_shapes_and_windows(fakes):
+    ref = circle(duration_s=3.0)
+    ctrl = fakes.FakePD(horizon=7)
+    res = run_closed_loop(fakes.FakePlant(), ctrl, ref, ref.states(1)[0], duration_s=2.0)
+    assert res.x.shape == (201, 12) and res.u.shape == (200, 4) and res.ref.shape == (201, 12)
+    assert len(res.status) == 200 and res.solve_time_s.shape == (200,)
+    np.testing.assert_allclose(res.t_s[-1], 2.0)
+    assert res.horizon == 7 and res.controller == "pd" and not res.crashed
+    assert all(w.shape == (8, 12) for w in ctrl.windows)
+    np.testing.assert_array_equal(ctrl.windows[50], ref.window(50, 7))
+    np.testing.assert_array_equal(res.ref, ref.states(201))
+    no_h = fakes.FakePD()
+    run_closed_loop(fakes.FakePlant(), no_h, ref, ref.states(1)[0], duration_s=0.1)
+    assert all(w.shape == (2, 12) for w in no_h.windows)
+
+
+def test_pd_tracks_circle_on_fake_plant(fakes):
+    ref = circle(radius_m=1.0, speed_m_s=1.0, duration_s=8.0)
+    res = run_closed_loop(fakes.FakePlant(), fakes.FakePD(), ref, ref.states(1)[0], duration_s=8.0)
+    m = metrics_dict(res)
+    assert m["r2_position"] > 0.999
+    assert m["rmse_position_m"] < 0.01
+
+
+def test_crash_below_floor_stops_cleanly(fakes):
+    class Falling(fakes.FakePD):
+        def compute(self, x, ref):
+            res = super().compute(x, ref)
+            res.u = np.full(4, 100.0)  # minimum thrust
+            return res
+
+    res = run_closed_loop(fakes.FakePlant(), Falling(), _hold(seconds=5.0), fakes.hover_state((0, 0, 0.5)),
+                          duration_s=5.0)
+    assert res.crashed and "below floor" in res.crash_reason
+    # z = 0.5 - 0.5 * 4 t^2 with a = K_T * 4 * 400 = 16 m/s^2 ... below 0 after ~0.25 s
+    assert 0.2 < res.t_s[-1] < 0.3
+    assert res.x.shape[0] == res.u.shape[0] + 1 == res.ref.shape[0]
+    m = metrics_dict(res)
+    assert m["crashed"] and m["completed_fraction"] < 0.1
+    assert m["saturated_fraction"] == 1.0
+
+
+def test_arena_exit_and_tilt():
+    a = Arena(lo_m=(-1, -1, 0), hi_m=(1, 1, 3))
+    x = np.zeros(12)
+    x[2] = 1.0
+    assert a.crash_reason(x) is None
+    x[0] = 1.5
+    assert "left the arena" in a.crash_reason(x)
+    x[0], x[3] = 0.0, np.deg2rad(85)
+    assert "tilt" in a.crash_reason(x)
+    x[3] = np.nan
+    assert a.crash_reason(x) == "non-finite state"
+    with pytest.raises(ConfigError):
+        Arena(lo_m=(0, 0, 0), hi_m=(1, -1, 1))
+
+
+def test_bad_commands_are_guarded_and_reported(fakes):
+    res = run_closed_loop(fakes.FakePlant(), fakes.BadController(nan_at=3, oob_at=5), _hold(),
+                          fakes.hover_state(), duration_s=0.1)
+    assert res.status[3] == "bug_nonfinite" and res.status[5] == "bug_out_of_bounds"
+    np.testing.assert_array_equal(res.u[3], res.u[2])
+    np.testing.assert_array_equal(res.u[5], np.full(4, 900.0))
+    assert len(res.bugs) == 2 and np.all(np.isfinite(res.x))
+    m = metrics_dict(res)
+    assert m["controller_bugs"] == 2 and m["solver_failures"] == 2
+
+
+def test_obstacles_passed_and_clearance(fakes):
+    # a sphere of radius 0.3 flies through the hovering vehicle at t = 1 s
+    obs = ObstacleSet([Obstacle.crossing((0, 0, 1), 1.0, (1.0, 0, 0), 0.3),
+                       Obstacle.linear((5, 5, 1), (0, 0, 0), 0.5)], 0.01)
+    ctrl = fakes.ObstacleAwarePD(horizon=4)
+    res = run_closed_loop(fakes.FakePlant(), ctrl, _hold(), fakes.hover_state(), duration_s=2.0,
+                          obstacles=obs, vehicle_radius_m=0.1)
+    centers, radii = ctrl.obstacle_calls[30]
+    assert centers.shape == (5, 2, 3)
+    np.testing.assert_allclose(centers, obs.centers(30, 4))
+    np.testing.assert_allclose(radii, [0.4, 0.6])
+    assert res.clearance_m.shape == (201, 2)
+    m = metrics_dict(res)
+    assert m["collisions"] == 1
+    assert m["min_clearance_m"] == pytest.approx(-0.4, abs=1e-9)
+    np.testing.assert_allclose(res.clearance_m[0], [1.0 - 0.4, np.hypot(5, 5) - 0.6])
+
+
+def test_dt_mismatch_and_bad_x0(fakes):
+    with pytest.raises(ConfigError, match="dt_s"):
+        run_closed_loop(fakes.FakePlant(dt_s=0.02), fakes.FakePD(), _hold(), fakes.hover_state(), duration_s=1)
+    with pytest.raises(ConfigError, match="x0"):
+        run_closed_loop(fakes.FakePlant(), fakes.FakePD(), _hold(), np.zeros(3), duration_s=1)
