@@ -1,0 +1,101 @@
+"""DK-MPC's soft constraints: state box (tilt, speed) and obstacle keep-out."""
+
+import numpy as np
+import pytest
+from control_models import hover_koopman, linear_koopman
+
+from dkmpc.control.base import STATUS_OK
+from dkmpc.control.latent_config import LatentMPCConfig
+from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.errors import ConfigError
+from dkmpc.plant.nominal import rk4_step
+from dkmpc.plant.pelican import PelicanParams
+from dkmpc.state import STATE_NAMES
+
+P = PelicanParams()
+BOUNDS = dict(u_min_rad_s=P.rotor_speed_min_rad_s, u_max_rad_s=P.rotor_speed_max_rad_s)
+
+
+def test_soft_tilt_limit_holds_on_the_prediction():
+    m = hover_koopman()
+    H = 15
+    x, ref = np.zeros(12), np.zeros((H + 1, 12))
+    ref[:, :2] = [2.0, 1.0]
+    free = LatentMPC(m, LatentMPCConfig(horizon=H, **BOUNDS)).compute(x, ref)
+    lim = LatentMPC(m, LatentMPCConfig(horizon=H, state_abs_max={"roll": 0.1, "pitch": 0.1, "vx": 0.5},
+                                       **BOUNDS)).compute(x, ref)
+    assert np.max(np.abs(free.predicted_x[:, 3:5])) > 0.15  # the limit matters here
+    assert np.max(np.abs(free.predicted_x[:, 6])) > 0.6
+    assert np.max(np.abs(lim.predicted_x[:, 3:5])) <= 0.1 + 1e-6
+    assert np.max(np.abs(lim.predicted_x[:, 6])) <= 0.5 + 1e-6
+
+
+def test_tilt_and_speed_limits_fly_a_raw_step_on_the_nominal_model():
+    m = hover_koopman()
+    H = 5
+    cfg = LatentMPCConfig(horizon=H, state_abs_max={"roll": 0.4, "pitch": 0.4, "vx": 2.0, "vy": 2.0}, **BOUNDS)
+    ctrl = LatentMPC(m, cfg)
+    x, ref = np.zeros(12), np.zeros((H + 1, 12))
+    ref[:, 0] = 1.0
+    tilt = 0.0
+    for _ in range(400):
+        res = ctrl.compute(x, ref)
+        x = rk4_step(x, res.u, 0.01, P)
+        tilt = max(tilt, float(np.max(np.abs(x[3:5]))))
+    np.testing.assert_allclose(x[:3], [1.0, 0.0, 0.0], atol=0.01)
+    assert tilt < 0.5
+
+
+def _double_integrator(dt):
+    """Positions integrate velocities, which integrate inputs 1..3; input 4 drives yaw rate."""
+    A = np.eye(12)
+    for i in range(3):
+        A[i, 6 + i] = dt
+    for i in (3, 4, 9, 10):
+        A[i, i] = 0.9
+    A[5, 11] = dt
+    B = np.zeros((12, 4))
+    for i in range(3):
+        B[6 + i, i] = dt
+    B[11, 3] = dt
+    return A, B
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_obstacle_on_the_straight_path_is_avoided(solver):
+    dt, H = 0.05, 20
+    A, B = _double_integrator(dt)
+    m = linear_koopman(A, B, names=STATE_NAMES, dt_s=dt)
+    q = {"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1}
+    cfg = LatentMPCConfig(horizon=H, q_state=q, r_input=0.1, u_min_rad_s=-2, u_max_rad_s=2, u_hover_rad_s=0.0,
+                          solver=solver, osqp_eps=1e-8, obstacle_margin_m=0.1)
+    centre, radius = np.array([0.5, 0.0, 0.0]), 0.15
+    out = {}
+    for with_obstacle in (False, True):
+        ctrl = LatentMPC(m, cfg)
+        if with_obstacle:
+            ctrl.set_obstacles(np.broadcast_to(centre, (H + 1, 1, 3)), np.array([radius]))
+        s, ref = np.zeros(12), np.zeros((H + 1, 12))
+        ref[:, 0] = 1.0
+        d_min, pred_min = np.inf, np.inf
+        for _ in range(150):
+            res = ctrl.compute_model_state(s, ref)
+            assert res.status == STATUS_OK
+            pred_min = min(pred_min, np.min(np.linalg.norm(res.predicted_x[1:, :3] - centre, axis=1)))
+            s = A @ s + B @ m.scale_u(res.u)
+            d_min = min(d_min, np.linalg.norm(s[:3] - centre))
+        out[with_obstacle] = (s, d_min, pred_min)
+    assert out[False][1] < 0.05  # without the constraint it flies straight through
+    s, d_min, pred_min = out[True]
+    assert d_min >= radius + 0.1 - 1e-3 and pred_min >= radius + 0.1 - 1e-3
+    np.testing.assert_allclose(s[:3], [1.0, 0.0, 0.0], atol=0.02)
+
+
+def test_obstacle_shapes_are_checked():
+    ctrl = LatentMPC(hover_koopman(n_features=2), LatentMPCConfig(horizon=4))
+    with pytest.raises(ConfigError, match="expected"):
+        ctrl.set_obstacles(np.zeros((4, 1, 3)), np.ones(1))
+    ctrl.set_obstacles(np.zeros((5, 2, 3)) + 5.0, np.ones(2))
+    assert ctrl.compute(np.zeros(12), np.zeros((5, 12))).status == STATUS_OK
+    ctrl.set_obstacles(None)
+    assert ctrl.compute(np.zeros(12), np.zeros((5, 12))).status == STATUS_OK
