@@ -45,24 +45,27 @@ def linear_flights(n_flights: int = 6, steps: int = 400, seed: int = 0) -> Fligh
     return FlightSet(flights, {"source": "linear test system"})
 
 
-class SimpleWindows:
-    """Windows of a flight set (same fields as dkmpc.data.windows.Windows)."""
+def hover_model(cfg, fs):
+    """A DeepKoopman for the linear test system: hover (x = 0, u = U0) is its origin."""
+    from dkmpc.koopman.model import DeepKoopman
 
-    def __init__(self, fs: FlightSet, length: int, rotor_states: bool = False, stride: int = 1) -> None:
-        ss, us, fl, st = [], [], [], []
-        for i, f in enumerate(fs):
-            s = np.concatenate([f.x, f.rotor_speeds], axis=1) if rotor_states else f.x
-            for k in range(0, len(f) - length, stride):
-                ss.append(s[k:k + length + 1])
-                us.append(f.u[k:k + length])
-                fl.append(i)
-                st.append(k)
-        self.s = np.array(ss).reshape(-1, length + 1, s.shape[1])
-        self.u = np.array(us).reshape(-1, length, 4)
-        self.flight = np.array(fl, dtype=int)
-        self.start = np.array(st, dtype=int)
+    ds = cfg.state_dim
+    s = np.concatenate([np.concatenate([f.x, f.rotor_speeds], 1)[:, :ds] for f in fs])
+    hover = np.zeros(ds)
+    if ds == 16:
+        hover[12:] = U0 + 1.0
+    return DeepKoopman(cfg, s_center=np.zeros(ds) + hover, s_half=np.abs(s - hover).max(0),
+                       u_center=np.full(4, U0), u_half=np.full(4, 150.0), hover_state=hover)
 
 
 @pytest.fixture(scope="session")
 def lin_fs() -> FlightSet:
     return linear_flights()
+
+
+@pytest.fixture(scope="session")
+def tiny_cfg():
+    from dkmpc.koopman.config import KoopmanConfig
+
+    return KoopmanConfig(latent_dim=16, hidden=(16,), rotor_states=False, multistep_len=5, epochs=2,
+                         batch_size=64, window_stride=3, lr=1e-3)

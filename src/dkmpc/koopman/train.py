@@ -105,7 +105,7 @@ def init_dynamics_lstsq(model: DeepKoopman, data: ScaledWindows, ridge: float = 
     x = torch.cat([z0, uu], dim=1)
     g = x.T @ x / x.shape[0]
     g = g + ridge * torch.eye(g.shape[0], dtype=g.dtype)
-    theta = torch.linalg.solve(g, x.T @ z1 / x.shape[0])  # (n+4, n)
+    theta = torch.linalg.lstsq(g, x.T @ z1 / x.shape[0], driver="gelsd").solution  # (n+4, n)
     n = z0.shape[1]
     model.A.weight.copy_(theta[:n].T.to(model.A.weight.dtype))
     model.B.weight.copy_(theta[n:].T.to(model.B.weight.dtype))

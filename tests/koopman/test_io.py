@@ -1,0 +1,101 @@
+"""Model file: round trip, and ModelFileError on missing, truncated, foreign and garbage files."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from dkmpc.data.windows import make_windows
+from dkmpc.errors import ModelFileError
+from dkmpc.koopman.config import KoopmanConfig
+from dkmpc.koopman.io import load_model, load_numpy_model, model_info, read_model_file, save_model
+
+from conftest import hover_model
+
+
+@pytest.fixture()
+def saved(lin_fs, tmp_path):
+    cfg = KoopmanConfig(latent_dim=10, hidden=(8,), rotor_states=False, state_inclusive=False, init="near_stable")
+    m = hover_model(cfg, lin_fs)
+    m.meta.update({"data_fingerprint": lin_fs.fingerprint(), "motor_time_constant_s": 0.02})
+    path = save_model(tmp_path / "m.dkm", m, history={"train_total": [1.0, 0.5]})
+    return m, path
+
+
+def test_round_trip(saved, lin_fs):
+    m, path = saved
+    back = load_model(path)
+    assert back.cfg == m.cfg
+    for k, v in m.state_dict().items():
+        assert torch.equal(back.state_dict()[k], v), k
+    w = make_windows(lin_fs, 50, stride=101)
+    np.testing.assert_array_equal(back.rollout(w.s[:, 0], w.u), m.rollout(w.s[:, 0], w.u))
+    nk = load_numpy_model(path)
+    np.testing.assert_allclose(nk.rollout(w.s[:, 0], w.u), m.rollout(w.s[:, 0], w.u), atol=1e-4)
+    assert nk.meta["data_fingerprint"] == lin_fs.fingerprint()
+    assert nk.meta["motor_time_constant_s"] == 0.02
+    cfg, info, _ = read_model_file(path)
+    assert info["history"] == {"train_total": [1.0, 0.5]}
+    assert info["state_units"][:3] == ["m", "m", "m"] and info["input_units"] == ["rad/s"] * 4
+    assert info["package_version"] and info["dt_s"] == 0.01
+    summary = model_info(path)
+    assert summary["latent_dim"] == 10 and summary["spectral_radius"] == pytest.approx(
+        float(np.max(np.abs(np.linalg.eigvals(m.A.weight.detach().double().numpy())))), rel=1e-6)
+    json.dumps(summary)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ModelFileError, match="no such"):
+        load_model(tmp_path / "nope.dkm")
+
+
+def test_truncated_file(saved, tmp_path):
+    _, path = saved
+    data = path.read_bytes()
+    for cut in (4, len(data) // 2, len(data) - 8):
+        bad = tmp_path / f"cut{cut}.dkm"
+        bad.write_bytes(data[:cut])
+        with pytest.raises(ModelFileError):
+            load_model(bad)
+
+
+def test_garbage_file(tmp_path):
+    bad = tmp_path / "garbage.dkm"
+    bad.write_bytes(np.random.default_rng(0).bytes(5000))
+    with pytest.raises(ModelFileError):
+        load_model(bad)
+    pickle_like = tmp_path / "p.dkm"
+    pickle_like.write_bytes(b"\x80\x04\x95" + b"\x00" * 64)
+    with pytest.raises(ModelFileError):
+        load_model(pickle_like)
+
+
+def test_foreign_safetensors_file(tmp_path):
+    foreign = tmp_path / "foreign.safetensors"
+    save_file({"w": torch.zeros(3)}, str(foreign), metadata={"format": "something-else"})
+    with pytest.raises(ModelFileError, match="format"):
+        load_model(foreign)
+
+
+def test_newer_version_and_broken_metadata(saved, tmp_path):
+    m, path = saved
+    tensors = {k: v.float().contiguous() for k, v in m.state_dict().items()}
+    cfg = json.dumps(m.cfg.to_dict())
+    newer = tmp_path / "newer.dkm"
+    save_file(tensors, str(newer), metadata={"format": "dkmpc-koopman-model", "format_version": "99",
+                                             "config": cfg, "info": "{}"})
+    with pytest.raises(ModelFileError, match="version 99"):
+        load_model(newer)
+    broken = tmp_path / "broken.dkm"
+    save_file(tensors, str(broken), metadata={"format": "dkmpc-koopman-model", "format_version": "1",
+                                              "config": cfg.replace("latent_dim", "latent_size"), "info": "{}"})
+    with pytest.raises(ModelFileError, match="metadata"):
+        load_model(broken)
+    wrong = tmp_path / "wrong.dkm"
+    del tensors["A.weight"]
+    save_file(tensors, str(wrong), metadata={"format": "dkmpc-koopman-model", "format_version": "1",
+                                             "config": cfg, "info": json.dumps({"dt_s": 0.01})})
+    with pytest.raises(ModelFileError, match="do not match"):
+        load_model(wrong)
