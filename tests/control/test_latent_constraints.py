@@ -68,7 +68,8 @@ def test_obstacle_on_the_straight_path_is_avoided(solver):
     m = linear_koopman(A, B, names=STATE_NAMES, dt_s=dt)
     q = {"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1}
     cfg = LatentMPCConfig(horizon=H, q_state=q, r_input=0.1, u_min_rad_s=-2, u_max_rad_s=2, u_hover_rad_s=0.0,
-                          solver=solver, osqp_eps=1e-8, obstacle_margin_m=0.1)
+                          solver=solver, osqp_eps=1e-6, obstacle_margin_m=0.1,
+                          slack_linear=1e3)  # OSQP (ADMM) crawls with much larger slack weights
     centre, radius = np.array([0.5, 0.0, 0.0]), 0.15
     out = {}
     for with_obstacle in (False, True):

@@ -74,7 +74,7 @@ class LatentMPCConfig:
     time_limit_s: float | None = None
     state_abs_max: Mapping[str, float] = field(default_factory=dict)
     slack_quadratic: float = 1e4
-    slack_linear: float = 1e5
+    slack_linear: float = 3e4
     obstacle_margin_m: float = 0.1
 
     def __post_init__(self) -> None:
