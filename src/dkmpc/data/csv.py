@@ -34,7 +34,41 @@ REFERENCE_COLUMNS: tuple[str, ...] = ("t_s", "px", "py", "pz")
 META_PREFIX = "# meta:"
 
 
-def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]) -> tuple[dict[str, np.ndarray], dict]:
+def _fast_parse(rows: list[tuple[int, str]], ncol: int) -> np.ndarray | None:
+    """All rows as ``(T, ncol)`` floats when every cell is a finite number, else ``None``."""
+    try:
+        data = np.loadtxt([line for _, line in rows], delimiter=",", ndmin=2, dtype=float)
+    except ValueError:
+        return None
+    if data.shape != (len(rows), ncol) or not np.all(np.isfinite(data)):
+        return None
+    return data
+
+
+def _checked_parse(path: Path, header: list[str], rows: list[tuple[int, str]]) -> np.ndarray:
+    """Cell-by-cell parse that raises on the first bad cell, naming file, line and column."""
+    ncol = len(header)
+    data = np.empty((len(rows), ncol))
+    for r, (lineno, line) in enumerate(rows):
+        cells = next(_csv.reader([line]))
+        if len(cells) != ncol:
+            raise DataFormatError(f"{path}, line {lineno}: {len(cells)} values; expected {ncol} (one per column)")
+        for c, cell in enumerate(cells):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise DataFormatError(
+                    f"{path}, line {lineno}, column {header[c]}: {cell.strip()!r} is not a number"
+                ) from None
+            if not np.isfinite(v):
+                raise DataFormatError(f"{path}, line {lineno}, column {header[c]}: {cell.strip()} (NaN or inf)")
+            data[r, c] = v
+    return data
+
+
+def _read_table(
+    path: Path, required: tuple[str, ...], optional: tuple[str, ...]
+) -> tuple[dict[str, np.ndarray], dict]:
     """Parse a CSV into ``{column: (T,) array}``, checking names and every cell.
 
     Returns the columns and the metadata found in a ``# meta:`` line (or ``{}``).
@@ -48,7 +82,7 @@ def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     meta: dict = {}
     header: list[str] | None = None
     header_line = 0
-    rows: list[tuple[int, list[str]]] = []
+    rows: list[tuple[int, str]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
         if not stripped:
@@ -60,11 +94,10 @@ def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
                 except json.JSONDecodeError as exc:
                     raise DataFormatError(f"{path}, line {lineno}: metadata is not JSON ({exc})") from None
             continue
-        cells = next(_csv.reader([line]))
         if header is None:
-            header, header_line = [c.strip() for c in cells], lineno
+            header, header_line = [c.strip() for c in next(_csv.reader([line]))], lineno
         else:
-            rows.append((lineno, cells))
+            rows.append((lineno, line))
     if header is None:
         raise DataFormatError(f"{path}: empty file; expected a header line with {', '.join(required)}")
     dup = sorted({c for c in header if header.count(c) > 1})
@@ -82,25 +115,15 @@ def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     if not rows:
         raise DataFormatError(f"{path}: no data rows after the header")
     ncol = len(header)
-    data = np.empty((len(rows), ncol))
-    for r, (lineno, cells) in enumerate(rows):
-        if len(cells) != ncol:
-            raise DataFormatError(f"{path}, line {lineno}: {len(cells)} values; expected {ncol} (one per column)")
-        for c, cell in enumerate(cells):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise DataFormatError(
-                    f"{path}, line {lineno}, column {header[c]}: {cell.strip()!r} is not a number"
-                ) from None
-            if not np.isfinite(v):
-                raise DataFormatError(f"{path}, line {lineno}, column {header[c]}: {cell.strip()} (NaN or inf)")
-            data[r, c] = v
+    data = _fast_parse(rows, ncol)
+    if data is None:  # something is wrong somewhere: find and name the first bad cell
+        data = _checked_parse(path, header, rows)
     t = data[:, header.index("t_s")]
     if t.size > 1 and np.any(np.diff(t) <= 0):
         bad = int(np.argmax(np.diff(t) <= 0)) + 1
         raise DataFormatError(
-            f"{path}, line {rows[bad][0]}, column t_s: {float(t[bad])!r} does not increase (previous {float(t[bad - 1])!r})"
+            f"{path}, line {rows[bad][0]}, column t_s: {float(t[bad])!r} does not increase "
+            f"(previous {float(t[bad - 1])!r})"
         )
     return {name: data[:, i] for i, name in enumerate(header)}, meta
 
