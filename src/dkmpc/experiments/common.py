@@ -1,0 +1,96 @@
+"""What every experiment shares: flying several controllers, writing metrics and figures.
+
+An experiment takes ``controllers``: a mapping name -> factory ``f(horizon) ->
+Controller`` (a factory may ignore the horizon, as the SE3 baseline does) and a
+``plant_factory() -> Plant``; every controller flies a fresh plant seeded with the
+same ``seed``, so all see the same disturbances.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from dkmpc.control.base import Controller
+from dkmpc.plant.base import Plant
+from dkmpc.sim.closed_loop import Arena, ClosedLoopResult, run_closed_loop
+from dkmpc.sim.metrics import metrics_dict
+from dkmpc.sim.obstacles import ObstacleSet
+from dkmpc.sim.references import Reference
+from dkmpc.state import NX, POS, YAW
+
+ControllerFactory = Callable[[int], Controller]
+PlantFactory = Callable[[], Plant]
+METRICS_FILE = "metrics.json"
+
+
+def hover_at(reference: Reference, offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """``(12,)`` hover state at the reference's first position (+ offset) and yaw, at rest."""
+    x0 = np.zeros(NX)
+    first = reference.states(1)[0]
+    x0[POS] = first[POS] + np.asarray(offset_m, float)
+    x0[YAW] = first[YAW]
+    return x0
+
+
+def fly_all(controllers: Mapping[str, ControllerFactory], plant_factory: PlantFactory,
+            reference: Reference, x0: np.ndarray, *, horizon: int, duration_s: float, seed: int,
+            obstacles: ObstacleSet | None = None, vehicle_radius_m: float = 0.0,
+            arena: Arena = Arena(), progress: bool = False) -> dict[str, ClosedLoopResult]:
+    """Fly every controller (built at ``horizon``) on a fresh plant along ``reference``."""
+    out = {}
+    for name, factory in controllers.items():
+        out[name] = run_closed_loop(
+            plant_factory(), factory(horizon), reference, x0, duration_s=duration_s,
+            rng=np.random.default_rng(seed), obstacles=obstacles, vehicle_radius_m=vehicle_radius_m,
+            arena=arena, name=name, progress=progress,
+        )
+    return out
+
+
+def jsonable(obj):
+    """``obj`` with numpy scalars/arrays turned into Python and NaN/inf into ``None``."""
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def write_metrics(out_dir: Path, metrics: dict) -> dict:
+    """Write ``metrics.json`` into ``out_dir``; returns the JSON-ready dict written."""
+    clean = jsonable(metrics)
+    (Path(out_dir) / METRICS_FILE).write_text(json.dumps(clean, indent=2, allow_nan=False) + "\n")
+    return clean
+
+
+def save_figure(fig: Figure, out_dir: Path, name: str) -> str:
+    """Save ``fig`` as ``out_dir/name.png``; returns the file name."""
+    fname = f"{name}.png"
+    fig.savefig(Path(out_dir) / fname, dpi=110)
+    return fname
+
+
+def prepare_out(out_dir: str | Path) -> Path:
+    """Create the output folder."""
+    path = Path(out_dir)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def per_controller_metrics(results: Mapping[str, ClosedLoopResult]) -> dict[str, dict]:
+    """``name -> metrics_dict(run)``."""
+    return {name: metrics_dict(res) for name, res in results.items()}
