@@ -60,6 +60,12 @@ def test_info_json_on_npz(tmp_path, capsys):
     assert info["input_min"] == [500.0] * 4 and info["input_max"] == [500.0, 650.0, 500.0, 500.0]
 
 
+def test_info_on_empty_set_exits_2(tmp_path, capsys):
+    FlightSet([]).save(tmp_path / "empty.npz")
+    assert main(["data", "info", str(tmp_path / "empty.npz")]) == 2
+    assert capsys.readouterr().err.strip().endswith("empty.npz: holds no flights")
+
+
 def test_info_human(capsys):
     assert main(["data", "info", str(FIXTURE)]) == 0
     out = capsys.readouterr().out

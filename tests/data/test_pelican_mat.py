@@ -107,6 +107,19 @@ def test_small_degrees_detected_by_rates(kit):
     np.testing.assert_allclose(fs[0].x[:, 9:12], truth["pqr"][:299], atol=1e-12)
 
 
+@pytest.mark.parametrize("rate_unit, expect", [("rad", (None, "same")), ("deg", ("rad", "deg"))])
+def test_rate_test_sees_through_wrapped_yaw(kit, rate_unit, expect):
+    truth = kit.make_truth(500, 8, tilt_rad=0.3, yaw_span_rad=12.0)
+    fields = kit.to_fields(truth, unit="rad", rate_unit=rate_unit, wrap_yaw=True)
+    assert np.abs(np.diff(fields["Euler"][:, 2])).max() > 6  # really wrapped
+    det = detect_angle_units(fields["Euler"], fields["pqr"])
+    assert (det.euler_unit, det.rate_unit) == expect
+    assert det.rate_ratio == pytest.approx(1.0 if rate_unit == "rad" else 180 / np.pi, rel=1e-6)
+    fs = read_pelican_mat(kit.write("w.mat", [fields]))
+    np.testing.assert_allclose(fs[0].x[:, 5], truth["Euler"][:499, 2], atol=1e-9)
+    np.testing.assert_allclose(fs[0].x[:, 9:12], truth["pqr"][:499], atol=1e-9)
+
+
 def test_inconclusive_flight_follows_the_file(kit):
     """A near-hover flight in degrees (both Euler and pqr) takes the unit its neighbour proves."""
     hover = kit.make_truth(200, 4, tilt_rad=0.01, yaw_span_rad=0.0)

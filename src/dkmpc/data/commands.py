@@ -12,12 +12,14 @@ import numpy as np
 
 from dkmpc.data.flight import FlightSet
 from dkmpc.data.loaders import flight_format, load_flights, save_flights
-from dkmpc.errors import ConfigError
+from dkmpc.errors import ConfigError, DataFormatError
 from dkmpc.state import INPUT_NAMES, STATE_NAMES
 
 
 def summarize(fs: FlightSet, fmt: str, source: str | None = None) -> dict[str, Any]:
     """The ``data info --json`` object of a flight set (physical units, after conversion)."""
+    if len(fs) == 0:
+        raise DataFormatError(f"{source or 'flight set'}: holds no flights")
     x = np.concatenate([f.x for f in fs])
     u = np.concatenate([f.u for f in fs])
     lengths = [len(f) for f in fs]
@@ -50,7 +52,8 @@ def summarize(fs: FlightSet, fmt: str, source: str | None = None) -> dict[str, A
 def _human(info: dict[str, Any]) -> str:
     lines = [
         f"{info['source'] or ''}  [{info['format']}]",
-        f"  flights   {info['flights']}  ({info['samples_per_flight_min']}..{info['samples_per_flight_max']} samples each)",
+        f"  flights   {info['flights']}  "
+        f"({info['samples_per_flight_min']}..{info['samples_per_flight_max']} samples each)",
         f"  samples   {info['samples']}  at dt = {info['dt_s']:g} s, {info['duration_s'] / 60:.2f} min in total",
     ]
     if info["angle_unit_detected"] is not None:
@@ -107,6 +110,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from dkmpc.plots.data_plots import data_figures
 
     fs = load_flights(args.file, **_pelican_options(args, args.file))
+    if len(fs) == 0:
+        raise DataFormatError(f"{args.file}: holds no flights")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for stem, fig in data_figures(fs, max_flights=args.max_flights).items():

@@ -118,7 +118,8 @@ def detect_angle_units(euler: np.ndarray, pqr: np.ndarray, dt_s: float = 0.01) -
     elif np.any(np.abs(yaw_jumps - 360.0) < 20.0):
         euler_unit = "deg"
         reasons.append("yaw wraps by 360")
-    euler_rad = np.deg2rad(euler) if euler_unit == "deg" else euler
+    euler_rad = np.deg2rad(euler) if euler_unit == "deg" else euler.copy()
+    euler_rad[:, 2] = np.unwrap(euler_rad[:, 2])  # a wrapped yaw must not look like a huge rate
     n = min(euler.shape[0] - 1, pqr.shape[0])
     ratio = corr = None
     rate_unit: str | None = None

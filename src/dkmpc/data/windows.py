@@ -13,11 +13,13 @@ from functools import cached_property
 
 import numpy as np
 
+from dkmpc.data.csv import ROTOR_NAMES
 from dkmpc.data.flight import Flight, FlightSet
 from dkmpc.errors import ConfigError, DataFormatError
 from dkmpc.state import NU, STATE_NAMES
 
-ROTOR_STATE_NAMES: tuple[str, ...] = ("rotor1", "rotor2", "rotor3", "rotor4")
+#: Names of the 4 measured rotor speeds as extra model states (the CSV column names too).
+ROTOR_STATE_NAMES: tuple[str, ...] = ROTOR_NAMES
 
 
 def model_state_names(rotor_states: bool) -> tuple[str, ...]:
