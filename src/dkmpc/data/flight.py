@@ -107,6 +107,8 @@ class FlightSet:
     @property
     def dt_s(self) -> float:
         """Median sample time [s] over all flights."""
+        if not self.flights:
+            raise DataFormatError("the flight set holds no flights; it has no sample time")
         return float(np.median(np.concatenate([np.diff(f.t_s) for f in self.flights])))
 
     @property
