@@ -44,3 +44,10 @@ def test_path_clearance_and_sweep_plots(fakes):
     ax, axt = fs.get_axes()
     assert axt.get_yscale() == "log" and ax.get_xlabel().startswith("prediction horizon")
     assert list(ax.get_xticks()) == [5, 10]
+
+
+def test_sweep_plot_with_only_horizon_free_controllers():
+    rows = [{"controller": "se3", "horizon": None, "r2_position": 0.95, "step_time_us": {"median": 30.0}}]
+    ax, axt = plot_horizon_sweep(rows, horizons=(5, 25)).get_axes()
+    assert len(ax.get_lines()) == 1 and len(axt.get_lines()) == 1
+    assert ax.get_lines()[0].get_ydata()[0] == 0.95

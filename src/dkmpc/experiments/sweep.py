@@ -45,6 +45,6 @@ def sweep(controllers: Mapping[str, ControllerFactory], plant_factory: PlantFact
                                   rng=np.random.default_rng(seed), name=name, progress=progress)
             m = metrics_dict(res)
             rows.append({k: m[k] for k in ROW_KEYS})
-    figures = [save_figure(plot_horizon_sweep(rows, f"Horizon sweep on the {path} path"), out, "sweep")]
+    figures = [save_figure(plot_horizon_sweep(rows, f"Horizon sweep on the {path} path", horizons), out, "sweep")]
     return write_metrics(out, {"task": "sweep", "path": path, "duration_s": duration_s,
                                "horizons": list(horizons), "rows": rows, "figures": figures})

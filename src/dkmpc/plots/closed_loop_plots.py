@@ -79,15 +79,19 @@ def plot_tracking(results: Mapping[str, ClosedLoopResult], title: str = "Traject
     return plot_states_vs_time(results, ("px", "py", "pz", "roll"), title)
 
 
-def _obstacle_snapshot(results: Mapping[str, ClosedLoopResult]) -> tuple[int, ClosedLoopResult] | None:
-    """Step of closest approach (over every run) and the run it belongs to."""
-    best = None
+def _closest_approaches(results: Mapping[str, ClosedLoopResult]) -> list[tuple[int, ClosedLoopResult]]:
+    """Per obstacle: the step of its closest approach over every run, and that run."""
+    best: list[tuple[int, ClosedLoopResult] | None] = []
     for res in results.values():
-        if res.clearance_m is not None and res.clearance_m.size:
-            k = int(np.argmin(res.clearance_m.min(axis=1)))
-            if best is None or res.clearance_m[k].min() < best[1].clearance_m[best[0]].min():
-                best = (k, res)
-    return best
+        if res.clearance_m is None or not res.clearance_m.size:
+            continue
+        for j in range(res.clearance_m.shape[1]):
+            k = int(np.argmin(res.clearance_m[:, j]))
+            if len(best) <= j:
+                best.append(None)
+            if best[j] is None or res.clearance_m[k, j] < best[j][1].clearance_m[best[j][0], j]:
+                best[j] = (k, res)
+    return [b for b in best if b is not None]
 
 
 def plot_path_3d(results: Mapping[str, ClosedLoopResult], title: str = "Flight path") -> Figure:
@@ -112,20 +116,19 @@ def plot_path_3d(results: Mapping[str, ClosedLoopResult], title: str = "Flight p
         if res.crashed:
             ax3.scatter(*q[-1], color="red", marker="x", s=60)
             ax2.plot(q[-1, 0], q[-1, 1], "rx", ms=9)
-    snap = _obstacle_snapshot(results)
-    if snap is not None:
-        k, res = snap
-        uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
-        for j, r in enumerate(res.obstacle_radii):
-            track = res.obstacle_centers[:, j]
-            c = track[k]
-            ax3.plot(track[:, 0], track[:, 1], track[:, 2], ":", color="gray", lw=1)
-            ax3.plot_wireframe(c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv),
-                               c[2] + r * np.cos(vv), color="tab:red", lw=0.4, alpha=0.6)
-            ax2.plot(track[:, 0], track[:, 1], ":", color="gray", lw=1,
-                     label="obstacle tracks" if j == 0 else None)
-            ax2.add_patch(_circle(c[:2], r, f"obstacle at t = {res.t_s[k]:.2f} s" if j == 0 else None))
-            ax2.plot(*res.x[k, :2], "*", color="tab:red", ms=9, label="vehicle then" if j == 0 else None)
+    uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
+    for j, (k, res) in enumerate(_closest_approaches(results)):
+        r = res.obstacle_radii[j]
+        track = res.obstacle_centers[:, j]
+        c = track[k]
+        ax3.plot(track[:, 0], track[:, 1], track[:, 2], ":", color="gray", lw=1)
+        ax3.plot_wireframe(c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv),
+                           c[2] + r * np.cos(vv), color="tab:red", lw=0.4, alpha=0.6)
+        ax2.plot(track[:, 0], track[:, 1], ":", color="gray", lw=1, label="obstacle tracks" if j == 0 else None)
+        ax2.add_patch(_circle(c[:2], r, "obstacles at closest approach" if j == 0 else None))
+        ax2.plot(*res.x[k, :2], "*", color="tab:red", ms=9, label="vehicle then" if j == 0 else None)
+        ax2.annotate(f"{res.t_s[k]:.1f} s", c[:2] + r, fontsize=8, color="tab:red")
+    _equal_3d(ax3, [r.x[:, :3] for r in results.values()] + [r.ref[:, :3] for r in results.values()])
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
     ax3.set_zlabel("z [m]")
@@ -140,25 +143,44 @@ def plot_path_3d(results: Mapping[str, ClosedLoopResult], title: str = "Flight p
     return fig
 
 
+def _equal_3d(ax, clouds: list[np.ndarray]) -> None:
+    """Equal scale on the three axes (a flat path must look flat), spanning every point."""
+    pts = np.vstack([c for c in clouds if c.size]) if clouds else np.zeros((1, 3))
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 0.25) * 1.05
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
 def _circle(center, radius, label):
     from matplotlib.patches import Circle
 
     return Circle(center, radius, facecolor="tab:red", alpha=0.25, edgecolor="tab:red", label=label)
 
 
-def plot_horizon_sweep(rows: Sequence[Mapping], title: str = "Accuracy and time per step vs horizon") -> Figure:
+def plot_horizon_sweep(rows: Sequence[Mapping], title: str = "Accuracy and time per step vs horizon",
+                       horizons: Sequence[int] | None = None) -> Figure:
     """R2 over position (left axis) and median time per step (right axis, log) vs horizon.
 
     Args:
         rows: dicts with ``controller``, ``horizon`` (``None`` for a controller
             without one: drawn as a horizontal line), ``r2_position`` and
             ``step_time_us`` {``median``, ...}.
+        title: axes title.
+        horizons: x range (default: the horizons in ``rows``).
     """
     fig = _figure(8, 4.8)
     ax = fig.add_subplot(1, 1, 1)
     axt = ax.twinx()
     names = list(dict.fromkeys(r["controller"] for r in rows))
-    horizons = sorted({r["horizon"] for r in rows if r["horizon"] is not None})
+    if horizons is None:
+        horizons = sorted({r["horizon"] for r in rows if r["horizon"] is not None})
+    horizons = sorted(horizons)
     colors = {n: f"C{i}" for i, n in enumerate(names)}
     for name in names:
         mine = [r for r in rows if r["controller"] == name]
@@ -175,12 +197,26 @@ def plot_horizon_sweep(rows: Sequence[Mapping], title: str = "Accuracy and time 
                            label=f"{name} R² (no horizon)")
                 axt.axhline(r["step_time_us"]["median"], color=colors[name], ls="--", lw=1, alpha=0.7,
                             label=f"{name} time (no horizon)")
+    r2s = [r["r2_position"] for r in rows if r["r2_position"] is not None and np.isfinite(r["r2_position"])]
+    if r2s:  # zoom on the data (R2 near 1 would hide in the frame); very bad runs clip at -1
+        lo = max(min(r2s), -1.0)
+        span = max(1.0 - lo, 0.005)
+        ax.set_ylim(lo - 0.15 * span, 1.0 + 0.05 * span)
     ax.set_xlabel("prediction horizon H [steps]")
     ax.set_ylabel("R² over position [-]")
     axt.set_ylabel("median time per step [µs]")
     axt.set_yscale("log")
+    ts = [r["step_time_us"]["median"] for r in rows if r["step_time_us"]["median"]]
+    if ts:  # at least one decade, so the log axis has labelled major ticks
+        lo_t, hi_t = min(ts), max(ts)
+        mid = np.sqrt(lo_t * hi_t)
+        ratio = max(hi_t / lo_t * 2.0, 10.0)
+        axt.set_ylim(mid / np.sqrt(ratio), mid * np.sqrt(ratio))
+    ax.ticklabel_format(axis="y", useOffset=False)
     if horizons:
         ax.set_xticks(horizons)
+        pad = 0.5 if len(horizons) == 1 else 0.0
+        ax.set_xlim(horizons[0] - pad - 0.5, horizons[-1] + pad + 0.5)
     ax.grid(alpha=0.3)
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = axt.get_legend_handles_labels()
