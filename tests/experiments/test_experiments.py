@@ -3,8 +3,11 @@ import json
 import numpy as np
 import pytest
 
-from dkmpc.experiments import avoid, moving_target, stabilize, sweep, track
-from dkmpc.experiments.avoid import build_scenario
+from dkmpc.experiments.avoid import avoid, build_scenario
+from dkmpc.experiments.moving_target import moving_target
+from dkmpc.experiments.stabilize import stabilize
+from dkmpc.experiments.sweep import sweep
+from dkmpc.experiments.track import track
 from dkmpc.sim.references import circle
 
 

@@ -1,14 +1,9 @@
-"""dkmpc.experiments: the paper's closed-loop tasks as pure functions.
+"""dkmpc.experiments: the paper's closed-loop tasks, one module per task.
 
-Each takes ``controllers`` (name -> factory ``f(horizon) -> Controller``), a
-``plant_factory() -> Plant`` and an output folder, writes ``metrics.json`` and
-PNG figures there, and returns the metrics dict.
+``stabilize.stabilize``, ``track.track``, ``moving_target.moving_target``,
+``avoid.avoid`` and ``sweep.sweep`` each take ``controllers`` (name -> factory
+``f(horizon) -> Controller``), a ``plant_factory() -> Plant`` and an output
+folder, write ``metrics.json`` and PNG figures there, and return the metrics
+dict. (The package does not re-export the functions: their names would shadow
+the modules.)
 """
-
-from dkmpc.experiments.avoid import avoid
-from dkmpc.experiments.moving_target import moving_target
-from dkmpc.experiments.stabilize import stabilize
-from dkmpc.experiments.sweep import sweep
-from dkmpc.experiments.track import track
-
-__all__ = ["avoid", "moving_target", "stabilize", "sweep", "track"]
