@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from control_models import hover_koopman, linear_koopman
 
 from dkmpc.control.base import STATUS_OK
 from dkmpc.control.latent_config import LatentMPCConfig
@@ -16,8 +15,8 @@ P = PelicanParams()
 BOUNDS = dict(u_min_rad_s=P.rotor_speed_min_rad_s, u_max_rad_s=P.rotor_speed_max_rad_s)
 
 
-def test_soft_tilt_limit_holds_on_the_prediction():
-    m = hover_koopman()
+def test_soft_tilt_limit_holds_on_the_prediction(km):
+    m = km.hover()
     H = 15
     x, ref = np.zeros(12), np.zeros((H + 1, 12))
     ref[:, :2] = [2.0, 1.0]
@@ -30,8 +29,8 @@ def test_soft_tilt_limit_holds_on_the_prediction():
     assert np.max(np.abs(lim.predicted_x[:, 6])) <= 0.5 + 1e-6
 
 
-def test_tilt_and_speed_limits_fly_a_raw_step_on_the_nominal_model():
-    m = hover_koopman()
+def test_tilt_and_speed_limits_fly_a_raw_step_on_the_nominal_model(km):
+    m = km.hover()
     H = 5
     cfg = LatentMPCConfig(horizon=H, state_abs_max={"roll": 0.4, "pitch": 0.4, "vx": 2.0, "vy": 2.0}, **BOUNDS)
     ctrl = LatentMPC(m, cfg)
@@ -62,10 +61,10 @@ def _double_integrator(dt):
 
 
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])
-def test_obstacle_on_the_straight_path_is_avoided(solver):
+def test_obstacle_on_the_straight_path_is_avoided(km, solver):
     dt, H = 0.05, 20
     A, B = _double_integrator(dt)
-    m = linear_koopman(A, B, names=STATE_NAMES, dt_s=dt)
+    m = km.linear(A, B, names=STATE_NAMES, dt_s=dt)
     q = {"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1}
     cfg = LatentMPCConfig(horizon=H, q_state=q, r_input=0.1, u_min_rad_s=-2, u_max_rad_s=2, u_hover_rad_s=0.0,
                           solver=solver, osqp_eps=1e-6, obstacle_margin_m=0.1,
@@ -92,8 +91,8 @@ def test_obstacle_on_the_straight_path_is_avoided(solver):
     np.testing.assert_allclose(s[:3], [1.0, 0.0, 0.0], atol=0.02)
 
 
-def test_obstacle_shapes_are_checked():
-    ctrl = LatentMPC(hover_koopman(n_features=2), LatentMPCConfig(horizon=4))
+def test_obstacle_shapes_are_checked(km):
+    ctrl = LatentMPC(km.hover(n_features=2), LatentMPCConfig(horizon=4))
     with pytest.raises(ConfigError, match="expected"):
         ctrl.set_obstacles(np.zeros((4, 1, 3)), np.ones(1))
     ctrl.set_obstacles(np.zeros((5, 2, 3)) + 5.0, np.ones(2))

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import scipy.linalg
-from control_models import hover_koopman, linear_koopman
 
 from dkmpc.control.base import STATUS_FALLBACK_HOVER, STATUS_FALLBACK_PLAN, STATUS_OK, Controller
 from dkmpc.control.latent_config import LatentMPCConfig, estimate_hover
@@ -15,10 +14,10 @@ from dkmpc.plant.pelican import PelicanParams
 WIDE = dict(u_min_rad_s=-1e4, u_max_rad_s=1e4, u_hover_rad_s=0.0)
 
 
-def _random_linear(rng, n=6):
+def _random_linear(km, rng, n=6):
     A = rng.normal(size=(n, n)) / np.sqrt(n) * 1.05  # typically slightly unstable
     B = rng.normal(size=(n, 4))
-    return linear_koopman(A, B)
+    return km.linear(A, B)
 
 
 def _ls_plan(ctrl: LatentMPC, s0, sref, u_prev_sc):
@@ -51,15 +50,15 @@ def _ls_plan(ctrl: LatentMPC, s0, sref, u_prev_sc):
     return np.linalg.lstsq(J, -r0, rcond=None)[0].reshape(H, 4)
 
 
-def test_is_a_controller():
-    ctrl = LatentMPC(hover_koopman(), LatentMPCConfig(horizon=4))
+def test_is_a_controller(km):
+    ctrl = LatentMPC(km.hover(), LatentMPCConfig(horizon=4))
     assert isinstance(ctrl, Controller)
 
 
 @pytest.mark.parametrize("H", [1, 3, 12])
-def test_unconstrained_with_dare_terminal_equals_latent_lqr(H):
+def test_unconstrained_with_dare_terminal_equals_latent_lqr(km, H):
     rng = np.random.default_rng(H)
-    m = _random_linear(rng)
+    m = _random_linear(km, rng)
     q = rng.uniform(0.5, 2.0, 6)
     cfg = LatentMPCConfig(horizon=H, q_latent=tuple(q), r_input=0.3, **WIDE)
     ctrl = LatentMPC(m, cfg)
@@ -74,9 +73,9 @@ def test_unconstrained_with_dare_terminal_equals_latent_lqr(H):
 
 
 @pytest.mark.parametrize("terminal,penalty", [("q", "paper"), ("none", "hover"), ("dare", "hover")])
-def test_unconstrained_equals_least_squares(terminal, penalty):
+def test_unconstrained_equals_least_squares(km, terminal, penalty):
     rng = np.random.default_rng(7)
-    m = hover_koopman(n_features=5, seed=3)
+    m = km.hover(n_features=5, seed=3)
     H = 6
     cfg = LatentMPCConfig(horizon=H, terminal=terminal, input_penalty=penalty, r_input=0.5, r_rate=2.0,
                           u_min_rad_s=-1e5, u_max_rad_s=1e5)
@@ -91,10 +90,10 @@ def test_unconstrained_equals_least_squares(terminal, penalty):
     np.testing.assert_allclose(res.predicted_x, roll[:, :12], atol=1e-6)
 
 
-def test_rate_penalty_matches_closed_form_and_pulls_towards_previous_input():
+def test_rate_penalty_matches_closed_form_and_pulls_towards_previous_input(km):
     rng = np.random.default_rng(1)
     A, B = np.array([[0.9]]), rng.normal(size=(1, 4))
-    m = linear_koopman(A, B)
+    m = km.linear(A, B)
     z0, r, q, rr = 0.7, -0.4, 3.0, 0.2
     prev = []
     for s in (0.0, 1.0, 100.0):
@@ -110,11 +109,11 @@ def test_rate_penalty_matches_closed_form_and_pulls_towards_previous_input():
     assert prev[0] > prev[1] > prev[2]
 
 
-def test_paper_input_penalty_is_not_hover_at_hover():
+def test_paper_input_penalty_is_not_hover_at_hover(km):
     rng = np.random.default_rng(3)
     A = 0.8 * np.eye(3) + 0.05 * rng.normal(size=(3, 3))
     B = rng.normal(size=(3, 4))
-    m = linear_koopman(A, B)
+    m = km.linear(A, B)
     u_h = np.full(4, 0.5)  # hover is not the scaler's centre, as with min-max scaling
     z_h = np.linalg.solve(np.eye(3) - A, B @ u_h)  # the hover equilibrium
     ref = np.tile(z_h, (2, 1))
@@ -128,8 +127,8 @@ def test_paper_input_penalty_is_not_hover_at_hover():
     assert np.max(np.abs(u_paper - u_h)) > 0.05
 
 
-def test_hover_penalty_gives_exact_hover_at_hover():
-    m = hover_koopman(n_features=4, rotor_states=True)
+def test_hover_penalty_gives_exact_hover_at_hover(km):
+    m = km.hover(n_features=4, rotor_states=True)
     p = PelicanParams()
     ctrl = LatentMPC(m, LatentMPCConfig(horizon=8, u_hover_rad_s=p.hover_speed_rad_s()))
     H = 8
@@ -138,16 +137,16 @@ def test_hover_penalty_gives_exact_hover_at_hover():
         np.testing.assert_allclose(res.u, p.hover_speed_rad_s(), atol=1e-6)
 
 
-def test_hover_is_estimated_from_the_model():
+def test_hover_is_estimated_from_the_model(km):
     for rotor in (False, True):
-        m = hover_koopman(rotor_states=rotor)
+        m = km.hover(rotor_states=rotor)
         w = estimate_hover(m, 300.0, 800.0)
         assert w == pytest.approx(PelicanParams().hover_speed_rad_s(), abs=1e-3)
 
 
-def test_q_mapping_through_state_readout():
+def test_q_mapping_through_state_readout(km):
     rng = np.random.default_rng(4)
-    m = hover_koopman(n_features=6, seed=2)
+    m = km.hover(n_features=6, seed=2)
     q = {"px": 3.0, "pitch": 2.0, "vz": 0.5}
     ctrl = LatentMPC(m, LatentMPCConfig(horizon=3, q_state=q))
     s, sr = rng.normal(scale=0.3, size=(2, 12))
@@ -156,10 +155,10 @@ def test_q_mapping_through_state_readout():
     assert dz @ ctrl.W @ dz == pytest.approx(phys, rel=1e-12)
 
 
-def test_q_mapping_through_decoder_jacobian():
+def test_q_mapping_through_decoder_jacobian(km):
     rng = np.random.default_rng(5)
     n = 7
-    m = linear_koopman(0.9 * np.eye(n), rng.normal(size=(n, 4)))
+    m = km.linear(0.9 * np.eye(n), rng.normal(size=(n, 4)))
     Wd, bd = rng.normal(size=(n, n)), rng.normal(size=n)
     m.decoder_layers = [(Wd, bd)]  # an affine decoder: its Jacobian is Wd
     m.encoder_layers = [(np.eye(n), np.zeros(n))]
@@ -170,9 +169,9 @@ def test_q_mapping_through_decoder_jacobian():
     np.testing.assert_allclose(ctrl.W, Wd.T @ Q @ Wd, atol=1e-7)
 
 
-def test_shifted_reference_cache_equals_fresh_encoding():
+def test_shifted_reference_cache_equals_fresh_encoding(km):
     rng = np.random.default_rng(6)
-    m = hover_koopman(n_features=6, seed=1)
+    m = km.hover(n_features=6, seed=1)
     H = 6
     cfg = LatentMPCConfig(horizon=H, q_latent=(1.0,))  # latent Q: every reference is encoded
     traj = rng.normal(scale=0.1, size=(20, 12))
@@ -184,11 +183,11 @@ def test_shifted_reference_cache_equals_fresh_encoding():
         np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-10)
 
 
-def test_bounds_hold_on_extreme_and_broken_states():
+def test_bounds_hold_on_extreme_and_broken_states(km):
     rng = np.random.default_rng(8)
     p = PelicanParams()
     for rotor in (False, True):
-        m = hover_koopman(rotor_states=rotor)
+        m = km.hover(rotor_states=rotor)
         for solver in ("daqp", "osqp"):
             cfg = LatentMPCConfig(horizon=10, solver=solver, u_min_rad_s=p.rotor_speed_min_rad_s,
                                   u_max_rad_s=p.rotor_speed_max_rad_s, state_abs_max={"roll": 0.4})
@@ -204,8 +203,8 @@ def test_bounds_hold_on_extreme_and_broken_states():
             assert res.status in (STATUS_FALLBACK_PLAN, STATUS_FALLBACK_HOVER)
 
 
-def test_failed_solver_returns_shifted_plan_then_hover(monkeypatch):
-    m = hover_koopman(n_features=4)
+def test_failed_solver_returns_shifted_plan_then_hover(km, monkeypatch):
+    m = km.hover(n_features=4)
     H = 5
     ctrl = LatentMPC(m, LatentMPCConfig(horizon=H))
     x, ref = np.zeros(12), np.zeros((H + 1, 12))
@@ -224,8 +223,8 @@ def test_failed_solver_returns_shifted_plan_then_hover(monkeypatch):
     assert first.status == STATUS_OK
 
 
-def test_rotor_speed_observer_follows_commands():
-    m = hover_koopman(n_features=4, rotor_states=True)
+def test_rotor_speed_observer_follows_commands(km):
+    m = km.hover(n_features=4, rotor_states=True)
     ctrl = LatentMPC(m, LatentMPCConfig(horizon=5))
     alpha = 1 - np.exp(-0.01 / 0.02)
     np.testing.assert_allclose(ctrl.rotor_estimate, ctrl.u_hover)
@@ -237,8 +236,8 @@ def test_rotor_speed_observer_follows_commands():
     np.testing.assert_allclose(ctrl.rotor_estimate, ctrl.u_hover)
 
 
-def test_daqp_and_osqp_agree_with_active_constraints():
-    m = hover_koopman()
+def test_daqp_and_osqp_agree_with_active_constraints(km):
+    m = km.hover()
     p = PelicanParams()
     x, ref = np.zeros(12), np.zeros((11, 12))
     ref[:, :3] = [2.0, -1.0, 1.0]
@@ -251,15 +250,15 @@ def test_daqp_and_osqp_agree_with_active_constraints():
     np.testing.assert_allclose(a.predicted_x, b.predicted_x, atol=1e-6)
 
 
-def test_qp_info_sizes():
-    m = hover_koopman(n_features=4)
+def test_qp_info_sizes(km):
+    m = km.hover(n_features=4)
     info = LatentMPC(m, LatentMPCConfig(horizon=7, state_abs_max={"roll": 0.5, "vx": 2.0})).qp_info()
     assert info["input_variables"] == 28 and info["slack_variables"] == 1 and info["variables"] == 29
     assert info["constraints"] == 2 * 2 * 7 and info["latent_dim"] == 16 and info["solver"] == "daqp"
     assert info["hessian_shape"] == [29, 29] and info["hessian_condition"] >= 1.0
 
 
-def test_config_validation():
+def test_config_validation(km):
     for bad in (dict(horizon=0), dict(terminal="lqr"), dict(solver="qpoases"), dict(r_input=-1.0),
                 dict(r_input=(1.0, 2.0)), dict(state_abs_max={"roll": 0.0}), dict(input_penalty="x")):
         with pytest.raises(ConfigError):
@@ -267,6 +266,6 @@ def test_config_validation():
     with pytest.raises(ConfigError, match="unknown"):
         LatentMPCConfig.from_dict({"horizon": 5, "hor1zon": 3})
     with pytest.raises(ConfigError, match="not model states"):
-        LatentMPC(hover_koopman(n_features=2), LatentMPCConfig(q_state={"altitude": 1.0}))
+        LatentMPC(km.hover(n_features=2), LatentMPCConfig(q_state={"altitude": 1.0}))
     with pytest.raises(ConfigError, match="expected"):
-        LatentMPC(hover_koopman(n_features=2), LatentMPCConfig(horizon=3)).compute(np.zeros(12), np.zeros((3, 12)))
+        LatentMPC(km.hover(n_features=2), LatentMPCConfig(horizon=3)).compute(np.zeros(12), np.zeros((3, 12)))
