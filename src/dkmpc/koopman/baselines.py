@@ -46,7 +46,7 @@ def _pairs(fs: FlightSet, rotor_states: bool, max_pairs: int) -> tuple[np.ndarra
 
 def _ridge(x: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
     g = x.T @ x / x.shape[0] + ridge * np.eye(x.shape[1])
-    return np.linalg.solve(g, x.T @ y / x.shape[0])
+    return np.linalg.lstsq(g, x.T @ y / x.shape[0], rcond=None)[0]
 
 
 class DMDc:
@@ -57,7 +57,7 @@ class DMDc:
         ridge: ridge weight of the least-squares fit.
     """
 
-    def __init__(self, rotor_states: bool = False, ridge: float = 1e-8) -> None:
+    def __init__(self, rotor_states: bool = False, ridge: float = 0.0) -> None:
         self.rotor_states = rotor_states
         self.ridge = ridge
         self.name = "dmdc16" if rotor_states else "dmdc"

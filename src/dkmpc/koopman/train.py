@@ -177,14 +177,16 @@ def train(
         checkpoint: file to write after every epoch (atomic).
         resume: continue from ``checkpoint`` if it exists.
         progress: show a tqdm bar (stderr) with the loss terms.
-        threads: torch CPU threads (default: up to 2).
+        threads: torch CPU threads (default 1: measured here, a second thread
+            made the small matrix products of a step slower, 20x slower when
+            the other core was busy).
 
     Returns:
         The :class:`TrainResult` (history of every term on train and val).
     """
     cfg = cfg or model.cfg
     prev_threads = torch.get_num_threads()
-    torch.set_num_threads(threads or max(1, min(2, os.cpu_count() or 1)))
+    torch.set_num_threads(threads or 1)
     try:
         return _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
     finally:

@@ -1,0 +1,72 @@
+"""CLI: train --show-config, train, model info --json, evaluate --json, errors exit 2."""
+
+import json
+
+import pytest
+
+from dkmpc.cli import main
+from dkmpc.koopman.config import preset
+
+
+def test_show_config_prints_resolved_config(capsys):
+    assert main(["train", "--preset", "paper", "--show-config"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out == preset("paper").to_dict()
+    assert main(["train", "--preset", "fast", "--epochs", "7", "--hidden", "32,16", "--show-config"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["epochs"] == 7 and out["hidden"] == [32, 16] and out["latent_dim"] == preset("fast").latent_dim
+
+
+def test_config_file_with_unknown_key_exits_2(tmp_path, capsys):
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"epochs": 3, "dropout": 0.5}))
+    assert main(["train", "--preset", "fast", "--config", str(cfg), "--show-config"]) == 2
+    assert "dropout" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def trained(lin_fs, tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    data = d / "lin.npz"
+    lin_fs.save(data)
+    model = d / "m.dkm"
+    rc = main(["train", "--data", str(data), "--preset", "fast", "--epochs", "1", "--hidden", "8",
+               "--latent-dim", "20", "--out", str(model), "--no-progress"])
+    assert rc == 0
+    return data, model
+
+
+def test_model_info_json(trained, lin_fs, capsys):
+    _, model = trained
+    capsys.readouterr()
+    assert main(["model", "info", str(model), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["latent_dim"] == 20 and info["state_dim"] == 16
+    assert info["meta"]["data_fingerprint"] == lin_fs.fingerprint() and info["meta"]["preset"] == "fast"
+    assert info["config"]["hidden"] == [8] and info["spectral_radius"] > 0
+
+
+def test_evaluate_json_shape(trained, tmp_path, capsys):
+    data, model = trained
+    capsys.readouterr()
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--model", str(model), "--data", str(data), "--out", str(out),
+                 "--horizons", "1,10,50", "--stride", "20", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["horizons"] == [1, 10, 50]
+    for name in ("deep_koopman", "dmdc", "edmd", "nominal"):
+        entry = m["models"][name]
+        assert len(entry["position_rmse_m"]) == 3 and len(entry["attitude_rmse_rad"]) == 3
+        assert set(entry["r2"]) >= {"px", "py", "pz", "roll", "pitch", "yaw"}
+    assert isinstance(m["spectral_radius"], float)
+    assert json.loads((out / "metrics.json").read_text())["horizons"] == [1, 10, 50]
+    for fig in ("error_vs_horizon.png", "loss_convergence.png", "prediction.png"):
+        assert (out / fig).stat().st_size > 1000
+
+
+def test_broken_model_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.dkm"
+    bad.write_bytes(b"not a model")
+    assert main(["model", "info", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dkmpc: error:") and "Traceback" not in err
