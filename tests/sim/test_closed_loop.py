@@ -103,3 +103,15 @@ def test_dt_mismatch_and_bad_x0(fakes):
         run_closed_loop(fakes.FakePlant(dt_s=0.02), fakes.FakePD(), _hold(), fakes.hover_state(), duration_s=1)
     with pytest.raises(ConfigError, match="x0"):
         run_closed_loop(fakes.FakePlant(), fakes.FakePD(), _hold(), np.zeros(3), duration_s=1)
+
+
+def test_horizon_read_from_h_or_config(fakes):
+    from types import SimpleNamespace
+
+    from dkmpc.sim.closed_loop import controller_horizon
+
+    assert controller_horizon(fakes.FakePD(horizon=6)) == 6
+    assert controller_horizon(fakes.FakePD()) is None
+    assert controller_horizon(SimpleNamespace(H=9)) == 9
+    assert controller_horizon(SimpleNamespace(config=SimpleNamespace(horizon=4))) == 4
+    assert controller_horizon(SimpleNamespace(cfg=SimpleNamespace(horizon=3))) == 3

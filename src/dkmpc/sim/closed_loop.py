@@ -124,8 +124,14 @@ class ClosedLoopResult:
 
 
 def controller_horizon(controller: Controller) -> int | None:
-    """The controller's ``horizon`` attribute (a positive int) or ``None``."""
-    h = getattr(controller, "horizon", None)
+    """The controller's horizon H (a positive int) or ``None`` when it has none.
+
+    Read from ``horizon``, else ``H``, else ``config.horizon`` / ``cfg.horizon``.
+    """
+    h = getattr(controller, "horizon", None) or getattr(controller, "H", None)
+    for holder in ("config", "cfg"):
+        if not h:
+            h = getattr(getattr(controller, holder, None), "horizon", None)
     return int(h) if h else None
 
 
