@@ -1,4 +1,4 @@
-"""Shared fixtures of the koopman tests: small flight sets with known answers."""
+"""Fixtures of the koopman tests: a known linear system, its flights, a model for it."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def linear_flights(n_flights: int = 6, steps: int = 400, seed: int = 0) -> Fligh
     return FlightSet(flights, {"source": "linear test system"})
 
 
-def hover_model(cfg, fs):
+def make_hover_model(cfg, fs):
     """A DeepKoopman for the linear test system: hover (x = 0, u = U0) is its origin."""
     from dkmpc.koopman.model import DeepKoopman
 
@@ -59,8 +59,20 @@ def hover_model(cfg, fs):
 
 
 @pytest.fixture(scope="session")
-def lin_fs() -> FlightSet:
+def lin_fs():
     return linear_flights()
+
+
+@pytest.fixture(scope="session")
+def lin_system():
+    """``(A (12, 12), B (12, 4))`` of the flights in ``lin_fs``."""
+    return linear_system()
+
+
+@pytest.fixture(scope="session")
+def hover_model():
+    """``hover_model(cfg, fs) -> DeepKoopman`` with hover (x = 0, u = U0) as origin."""
+    return make_hover_model
 
 
 @pytest.fixture(scope="session")

@@ -12,11 +12,9 @@ from dkmpc.errors import ModelFileError
 from dkmpc.koopman.config import KoopmanConfig
 from dkmpc.koopman.io import load_model, load_numpy_model, model_info, read_model_file, save_model
 
-from conftest import hover_model
-
 
 @pytest.fixture()
-def saved(lin_fs, tmp_path):
+def saved(lin_fs, tmp_path, hover_model):
     cfg = KoopmanConfig(latent_dim=10, hidden=(8,), rotor_states=False, state_inclusive=False, init="near_stable")
     m = hover_model(cfg, lin_fs)
     m.meta.update({"data_fingerprint": lin_fs.fingerprint(), "motor_time_constant_s": 0.02})

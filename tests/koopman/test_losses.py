@@ -8,8 +8,6 @@ from dkmpc.koopman.config import KoopmanConfig
 from dkmpc.koopman.losses import loss_terms, spectral_radius, stability_loss, weight_penalty
 from dkmpc.koopman.train import ScaledWindows, init_dynamics_lstsq
 
-from conftest import hover_model
-
 
 def _random_matrix(rho: float, n: int = 6, seed: int = 0) -> torch.Tensor:
     rng = np.random.default_rng(seed)
@@ -77,14 +75,14 @@ def test_gradient_steps_push_rho_below_one():
     assert rhos[-1] <= 1.0 + 1e-3
 
 
-def test_weight_penalty_counts_encoder_decoder_weights_only(lin_fs):
+def test_weight_penalty_counts_encoder_decoder_weights_only(lin_fs, hover_model):
     cfg = KoopmanConfig(latent_dim=6, hidden=(5,), rotor_states=False, state_inclusive=False, init="random")
     m = hover_model(cfg, lin_fs)
     expected = sum((l.weight ** 2).sum().item() for l in list(m.encoder) + list(m.decoder) if hasattr(l, "weight"))
     assert abs(weight_penalty(m).item() - expected) < 1e-5
 
 
-def test_losses_vanish_on_an_exact_linear_model(lin_fs):
+def test_losses_vanish_on_an_exact_linear_model(lin_fs, hover_model):
     cfg = KoopmanConfig(latent_dim=13, hidden=(4,), rotor_states=False, multistep_len=20)
     m = hover_model(cfg, lin_fs).double()
     with torch.no_grad():  # a feature that is exactly zero keeps the latent linear

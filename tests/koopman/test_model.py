@@ -7,16 +7,14 @@ from dkmpc.data.windows import make_windows
 from dkmpc.koopman.config import KoopmanConfig
 from dkmpc.koopman.train import init_dynamics_lstsq, ScaledWindows, train
 
-from conftest import hover_model, linear_system
-
 
 def _match(true, est):
     """Largest distance from a true eigenvalue to its nearest estimate."""
     return max(np.min(np.abs(est - lam)) for lam in true)
 
 
-def test_recovers_eigenvalues_of_linear_system(lin_fs):
-    a_true, _ = linear_system()
+def test_recovers_eigenvalues_of_linear_system(lin_fs, hover_model, lin_system):
+    a_true, _ = lin_system
     true = np.linalg.eigvals(a_true)
     cfg = KoopmanConfig(latent_dim=16, hidden=(16,), rotor_states=False, multistep_len=10, epochs=2,
                         batch_size=64, window_stride=2, lr=3e-4)
@@ -32,7 +30,7 @@ def test_recovers_eigenvalues_of_linear_system(lin_fs):
     assert _match(true, rnd.eigenvalues()) > 0.05
 
 
-def test_rollout_equals_repeated_one_step(lin_fs):
+def test_rollout_equals_repeated_one_step(lin_fs, hover_model):
     cfg = KoopmanConfig(latent_dim=20, hidden=(8, 8), rotor_states=True, multistep_len=3, init="near_stable",
                         activation="elu")
     model = hover_model(cfg, lin_fs).double()
@@ -48,7 +46,7 @@ def test_rollout_equals_repeated_one_step(lin_fs):
     np.testing.assert_allclose(multi[:, 0], s0, atol=1e-10)  # linear read-out reconstructs exactly
 
 
-def test_numpy_export_agrees_with_torch(lin_fs):
+def test_numpy_export_agrees_with_torch(lin_fs, hover_model):
     for cfg in (KoopmanConfig(latent_dim=20, hidden=(8,), rotor_states=True, activation="gelu_tanh"),
                 KoopmanConfig(latent_dim=6, hidden=(8, 4), rotor_states=False, state_inclusive=False,
                               hover_origin=True, activation="relu", init="random"),
@@ -64,7 +62,7 @@ def test_numpy_export_agrees_with_torch(lin_fs):
         assert nk.state_names == model.state_names and nk.latent_dim == cfg.latent_dim
 
 
-def test_hover_is_latent_origin_and_equilibrium(lin_fs):
+def test_hover_is_latent_origin_and_equilibrium(lin_fs, hover_model):
     cfg = KoopmanConfig(latent_dim=20, hidden=(8,), rotor_states=True)
     model = hover_model(cfg, lin_fs)
     nk = model.to_numpy()

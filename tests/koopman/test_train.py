@@ -10,8 +10,6 @@ from dkmpc.errors import ConfigError, DataFormatError
 from dkmpc.koopman.losses import TERMS
 from dkmpc.koopman.train import fit_from_flights, train
 
-from conftest import hover_model
-
 
 def _windows(fs, cfg):
     tr = make_windows(fs.subset([0, 1, 2, 3]), cfg.multistep_len, rotor_states=cfg.rotor_states,
@@ -28,7 +26,7 @@ def _equal(a, b):
     return all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_same_seed_same_weights_other_seed_differs(lin_fs, tiny_cfg):
+def test_same_seed_same_weights_other_seed_differs(lin_fs, tiny_cfg, hover_model):
     cfg = tiny_cfg.replace(init="random")
     runs = []
     for c in (cfg, cfg, cfg.replace(seed=1)):
@@ -40,7 +38,7 @@ def test_same_seed_same_weights_other_seed_differs(lin_fs, tiny_cfg):
     assert not _equal(runs[0][0], runs[2][0])
 
 
-def test_history_and_best_checkpoint(lin_fs, tiny_cfg):
+def test_history_and_best_checkpoint(lin_fs, tiny_cfg, hover_model):
     cfg = tiny_cfg.replace(epochs=3, lr=3e-2, lr_schedule="constant", init="random")
     m = hover_model(cfg, lin_fs)
     r = train(m, *_windows(lin_fs, cfg), cfg, progress=False)
@@ -52,7 +50,7 @@ def test_history_and_best_checkpoint(lin_fs, tiny_cfg):
     assert r.samples_per_s > 0
 
 
-def test_resume_equals_uninterrupted_run(lin_fs, tiny_cfg, tmp_path, monkeypatch):
+def test_resume_equals_uninterrupted_run(lin_fs, tiny_cfg, tmp_path, monkeypatch, hover_model):
     cfg = tiny_cfg.replace(epochs=3)
     full = hover_model(cfg, lin_fs)
     r_full = train(full, *_windows(lin_fs, cfg), cfg, progress=False)
@@ -80,7 +78,7 @@ def test_resume_equals_uninterrupted_run(lin_fs, tiny_cfg, tmp_path, monkeypatch
     assert r_res.history == r_full.history and r_res.best_epoch == r_full.best_epoch
 
 
-def test_resume_refuses_other_config(lin_fs, tiny_cfg, tmp_path):
+def test_resume_refuses_other_config(lin_fs, tiny_cfg, tmp_path, hover_model):
     cfg = tiny_cfg.replace(epochs=1)
     ckpt = tmp_path / "c.pt"
     train(hover_model(cfg, lin_fs), *_windows(lin_fs, cfg), cfg, checkpoint=ckpt, progress=False)
@@ -90,7 +88,7 @@ def test_resume_refuses_other_config(lin_fs, tiny_cfg, tmp_path):
               progress=False)
 
 
-def test_window_length_must_match_config(lin_fs, tiny_cfg):
+def test_window_length_must_match_config(lin_fs, tiny_cfg, hover_model):
     tr, va = _windows(lin_fs, tiny_cfg.replace(multistep_len=4))
     with pytest.raises(ConfigError, match="multistep_len"):
         train(hover_model(tiny_cfg, lin_fs), tr, va, tiny_cfg, progress=False)
