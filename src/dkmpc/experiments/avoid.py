@@ -23,13 +23,13 @@ from dkmpc.sim.obstacles import Obstacle, ObstacleSet
 from dkmpc.sim.references import Reference, linear_move
 
 START = (0.0, 0.0, 1.5)
-GOAL = (6.0, 0.0, 1.5)
+GOAL = (4.0, 0.0, 1.5)
 GOAL_TOL_M = 0.1
 
 #: (x where it meets the reference path [m], velocity [m/s], radius [m]) per sphere.
 SCENARIOS: dict[str, tuple[tuple[float, tuple[float, float, float], float], ...]] = {
-    "crossing": ((1.5, (0.0, -1.0, 0.0), 0.4), (3.0, (0.0, 1.2, 0.0), 0.4), (4.5, (0.0, -0.8, 0.1), 0.35)),
-    "head_on": ((2.0, (-0.7, 0.7, 0.0), 0.4), (3.5, (-0.6, 0.0, 0.0), 0.4)),
+    "crossing": ((1.0, (0.0, -0.5, 0.0), 0.3), (2.0, (0.0, 0.6, 0.0), 0.3), (3.0, (0.0, -0.4, 0.05), 0.3)),
+    "head_on": ((1.5, (-0.35, 0.35, 0.0), 0.3), (2.5, (-0.4, 0.0, 0.0), 0.3)),
 }
 
 
@@ -37,11 +37,12 @@ def build_scenario(name: str, duration_s: float, dt_s: float,
                    prediction: str = "known") -> tuple[Reference, ObstacleSet]:
     """The straight start->goal reference and the spheres that meet it where it passes.
 
-    The reference rests for 10 % of ``duration_s``, moves for 60 %, then holds the goal.
+    The reference rests for 10 % of ``duration_s``, moves for 70 % (peak speed
+    35/16 * 4 m / (0.7 duration_s): 1.25 m/s at 10 s), then holds the goal.
     """
     if name not in SCENARIOS:
         raise ConfigError(f"unknown avoid scenario {name!r}; expected one of {sorted(SCENARIOS)}")
-    ref = linear_move(START, GOAL, 0.6 * duration_s, duration_s, start_s=0.1 * duration_s, dt_s=dt_s)
+    ref = linear_move(START, GOAL, 0.7 * duration_s, duration_s, start_s=0.1 * duration_s, dt_s=dt_s)
     px = ref.states(ref.n_samples)[:, 0]
     spheres = []
     for x_meet, vel, radius in SCENARIOS[name]:

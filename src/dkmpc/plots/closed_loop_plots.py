@@ -80,25 +80,19 @@ def plot_tracking(results: Mapping[str, ClosedLoopResult], title: str = "Traject
 
 
 def _closest_approaches(results: Mapping[str, ClosedLoopResult]) -> list[tuple[int, ClosedLoopResult]]:
-    """Per obstacle: the step of its closest approach over every run, and that run."""
-    best: list[tuple[int, ClosedLoopResult] | None] = []
+    """Per obstacle: the step of its closest approach to the first run that has obstacles."""
     for res in results.values():
-        if res.clearance_m is None or not res.clearance_m.size:
-            continue
-        for j in range(res.clearance_m.shape[1]):
-            k = int(np.argmin(res.clearance_m[:, j]))
-            if len(best) <= j:
-                best.append(None)
-            if best[j] is None or res.clearance_m[k, j] < best[j][1].clearance_m[best[j][0], j]:
-                best[j] = (k, res)
-    return [b for b in best if b is not None]
+        if res.clearance_m is not None and res.clearance_m.size:
+            return [(int(np.argmin(res.clearance_m[:, j])), res) for j in range(res.clearance_m.shape[1])]
+    return []
 
 
 def plot_path_3d(results: Mapping[str, ClosedLoopResult], title: str = "Flight path") -> Figure:
     """3-D flight path and top view: reference, every controller, moving obstacles.
 
     Obstacles are drawn as their centre tracks (dotted) and as spheres (3-D) and
-    circles (top view) at the moment of the closest approach over all runs.
+    circles (top view) at the moment of their closest approach to the first run
+    (put the controller of interest first).
     """
     fig = _figure(12, 5.5)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
@@ -125,8 +119,8 @@ def plot_path_3d(results: Mapping[str, ClosedLoopResult], title: str = "Flight p
         ax3.plot_wireframe(c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv),
                            c[2] + r * np.cos(vv), color="tab:red", lw=0.4, alpha=0.6)
         ax2.plot(track[:, 0], track[:, 1], ":", color="gray", lw=1, label="obstacle tracks" if j == 0 else None)
-        ax2.add_patch(_circle(c[:2], r, "obstacles at closest approach" if j == 0 else None))
-        ax2.plot(*res.x[k, :2], "*", color="tab:red", ms=9, label="vehicle then" if j == 0 else None)
+        ax2.add_patch(_circle(c[:2], r, f"obstacles at closest approach to {res.controller}" if j == 0 else None))
+        ax2.plot(*res.x[k, :2], "*", color="tab:red", ms=9, label=f"{res.controller} then" if j == 0 else None)
         ax2.annotate(f"{res.t_s[k]:.1f} s", c[:2] + r, fontsize=8, color="tab:red")
     _equal_3d(ax3, [r.x[:, :3] for r in results.values()] + [r.ref[:, :3] for r in results.values()])
     ax3.set_xlabel("x [m]")
