@@ -269,3 +269,21 @@ def test_config_validation(km):
         LatentMPC(km.hover(n_features=2), LatentMPCConfig(q_state={"altitude": 1.0}))
     with pytest.raises(ConfigError, match="expected"):
         LatentMPC(km.hover(n_features=2), LatentMPCConfig(horizon=3)).compute(np.zeros(12), np.zeros((3, 12)))
+
+
+def test_rotor_model_fast_path_equals_model_state_path_and_least_squares(km):
+    rng = np.random.default_rng(9)
+    m = km.hover(n_features=5, rotor_states=True, seed=5)
+    H = 6
+    cfg = LatentMPCConfig(horizon=H, r_rate=0.5, u_min_rad_s=-1e5, u_max_rad_s=1e5)
+    a, b = LatentMPC(m, cfg), LatentMPC(m, cfg)
+    for _ in range(4):
+        x = rng.normal(scale=0.05, size=12)
+        ref = rng.normal(scale=0.05, size=(H + 1, 12))
+        s0 = np.concatenate([x, b.rotor_estimate])
+        sr = np.hstack([ref, np.tile(b.u_hover, (H + 1, 1))])
+        u_prev = m.scale_u(b.last_command)
+        ra, rb = a.compute(x, ref), b.compute_model_state(s0, sr)
+        np.testing.assert_allclose(ra.u, rb.u, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ra.predicted_x, rb.predicted_x[:, :12], atol=1e-9)
+        np.testing.assert_allclose(m.scale_u(ra.u), _ls_plan(b, s0, sr, u_prev)[0], atol=1e-7)

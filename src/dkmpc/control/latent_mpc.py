@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from dkmpc.control.encoder import FastEncoder
 from dkmpc.control.base import STATUS_FALLBACK_HOVER, STATUS_FALLBACK_PLAN, STATUS_OK, ControlResult
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
 from dkmpc.control.lqr import dare, prediction_matrices
@@ -101,9 +102,35 @@ class LatentMPC:
         self._f_prev = np.zeros((nU, NU))
         self._f_prev[:NU] = -2.0 * S  # from (u_0 - u_prev)' S (u_0 - u_prev)
         self._hess_u = hess
+        # the whole linear term as ONE matrix-vector product:
+        #   f = Mf @ [z0, z_ref_H, stage references, u_prev] + f0
+        if self._stage_via_state:  # stage references are raw model states: fold the scaling in
+            inv_h = np.tile(1.0 / np.asarray(model.s_half, float), H - 1)
+            shift = np.tile(np.asarray(model.s_center, float) / model.s_half + self.c0, H - 1)
+            fstage, f0 = self._fstage * inv_h, self._f_const + self._fstage @ shift
+        else:
+            fstage, f0 = self._fstage, self._f_const.copy()
+        self._Mf = np.ascontiguousarray(np.hstack([fz, -self._fterm, -fstage, self._f_prev]))
+        self._f0 = f0
+        self._v = np.zeros(self._Mf.shape[1])
+        self._fold_rotors = bool(self._stage_via_state and model.rotor_states)
+        if self._fold_rotors:  # 12-column references: hover rotor references folded into f0
+            st = np.arange(H - 1)[:, None] * ds + 2 * n
+            i12, irot = (st + np.arange(12)).reshape(-1), (st + np.arange(12, 16)).reshape(-1)
+            Mf = self._Mf
+            self._Mf12 = np.ascontiguousarray(np.hstack([Mf[:, : 2 * n], Mf[:, i12], Mf[:, -NU:]]))
+            self._f0_12 = f0 + Mf[:, irot] @ np.tile(self.u_hover, H - 1)
+            self._v12 = np.zeros(self._Mf12.shape[1])
+        self._enc = FastEncoder(model, cfg.encoder_dtype, max_rows=H + 2)
+        self._z2 = np.empty((2, n))
+        self._s2 = np.empty((2, ds))
         # linear read-out of the predicted states: s_sc = C z + c0, all k at once
         self._cphi = np.einsum("sn,knm->ksm", self.C, phi).reshape(-1, n)
         self._cgam = np.einsum("sn,knm->ksm", self.C, gam).reshape(-1, nU)
+        sh = np.tile(np.asarray(model.s_half, float), H + 1)
+        self._cpred = np.ascontiguousarray(sh[:, None] * np.hstack([self._cphi, self._cgam]))
+        self._c0_pred = sh * np.tile(self.c0, H + 1) + np.tile(np.asarray(model.s_center, float), H + 1)
+        self._zu = np.empty(n + nU)
         self._box = self._build_box()
         self._obstacles = None  # (centers (H+1, M, 3), radii (M,))
         self._qps: dict[int, FixedHessianQP] = {}
@@ -151,6 +178,10 @@ class LatentMPC:
         qp = FixedHessianQP(hess, lb, ub, G if G.shape[0] else None, solver=cfg.solver,
                             eps=cfg.osqp_eps, time_limit_s=cfg.time_limit_s)
         qp.n_box, qp.n_slack, qp.G_full = n_box, n_slack, G
+        qp.f_buffer = np.zeros(nv)
+        qp.f_buffer[nU:] = cfg.slack_linear
+        qp.ubA_buffer = np.zeros(G.shape[0])
+        qp.lbA_inf = np.full(G.shape[0], -INF)
         self._qps[key] = qp
         return qp
 
@@ -206,31 +237,34 @@ class LatentMPC:
     def _encode_refs(self, sr: np.ndarray) -> np.ndarray:
         """Latent references, re-using last step's encodings when the window shifted by one."""
         prev = self._ref_prev
+        zr = np.empty((sr.shape[0], self.n))
         if prev is not None and np.array_equal(sr[:-1], prev[1:]):
-            zr = np.empty_like(self._zr_prev)
             zr[:-1] = self._zr_prev[1:]
-            zr[-1] = self.model.encode(sr[-1:])[0]
+            self._enc.encode(sr[-1:], zr[-1:])
         elif prev is not None and np.array_equal(sr, prev):
-            zr = self._zr_prev
+            zr[:] = self._zr_prev
         else:
-            zr = self.model.encode(sr)
+            self._enc.encode(sr, zr)
         self._ref_prev, self._zr_prev = sr.copy(), zr
         return zr
 
-    def _linear_term(self, z0: np.ndarray, sr: np.ndarray) -> np.ndarray:
-        m = self.model
+    def _encode_and_linear_term(self, s0: np.ndarray, sr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``z0`` and the QP's linear term ``f`` (one encoder call, one matrix-vector product)."""
+        n, v = self.n, self._v
         if self._stage_via_state:
-            dsr = (sr[1:-1] - m.s_center) / m.s_half - self.c0
-            zr_h = m.encode(sr[-1:])[0]
-            stage = dsr.reshape(-1)
+            self._s2[0], self._s2[1] = s0, sr[-1]
+            z2 = self._enc.encode(self._s2, self._z2)
+            v[:n], v[n : 2 * n] = z2[0], z2[1]
+            v[2 * n : v.size - NU] = sr[1:-1].reshape(-1)
         else:
+            z0 = self._enc.encode(s0[None], self._z2[:1])[0]
             zr = self._encode_refs(sr)
-            zr_h = zr[-1]
-            stage = zr[1:-1].reshape(-1)
-        f = self._fz @ z0 - self._fterm @ zr_h + self._f_const + self._f_prev @ self._u_prev
-        if stage.size:
-            f -= self._fstage @ stage
-        return f
+            v[:n], v[n : 2 * n] = z0, zr[-1]
+            v[2 * n : v.size - NU] = zr[1:-1].reshape(-1)
+        v[v.size - NU :] = self._u_prev
+        f = self._Mf @ v
+        f += self._f0
+        return v[:n].copy(), f
 
     def _obstacle_rows(self, z0, qp):
         """Halfspaces ``n'(p_k - c_k) >= r + margin - s`` about the last predicted path."""
@@ -278,8 +312,21 @@ class LatentMPC:
             ``predicted_x`` is ``(H+1, 12)``.
         """
         t0 = time.perf_counter()
-        s0, sr = self._model_states(np.asarray(x, float), np.asarray(ref, float))
-        res = self.compute_model_state(s0, sr)
+        x = np.asarray(x, float)
+        ref = np.asarray(ref, float)
+        if self._fold_rotors and ref.shape == (self.H + 1, 12) and x.shape == (12,):
+            n, s2, v = self.n, self._s2, self._v12
+            s2[0, :12], s2[0, 12:], s2[1, :12], s2[1, 12:] = x, self._rotor_hat, ref[-1], self.u_hover
+            z2 = self._enc.encode(s2, self._z2)
+            v[:n], v[n : 2 * n] = z2[0], z2[1]
+            v[2 * n : v.size - NU] = ref[1:-1].reshape(-1)
+            v[v.size - NU :] = self._u_prev
+            f = self._Mf12 @ v
+            f += self._f0_12
+            res = self._solve_and_apply(x, z2[0].copy(), f, t0)
+        else:
+            s0, sr = self._model_states(x, ref)
+            res = self.compute_model_state(s0, sr)
         if res.predicted_x is not None:
             res.predicted_x = res.predicted_x[:, :12]
         res.solve_time_s = time.perf_counter() - t0
@@ -296,29 +343,29 @@ class LatentMPC:
             A :class:`ControlResult` whose ``predicted_x`` is ``(H+1, state_dim)``.
         """
         t0 = time.perf_counter()
+        z0, f = self._encode_and_linear_term(s0, sref)
+        return self._solve_and_apply(s0, z0, f, t0)
+
+    def _solve_and_apply(self, s0: np.ndarray, z0: np.ndarray, f: np.ndarray, t0: float) -> ControlResult:
+        """Constraints, solve, fallbacks, observer update: the rest of a step."""
         self._x_pos = s0[:3]
-        z0 = self.model.encode(s0[None])[0]
-        f = self._linear_term(z0, sref)
         n_obs = 0 if self._obstacles is None else self.H * self._obstacles[1].shape[0]
         qp = self._qp(n_obs)
         nU = NU * self.H
-        fv = np.empty(qp.n)
+        fv = qp.f_buffer
         fv[:nU] = f
-        fv[nU:] = self.config.slack_linear
         lbA = ubA = G = None
         if qp.m:
-            parts = []
+            ubA = qp.ubA_buffer
             if self._box is not None:
-                parts.append(self._box["b0"] - self._box["E"] @ z0)
+                np.subtract(self._box["b0"], self._box["E"] @ z0, out=ubA[: qp.n_box])
             if n_obs:
-                G, rhs = self._obstacle_rows(z0, qp)
-                parts.append(rhs)
-            ubA = np.concatenate(parts)
-            lbA = self._lbA_inf(qp.m)
+                G, ubA[qp.n_box :] = self._obstacle_rows(z0, qp)
+            lbA = qp.lbA_inf
         ok = bool(np.isfinite(fv).all()) and (ubA is None or bool(np.isfinite(ubA).all()))
         res = qp.solve(fv, lbA=lbA, ubA=ubA, G=G) if ok else None
         if res is not None and res.ok:
-            plan = np.clip(res.x[:nU].reshape(self.H, NU), self.lb_u, self.ub_u)
+            plan = np.minimum(np.maximum(res.x[:nU].reshape(self.H, NU), self.lb_u), self.ub_u)
             self._plan, self._plan_age, status = plan, 0, STATUS_OK
             u_sc = plan[0]
         elif self._plan is not None and self._plan_age < self.H - 1:
@@ -330,27 +377,25 @@ class LatentMPC:
             u_sc = np.clip(self.model.scale_u(self.u_hover), self.lb_u, self.ub_u)
             status = STATUS_FALLBACK_HOVER
         pred = self._predict(z0, self._plan) if ok else None
-        u = np.clip(self.model.unscale_u(u_sc), self.u_min, self.u_max)
-        self._u_prev = self.model.scale_u(u)
+        u = np.minimum(np.maximum(u_sc * self.model.u_half + self.model.u_center, self.u_min), self.u_max)
+        self._u_prev = (u - self.model.u_center) / self.model.u_half
         self._rotor_hat = self._rotor_hat + self._alpha * (u - self._rotor_hat)
         return ControlResult(u=u, status=status, solve_time_s=time.perf_counter() - t0, predicted_x=pred)
-
-    def _lbA_inf(self, m: int) -> np.ndarray:
-        if getattr(self, "_lbA", None) is None or self._lbA.shape[0] != m:
-            self._lbA = np.full(m, -INF)
-        return self._lbA
 
     def _predict(self, z0: np.ndarray, plan: np.ndarray | None) -> np.ndarray:
         """``(H+1, 12)`` predicted physical states along ``plan`` (hover if none)."""
         m = self.model
         U = (np.tile(m.scale_u(self.u_hover), self.H) if plan is None else plan.reshape(-1))
         if m.state_inclusive or not m.decoder_layers:
-            s_sc = (self._cphi @ z0 + self._cgam @ U).reshape(self.H + 1, self.ds) + self.c0
-            s = s_sc * m.s_half + m.s_center
+            zu = self._zu
+            zu[: self.n], zu[self.n :] = z0, U
+            s = self._cpred @ zu
+            s += self._c0_pred
+            s = s.reshape(self.H + 1, self.ds)
         else:
             z = np.einsum("knm,m->kn", self._phi, z0) + np.einsum("knu,u->kn", self._gam, U)
             s = m.decode(z)
-        self._pred_pos = s[:, :3].copy()
+        self._pred_pos = s[:, :3]
         return s
 
     # ------------------------------------------------------------------ info

@@ -188,6 +188,7 @@ class FixedHessianQP:
         """
         n = self.n
         self._f[:] = f
+        self._dirty = any(a is not None for a in (lb, ub, lbA, ubA))
         if lb is not None:
             self._bl[:n] = lb
         if ub is not None:
@@ -209,8 +210,10 @@ class FixedHessianQP:
     def _solve_daqp(self, new_g: bool) -> QPResult:
         if new_g:
             self._model.update(f=self._f, A=self._G, bupper=self._bu, blower=self._bl)
-        else:
+        elif self._dirty:
             self._model.update(f=self._f, bupper=self._bu, blower=self._bl)
+        else:
+            self._model.update(f=self._f)
         x, _, flag, info = self._model.solve()
         x = np.asarray(x, dtype=float)
         ok = flag > 0 and bool(np.all(np.isfinite(x)))

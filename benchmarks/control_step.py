@@ -1,0 +1,166 @@
+"""Time per control step: DK-MPC vs NMPC (IPOPT) vs NMPC (RTI), H = 5..25.
+
+Every controller replays the same states and references: a closed-loop flight
+of DK-MPC (H = 25) on the nominal model with first-order motor lag, tracking a
+1 m radius circle at 1 m/s. Each timing is the whole ``compute`` call (encode,
+QP build, solve, decode for DK-MPC), with one BLAS thread; the first steps of
+each run (warm-up) are excluded.
+
+    python benchmarks/control_step.py [--steps N] [--model FILE] [--json]
+
+Without ``--model`` a built-in representative model is used: state-inclusive,
+16 model states (12 + 4 rotor speeds), latent 40 = 16 + 24 MLP features
+(16 -> 128 -> 128 -> 24, tanh), the state block of (A, B) being the nominal
+model's hover linearisation (with the motor lag) and the features decaying.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from dkmpc.control.latent_config import LatentMPCConfig
+from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.nmpc import NMPC, NMPCConfig
+from dkmpc.koopman.numpy_model import NumpyKoopman
+from dkmpc.plant.nominal import rk4_step
+from dkmpc.plant.pelican import PelicanParams
+from dkmpc.state import STATE_NAMES
+
+HORIZONS = (5, 10, 15, 20, 25)
+WARMUP = 20
+DT = 0.01
+MODEL_TEXT = ("built-in representative model: state-inclusive, 16 states (12 + 4 rotor speeds), latent 40 "
+              "(16 + 24 features of a 16-128-128-24 tanh MLP), A/B state block = nominal hover linearisation")
+
+
+def representative_model(seed: int = 0) -> NumpyKoopman:
+    """The built-in model described in the module docstring."""
+    p = PelicanParams()
+    rng = np.random.default_rng(seed)
+    w_h = p.hover_speed_rad_s()
+    x0, u0 = np.zeros(12), np.full(4, w_h)
+    A12 = np.stack([(rk4_step(x0 + e, u0, DT, p) - rk4_step(x0 - e, u0, DT, p)) / 2e-6 for e in np.eye(12) * 1e-6], 1)
+    B12 = np.stack([(rk4_step(x0, u0 + e, DT, p) - rk4_step(x0, u0 - e, DT, p)) / 2e-3 for e in np.eye(4) * 1e-3], 1)
+    alpha = 1 - np.exp(-DT / p.motor_tau_s)
+    A_s = np.zeros((16, 16))
+    A_s[:12, :12], A_s[:12, 12:], A_s[12:, 12:] = A12, B12, (1 - alpha) * np.eye(4)
+    B_s = np.zeros((16, 4))
+    B_s[12:] = alpha * np.eye(4)
+    u_half = 300.0
+    s_half = np.array([3, 3, 3, 0.6, 0.6, 3.2, 3, 3, 2, 4, 4, 2] + [u_half] * 4, float)
+    s_center = np.concatenate([np.zeros(12), np.full(4, w_h)])
+    n_f = 24
+    sizes = (16, 128, 128, n_f)
+    layers = [(rng.normal(scale=1 / np.sqrt(a), size=(b, a)), rng.normal(scale=0.1, size=b))
+              for a, b in zip(sizes[:-1], sizes[1:])]
+    A = np.zeros((40, 40))
+    A[:16, :16] = A_s * s_half[None, :] / s_half[:, None]
+    A[16:, 16:] = 0.9 * np.eye(n_f) + 0.01 * rng.normal(size=(n_f, n_f))
+    B = np.zeros((40, 4))
+    B[:16] = B_s * u_half / s_half[:, None]
+    m = NumpyKoopman(A=A, B=B, encoder_layers=layers, decoder_layers=[], activation="tanh", state_inclusive=True,
+                     s_center=s_center, s_half=s_half, u_center=np.full(4, w_h), u_half=np.full(4, u_half),
+                     z_offset=np.zeros(40), state_names=STATE_NAMES + ("w1", "w2", "w3", "w4"), dt_s=DT,
+                     meta={"motor_tau_s": p.motor_tau_s, "hover_speed_rad_s": w_h})
+    m.z_offset = m.encode(s_center[None])[0]
+    return m
+
+
+def circle_reference(t0: float, n: int, radius_m: float = 1.0, speed_m_s: float = 1.0) -> np.ndarray:
+    """``(n, 12)`` positions and velocities on a circle from time ``t0``."""
+    t = t0 + DT * np.arange(n)
+    w = speed_m_s / radius_m
+    ref = np.zeros((n, 12))
+    ref[:, 0], ref[:, 1], ref[:, 2] = radius_m * np.cos(w * t) - radius_m, radius_m * np.sin(w * t), 0.0
+    ref[:, 6], ref[:, 7] = -radius_m * w * np.sin(w * t), radius_m * w * np.cos(w * t)
+    return ref
+
+
+def record_flight(model: NumpyKoopman, steps: int) -> np.ndarray:
+    """``(steps, 12)`` states of a DK-MPC circle flight on the lagged nominal model."""
+    p = PelicanParams()
+    ctrl = LatentMPC(model, LatentMPCConfig(horizon=max(HORIZONS), u_min_rad_s=p.rotor_speed_min_rad_s,
+                                             u_max_rad_s=p.rotor_speed_max_rad_s,
+                                             state_abs_max={"roll": 0.5, "pitch": 0.5}))
+    alpha = 1 - np.exp(-DT / p.motor_tau_s)
+    x, w = np.zeros(12), np.full(4, p.hover_speed_rad_s())
+    xs = []
+    for k in range(steps):
+        xs.append(x)
+        u = ctrl.compute(x, circle_reference(k * DT, max(HORIZONS) + 1)).u
+        w = w + alpha * (u - w)
+        x = rk4_step(x, w, DT, p)
+    return np.array(xs)
+
+
+def time_controller(ctrl, states: np.ndarray, horizon: int) -> np.ndarray:
+    """Per-step wall times [us] of ``ctrl.compute`` on the recorded states (warm-up dropped)."""
+    refs = [circle_reference(k * DT, horizon + 1) for k in range(len(states))]
+    ctrl.reset()
+    out = np.empty(len(states))
+    for k, x in enumerate(states):
+        t0 = time.perf_counter()
+        ctrl.compute(x, refs[k])
+        out[k] = time.perf_counter() - t0
+    return out[WARMUP:] * 1e6
+
+
+def make_controllers(model: NumpyKoopman, horizon: int):
+    p = PelicanParams()
+    bounds = dict(u_min_rad_s=p.rotor_speed_min_rad_s, u_max_rad_s=p.rotor_speed_max_rad_s)
+    return {
+        "dkmpc": LatentMPC(model, LatentMPCConfig(horizon=horizon, **bounds)),
+        "nmpc_ipopt": NMPC(p, NMPCConfig(horizon=horizon, solver="ipopt", **bounds)),
+        "nmpc_fast": NMPC(p, NMPCConfig(horizon=horizon, solver="fast", **bounds)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=400, help="recorded states replayed per controller")
+    ap.add_argument("--model", help="a trained model file (dkmpc.koopman.io)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if args.model:
+        from dkmpc.koopman.io import load_numpy_model
+
+        model, model_text = load_numpy_model(args.model), f"model file {args.model}"
+    else:
+        model, model_text = representative_model(), MODEL_TEXT
+    results = []
+    with threadpool_limits(limits=1):
+        states = record_flight(model, args.steps)
+        for H in HORIZONS:
+            for name, ctrl in make_controllers(model, H).items():
+                t = time_controller(ctrl, states, H)
+                results.append({"controller": name, "horizon": H, "median_us": float(np.median(t)),
+                                "p99_us": float(np.percentile(t, 99)), "max_us": float(np.max(t))})
+                print(f"H={H:2d} {name:10s} median {np.median(t):9.1f} us", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"model": model_text, "steps": len(states) - WARMUP, "results": results}))
+        return 0
+    by = {(r["controller"], r["horizon"]): r for r in results}
+    print(f"{model_text}\n{len(states) - WARMUP} steps per run, 1 BLAS thread, times in us\n")
+    print(f"{'H':>3} | {'DK-MPC median/p99/max':>24} | {'NMPC-IPOPT median/p99/max':>28} | "
+          f"{'NMPC-RTI median/p99/max':>26} | {'IPOPT/DK':>8} | {'RTI/DK':>7}")
+    for H in HORIZONS:
+        d, i, f = by["dkmpc", H], by["nmpc_ipopt", H], by["nmpc_fast", H]
+        fmt = lambda r: f"{r['median_us']:.0f} / {r['p99_us']:.0f} / {r['max_us']:.0f}"
+        print(f"{H:>3} | {fmt(d):>24} | {fmt(i):>28} | {fmt(f):>26} | "
+              f"{i['median_us'] / d['median_us']:8.0f} | {f['median_us'] / d['median_us']:7.1f}")
+    d25 = by["dkmpc", 25]
+    ok = d25["median_us"] <= 100 and d25["p99_us"] <= 300 and all(
+        by["nmpc_ipopt", H]["median_us"] >= 100 * by["dkmpc", H]["median_us"] for H in HORIZONS)
+    print(f"\ngoals (DK-MPC H=25 median <= 100 us, p99 <= 300 us; IPOPT >= 100x slower at every H): "
+          f"{'met' if ok else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
