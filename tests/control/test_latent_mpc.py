@@ -206,7 +206,7 @@ def test_bounds_hold_on_extreme_and_broken_states(km):
 def test_failed_solver_returns_shifted_plan_then_hover(km, monkeypatch):
     m = km.hover(n_features=4)
     H = 5
-    ctrl = LatentMPC(m, LatentMPCConfig(horizon=H))
+    ctrl = LatentMPC(m, LatentMPCConfig(horizon=H, unconstrained_shortcut=False))
     x, ref = np.zeros(12), np.zeros((H + 1, 12))
     ref[:, 0] = 0.5
     first = ctrl.compute(x, ref)
@@ -287,3 +287,21 @@ def test_rotor_model_fast_path_equals_model_state_path_and_least_squares(km):
         np.testing.assert_allclose(ra.u, rb.u, rtol=0, atol=1e-9)
         np.testing.assert_allclose(ra.predicted_x, rb.predicted_x[:, :12], atol=1e-9)
         np.testing.assert_allclose(m.scale_u(ra.u), _ls_plan(b, s0, sr, u_prev)[0], atol=1e-7)
+
+
+@pytest.mark.parametrize("limits", [{}, {"roll": 0.1, "pitch": 0.1}])
+def test_unconstrained_shortcut_gives_the_solver_answer(km, limits):
+    rng = np.random.default_rng(10)
+    p = PelicanParams()
+    m = km.hover(rotor_states=True)
+    H = 8
+    cfg = dict(horizon=H, u_min_rad_s=p.rotor_speed_min_rad_s, u_max_rad_s=p.rotor_speed_max_rad_s,
+               state_abs_max=limits)
+    fast, full = LatentMPC(m, LatentMPCConfig(**cfg)), LatentMPC(m, LatentMPCConfig(unconstrained_shortcut=False, **cfg))
+    for i in range(60):
+        x = rng.normal(scale=0.02 if i % 2 else 0.5, size=12)
+        ref = rng.normal(scale=0.02 if i % 3 else 1.0, size=(H + 1, 12))
+        a, b = fast.compute(x, ref), full.compute(x, ref)
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-6)
+    assert fast.solve_counts["unconstrained"] > 10 and fast.solve_counts["qp"] > 10
+    assert full.solve_counts["unconstrained"] == 0

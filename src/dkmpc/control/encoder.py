@@ -1,23 +1,30 @@
-"""The encoder on the controller's hot path: the same maths as
-:meth:`NumpyKoopman.encode`, with transposed contiguous weights, preallocated
-buffers and in-place activations (a few rows per step, where NumPy's per-call
-overhead, not arithmetic, is the cost).
+"""The encoder on the controller's hot path.
 
-``dtype="float32"`` runs the MLP layers in single precision (the scaled state
-part of a state-inclusive latent stays float64 and exact); their rounding is
-about 1e-7 relative.
+The same maths as :meth:`NumpyKoopman.encode` for the one or two rows a
+control step encodes, where NumPy's per-call overhead, not arithmetic, is the
+cost. So the calls are few:
+
+* biases ride in the matrix products (every activation buffer carries a
+  constant-1 column, every weight matrix a bias row), and the input scaling
+  is folded into the first layer;
+* the state part of a state-inclusive latent and the last (affine) layer are
+  ONE product with a block matrix on ``[s, 1, h_last, 1]``, which also
+  subtracts the latent offset.
+
+A step is then one copy, one product and one in-place activation per hidden
+layer, and one final product. Float64 throughout (float32 measured no faster
+at these sizes).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.errors import ConfigError
-from dkmpc.koopman.numpy_model import NumpyKoopman
+from dkmpc.koopman.numpy_model import ACTIVATIONS, NumpyKoopman
 
 _INPLACE = {
-    "tanh": lambda h: np.tanh(h, out=h),
-    "relu": lambda h: np.maximum(h, 0.0, out=h),
+    "tanh": lambda h, out: np.tanh(h, out=out),
+    "relu": lambda h, out: np.maximum(h, 0.0, out=out),
 }
 
 
@@ -26,74 +33,76 @@ class FastEncoder:
 
     Args:
         model: the latent model.
-        dtype: ``"float64"`` or ``"float32"`` for the MLP layers.
         max_rows: largest batch :meth:`encode` is called with.
     """
 
-    def __init__(self, model: NumpyKoopman, dtype: str = "float64", max_rows: int = 2) -> None:
-        if dtype not in ("float64", "float32"):
-            raise ConfigError(f"encoder dtype {dtype!r}; expected 'float64' or 'float32'")
-        dt = np.dtype(dtype)
+    def __init__(self, model: NumpyKoopman, max_rows: int = 2) -> None:
         self.model = model
-        self.ds, self.n = model.state_dim, model.latent_dim
+        ds, n = model.state_dim, model.latent_dim
+        self.ds, self.n = ds, n
         inv_half = 1.0 / np.asarray(model.s_half, float)
-        center = np.asarray(model.s_center, float)
+        shift = np.asarray(model.s_center, float) * inv_half  # s_sc = s * inv_half - shift
         off = np.asarray(model.z_offset, float)
-        self._inv_half = inv_half
-        self._inc = bool(model.state_inclusive)
-        nf = self.n - self.ds if self._inc else self.n
-        # fold the input scaling into the first layer and the latent offset into the last bias
-        w = [np.asarray(wi, float) for wi, _ in model.encoder_layers]
-        b = [np.asarray(bi, float).copy() for _, bi in model.encoder_layers]
-        if w:
-            b[0] = b[0] - w[0] @ (center * inv_half)
-            w[0] = w[0] * inv_half[None, :]
-            b[-1] = b[-1] - off[self.n - nf :]
-        self._state_shift = center * inv_half + (off[: self.ds] if self._inc else 0.0)
-        self._plain_shift = center * inv_half  # an encoder without layers: z = s_sc - off
-        self._off = off
-        self._wt = [np.ascontiguousarray(wi.T, dtype=dt) for wi in w]
-        self._b = [bi.astype(dt) for bi in b]
-        self._dt = dt
+        layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in model.encoder_layers]
+        inc = bool(model.state_inclusive)
+        # the hidden layers: h_{i+1} = act([h_i, 1] @ [W_i'; b_i'])
+        self._hidden = []
+        for i, (w, b) in enumerate(layers[:-1]):
+            if i == 0:  # on raw s: fold the scaling in
+                w, b = w * inv_half[None, :], b - w @ shift
+            self._hidden.append(np.ascontiguousarray(np.vstack([w.T, b[None, :]])))
+        # the final block product on [s, 1, h_last, 1] -> z
+        if layers:
+            w_l, b_l = layers[-1]
+            if len(layers) == 1:
+                w_l, b_l = w_l * inv_half[None, :], b_l - w_l @ shift
+            h_dim = w_l.shape[1] if len(layers) > 1 else 0
+        else:
+            h_dim = 0
+        final = np.zeros((ds + 1 + h_dim + 1, n))
+        feat = slice(ds, n) if inc else slice(0, n)
+        if inc:
+            final[:ds, :ds] = np.diag(inv_half)
+            final[ds, :ds] = -shift
+        if layers:
+            if len(layers) == 1:  # the only layer acts on s directly
+                final[:ds, feat] += w_l.T
+                final[ds, feat] += b_l
+            else:
+                final[ds + 1 : ds + 1 + h_dim, feat] = w_l.T
+                final[ds + 1 + h_dim, feat] = b_l
+        else:  # no MLP: the features are the scaled state itself
+            final[:ds, feat] += np.diag(inv_half)[:, : n - ds] if inc else np.diag(inv_half)
+            final[ds, feat] -= shift[: n - ds] if inc else shift
+        final[ds, :] -= off
+        self._final = np.ascontiguousarray(final)
         act = model.activation
         if act in _INPLACE:
             self._act = _INPLACE[act]
-        else:  # any other activation of the model, not in place
-            from dkmpc.koopman.numpy_model import ACTIVATIONS
-
+        else:
             f = ACTIVATIONS[act]
-            self._act = lambda h: np.copyto(h, f(h))
-        self._bufs = {k: [np.empty((k, wi.shape[1]), dtype=dt) for wi in self._wt] for k in range(1, max_rows + 1)}
-        self._sin = {k: np.empty((k, self.ds), dtype=dt) for k in range(1, max_rows + 1)}
+            self._act = lambda h, out: np.copyto(out, f(h))
+        widths = [m.shape[1] for m in self._hidden]
+        self._cat, self._aug, self._tmp = {}, {}, {}
+        for k in range(1, max_rows + 1):
+            cat = np.ones((k, ds + 1 + h_dim + 1))  # [s, 1, h_last, 1]
+            self._cat[k] = cat
+            self._aug[k] = [np.ones((k, wd + 1)) for wd in widths[:-1]]  # [h_i, 1] for inner layers
+            self._tmp[k] = [np.empty((k, wd)) for wd in widths]
 
     def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Encode ``s (k, state_dim)`` into ``out (k, n)`` (float64) and return ``out``."""
+        """Encode ``s (k, state_dim)`` into ``out (k, n)`` (C-contiguous float64); returns ``out``."""
         k, ds = s.shape[0], self.ds
-        if not self._wt:
-            np.multiply(s, self._inv_half, out=out[:, :ds])
-            out[:, :ds] -= self._plain_shift
-            if self._inc:
-                out[:, ds:] = out[:, :ds]
-            out -= self._off
-            return out
-        bufs = self._bufs[k]
-        h = s
-        if self._dt != np.float64:
-            h = self._sin[k]
-            h[...] = s
-        last = len(self._wt) - 1
-        for i, (wt, b) in enumerate(zip(self._wt, self._b)):
-            if i < last:
-                np.dot(h, wt, out=bufs[i])
-                bufs[i] += b
-                self._act(bufs[i])
-                h = bufs[i]
-            else:
-                np.dot(h, wt, out=bufs[i])
-        if self._inc:
-            np.add(bufs[last], self._b[last], out=out[:, ds:])
-            np.multiply(s, self._inv_half, out=out[:, :ds])
-            out[:, :ds] -= self._state_shift
-        else:
-            np.add(bufs[last], self._b[last], out=out)
+        cat = self._cat[k]
+        cat[:, :ds] = s
+        if self._hidden:
+            h = cat[:, : ds + 1]
+            last = len(self._hidden) - 1
+            aug, tmp = self._aug[k], self._tmp[k]
+            for i, w in enumerate(self._hidden):
+                np.dot(h, w, out=tmp[i])
+                dst = cat[:, ds + 1 : -1] if i == last else aug[i][:, :-1]
+                self._act(tmp[i], dst)
+                h = cat[:, ds + 1 :] if i == last else aug[i]
+        np.dot(cat, self._final, out=out)
         return out

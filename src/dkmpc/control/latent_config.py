@@ -57,9 +57,9 @@ class LatentMPCConfig:
             states by name (e.g. ``{"roll": 0.5, "pitch": 0.5, "vx": 3}``).
         slack_quadratic, slack_linear: penalty ``rho s^2 + w s`` per slack.
         obstacle_margin_m: extra clearance kept from each obstacle [m].
-        encoder_dtype: ``"float64"`` or ``"float32"``: precision of the
-            encoder's MLP layers on the hot path (the state part of a
-            state-inclusive latent stays exact).
+        unconstrained_shortcut: skip the solver when the unconstrained
+            minimiser already satisfies every constraint (then it is the QP's
+            exact solution); ``False`` always calls the solver.
     """
 
     horizon: int = 10
@@ -79,7 +79,7 @@ class LatentMPCConfig:
     slack_quadratic: float = 1e4
     slack_linear: float = 3e4
     obstacle_margin_m: float = 0.1
-    encoder_dtype: str = "float64"
+    unconstrained_shortcut: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
@@ -88,8 +88,6 @@ class LatentMPCConfig:
             raise ConfigError(f"input_penalty = {self.input_penalty!r}; expected 'hover' or 'paper'")
         if self.terminal not in ("dare", "q", "none"):
             raise ConfigError(f"terminal = {self.terminal!r}; expected 'dare', 'q' or 'none'")
-        if self.encoder_dtype not in ("float64", "float32"):
-            raise ConfigError(f"encoder_dtype = {self.encoder_dtype!r}; expected 'float64' or 'float32'")
         if self.solver not in ("daqp", "osqp"):
             raise ConfigError(f"solver = {self.solver!r}; expected 'daqp' or 'osqp'")
         for name in ("r_input", "r_rate"):

@@ -20,6 +20,7 @@ the previous predicted trajectory).
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -102,6 +103,11 @@ class LatentMPC:
         self._f_prev = np.zeros((nU, NU))
         self._f_prev[:NU] = -2.0 * S  # from (u_0 - u_prev)' S (u_0 - u_prev)
         self._hess_u = hess
+        self._neg_hinv = -np.linalg.inv(0.5 * (hess + hess.T))
+        self._lb_tile, self._ub_tile = np.tile(self.lb_u, H), np.tile(self.ub_u, H)
+        self._u_mid = 0.5 * (self._lb_tile + self._ub_tile)
+        self._u_rad = 0.5 * (self._ub_tile - self._lb_tile)
+        self.solve_counts = {"unconstrained": 0, "qp": 0}
         # the whole linear term as ONE matrix-vector product:
         #   f = Mf @ [z0, z_ref_H, stage references, u_prev] + f0
         if self._stage_via_state:  # stage references are raw model states: fold the scaling in
@@ -118,12 +124,16 @@ class LatentMPC:
             st = np.arange(H - 1)[:, None] * ds + 2 * n
             i12, irot = (st + np.arange(12)).reshape(-1), (st + np.arange(12, 16)).reshape(-1)
             Mf = self._Mf
-            self._Mf12 = np.ascontiguousarray(np.hstack([Mf[:, : 2 * n], Mf[:, i12], Mf[:, -NU:]]))
-            self._f0_12 = f0 + Mf[:, irot] @ np.tile(self.u_hover, H - 1)
+            f0_12 = f0 + Mf[:, irot] @ np.tile(self.u_hover, H - 1)
+            # the constant term rides along as a last column times a constant 1
+            self._Mf12 = np.ascontiguousarray(np.hstack([Mf[:, : 2 * n], Mf[:, i12], Mf[:, -NU:], f0_12[:, None]]))
             self._v12 = np.zeros(self._Mf12.shape[1])
-        self._enc = FastEncoder(model, cfg.encoder_dtype, max_rows=H + 2)
+            self._v12[-1] = 1.0
+        self._enc = FastEncoder(model, max_rows=H + 2)
         self._z2 = np.empty((2, n))
         self._s2 = np.empty((2, ds))
+        if model.rotor_states:
+            self._s2[1, 12:] = self.u_hover
         # linear read-out of the predicted states: s_sc = C z + c0, all k at once
         self._cphi = np.einsum("sn,knm->ksm", self.C, phi).reshape(-1, n)
         self._cgam = np.einsum("sn,knm->ksm", self.C, gam).reshape(-1, nU)
@@ -316,14 +326,12 @@ class LatentMPC:
         ref = np.asarray(ref, float)
         if self._fold_rotors and ref.shape == (self.H + 1, 12) and x.shape == (12,):
             n, s2, v = self.n, self._s2, self._v12
-            s2[0, :12], s2[0, 12:], s2[1, :12], s2[1, 12:] = x, self._rotor_hat, ref[-1], self.u_hover
+            s2[0, :12], s2[0, 12:], s2[1, :12] = x, self._rotor_hat, ref[-1]  # s2[1, 12:] stays hover
             z2 = self._enc.encode(s2, self._z2)
-            v[:n], v[n : 2 * n] = z2[0], z2[1]
-            v[2 * n : v.size - NU] = ref[1:-1].reshape(-1)
-            v[v.size - NU :] = self._u_prev
-            f = self._Mf12 @ v
-            f += self._f0_12
-            res = self._solve_and_apply(x, z2[0].copy(), f, t0)
+            v[: 2 * n] = z2.reshape(-1)
+            v[2 * n : v.size - NU - 1] = ref[1:-1].reshape(-1)
+            v[v.size - NU - 1 : -1] = self._u_prev
+            res = self._solve_and_apply(x, z2[0], self._Mf12 @ v, t0)
         else:
             s0, sr = self._model_states(x, ref)
             res = self.compute_model_state(s0, sr)
@@ -350,40 +358,65 @@ class LatentMPC:
         """Constraints, solve, fallbacks, observer update: the rest of a step."""
         self._x_pos = s0[:3]
         n_obs = 0 if self._obstacles is None else self.H * self._obstacles[1].shape[0]
-        qp = self._qp(n_obs)
-        nU = NU * self.H
-        fv = qp.f_buffer
-        fv[:nU] = f
-        lbA = ubA = G = None
+        qp = self._qps.get(n_obs) or self._qp(n_obs)
+        ubA = G = None
         if qp.m:
             ubA = qp.ubA_buffer
             if self._box is not None:
                 np.subtract(self._box["b0"], self._box["E"] @ z0, out=ubA[: qp.n_box])
             if n_obs:
                 G, ubA[qp.n_box :] = self._obstacle_rows(z0, qp)
-            lbA = qp.lbA_inf
-        ok = bool(np.isfinite(fv).all()) and (ubA is None or bool(np.isfinite(ubA).all()))
-        res = qp.solve(fv, lbA=lbA, ubA=ubA, G=G) if ok else None
-        if res is not None and res.ok:
-            plan = np.minimum(np.maximum(res.x[:nU].reshape(self.H, NU), self.lb_u), self.ub_u)
-            self._plan, self._plan_age, status = plan, 0, STATUS_OK
-            u_sc = plan[0]
+        ok = math.isfinite(float(f @ f)) and (ubA is None or bool(np.isfinite(ubA).all()))
+        U = self._solve_qp(qp, f, ubA, G) if ok else None
+        m = self.model
+        if U is not None:
+            self._plan, self._plan_age, status = U.reshape(self.H, NU), 0, STATUS_OK
+            u_sc = self._plan[0]
         elif self._plan is not None and self._plan_age < self.H - 1:
             self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
             self._plan_age += 1
             u_sc, status = self._plan[0], STATUS_FALLBACK_PLAN
         else:
             self._plan = None
-            u_sc = np.clip(self.model.scale_u(self.u_hover), self.lb_u, self.ub_u)
+            u_sc = np.clip(m.scale_u(self.u_hover), self.lb_u, self.ub_u)
             status = STATUS_FALLBACK_HOVER
         pred = self._predict(z0, self._plan) if ok else None
-        u = np.minimum(np.maximum(u_sc * self.model.u_half + self.model.u_center, self.u_min), self.u_max)
-        self._u_prev = (u - self.model.u_center) / self.model.u_half
-        self._rotor_hat = self._rotor_hat + self._alpha * (u - self._rotor_hat)
+        u = u_sc * m.u_half
+        u += m.u_center
+        np.minimum(np.maximum(u, self.u_min, out=u), self.u_max, out=u)
+        self._u_prev = (u - m.u_center) / m.u_half
+        self._rotor_hat += self._alpha * (u - self._rotor_hat)
         return ControlResult(u=u, status=status, solve_time_s=time.perf_counter() - t0, predicted_x=pred)
 
+    def _solve_qp(self, qp: FixedHessianQP, f: np.ndarray, ubA, G) -> np.ndarray | None:
+        """``(4H,)`` the QP's solution (inside the input bounds), or ``None`` if the solver failed.
+
+        For a strictly convex QP, the unconstrained minimiser (with zero slack,
+        whose own optimum is zero because its linear weight is >= 0) is THE
+        solution whenever it satisfies every constraint; checking that costs
+        two small matrix-vector products, far less than a solver call.
+        """
+        nU = NU * self.H
+        if self.config.unconstrained_shortcut:
+            U = self._zu[self.n :]
+            np.dot(self._neg_hinv, f, out=U)
+            feasible = bool((np.abs(U - self._u_mid) <= self._u_rad).all())
+            if feasible and qp.m:
+                Gm = qp.G_full if G is None else G
+                feasible = bool((Gm[:, :nU] @ U <= ubA).all())
+            if feasible:
+                self.solve_counts["unconstrained"] += 1
+                return U.copy()
+        self.solve_counts["qp"] += 1
+        fv = qp.f_buffer
+        fv[:nU] = f
+        res = qp.solve(fv, lbA=qp.lbA_inf if qp.m else None, ubA=ubA, G=G)
+        if not res.ok:
+            return None
+        return np.minimum(np.maximum(res.x[:nU], self._lb_tile), self._ub_tile)
+
     def _predict(self, z0: np.ndarray, plan: np.ndarray | None) -> np.ndarray:
-        """``(H+1, 12)`` predicted physical states along ``plan`` (hover if none)."""
+        """``(H+1, state_dim)`` predicted physical model states along ``plan`` (hover if none)."""
         m = self.model
         U = (np.tile(m.scale_u(self.u_hover), self.H) if plan is None else plan.reshape(-1))
         if m.state_inclusive or not m.decoder_layers:
