@@ -4,7 +4,9 @@ Every controller replays the same states and references: a closed-loop flight
 of DK-MPC (H = 25) on the nominal model with first-order motor lag, tracking a
 1 m radius circle at 1 m/s. Each timing is the whole ``compute`` call (encode,
 QP build, solve, decode for DK-MPC), with one BLAS thread; the first steps of
-each run (warm-up) are excluded.
+each run (warm-up) are excluded. ``dkmpc`` skips the solver when the
+unconstrained minimiser is feasible (then it is the exact solution);
+``dkmpc_always_qp`` is the same controller calling DAQP every step.
 
     python benchmarks/control_step.py [--steps N] [--model FILE] [--json]
 
@@ -116,6 +118,8 @@ def make_controllers(model: NumpyKoopman, horizon: int):
     bounds = dict(u_min_rad_s=p.rotor_speed_min_rad_s, u_max_rad_s=p.rotor_speed_max_rad_s)
     return {
         "dkmpc": LatentMPC(model, LatentMPCConfig(horizon=horizon, **bounds)),
+        # the same controller calling DAQP every step (no unconstrained shortcut)
+        "dkmpc_always_qp": LatentMPC(model, LatentMPCConfig(horizon=horizon, unconstrained_shortcut=False, **bounds)),
         "nmpc_ipopt": NMPC(p, NMPCConfig(horizon=horizon, solver="ipopt", **bounds)),
         "nmpc_fast": NMPC(p, NMPCConfig(horizon=horizon, solver="fast", **bounds)),
     }
@@ -139,21 +143,28 @@ def main(argv: list[str] | None = None) -> int:
         for H in HORIZONS:
             for name, ctrl in make_controllers(model, H).items():
                 t = time_controller(ctrl, states, H)
-                results.append({"controller": name, "horizon": H, "median_us": float(np.median(t)),
-                                "p99_us": float(np.percentile(t, 99)), "max_us": float(np.max(t))})
+                row = {"controller": name, "horizon": H, "median_us": float(np.median(t)),
+                       "p99_us": float(np.percentile(t, 99)), "max_us": float(np.max(t))}
+                if name == "dkmpc":
+                    c = ctrl.solve_counts
+                    row["qp_solver_share"] = c["qp"] / max(1, c["qp"] + c["unconstrained"])
+                results.append(row)
                 print(f"H={H:2d} {name:10s} median {np.median(t):9.1f} us", file=sys.stderr)
     if args.json:
         print(json.dumps({"model": model_text, "steps": len(states) - WARMUP, "results": results}))
         return 0
     by = {(r["controller"], r["horizon"]): r for r in results}
     print(f"{model_text}\n{len(states) - WARMUP} steps per run, 1 BLAS thread, times in us\n")
-    print(f"{'H':>3} | {'DK-MPC median/p99/max':>24} | {'NMPC-IPOPT median/p99/max':>28} | "
-          f"{'NMPC-RTI median/p99/max':>26} | {'IPOPT/DK':>8} | {'RTI/DK':>7}")
+    print(f"{'H':>3} | {'DK-MPC med/p99/max':>19} | {'DK-MPC always-QP':>19} | {'NMPC-IPOPT med/p99/max':>24} | "
+          f"{'NMPC-RTI med/p99/max':>21} | {'IPOPT/DK':>8} | {'RTI/DK':>6} | {'QP share':>8}")
     for H in HORIZONS:
-        d, i, f = by["dkmpc", H], by["nmpc_ipopt", H], by["nmpc_fast", H]
+        d, q, i, f = by["dkmpc", H], by["dkmpc_always_qp", H], by["nmpc_ipopt", H], by["nmpc_fast", H]
         fmt = lambda r: f"{r['median_us']:.0f} / {r['p99_us']:.0f} / {r['max_us']:.0f}"
-        print(f"{H:>3} | {fmt(d):>24} | {fmt(i):>28} | {fmt(f):>26} | "
-              f"{i['median_us'] / d['median_us']:8.0f} | {f['median_us'] / d['median_us']:7.1f}")
+        print(f"{H:>3} | {fmt(d):>19} | {fmt(q):>19} | {fmt(i):>24} | {fmt(f):>21} | "
+              f"{i['median_us'] / d['median_us']:8.0f} | {f['median_us'] / d['median_us']:6.1f} | "
+              f"{d['qp_solver_share']:8.0%}")
+    print("QP share: fraction of DK-MPC steps where the unconstrained minimiser violated a constraint and "
+          "DAQP ran (otherwise the minimiser is the exact QP solution)")
     d25 = by["dkmpc", 25]
     ok = d25["median_us"] <= 100 and d25["p99_us"] <= 300 and all(
         by["nmpc_ipopt", H]["median_us"] >= 100 * by["dkmpc", H]["median_us"] for H in HORIZONS)

@@ -384,8 +384,9 @@ class LatentMPC:
         u = u_sc * m.u_half
         u += m.u_center
         np.minimum(np.maximum(u, self.u_min, out=u), self.u_max, out=u)
-        self._u_prev = (u - m.u_center) / m.u_half
-        self._rotor_hat += self._alpha * (u - self._rotor_hat)
+        self._u_prev = u_sc.copy()  # u_sc lies inside the scaled bounds already
+        if m.rotor_states:
+            self._rotor_hat += self._alpha * (u - self._rotor_hat)
         return ControlResult(u=u, status=status, solve_time_s=time.perf_counter() - t0, predicted_x=pred)
 
     def _solve_qp(self, qp: FixedHessianQP, f: np.ndarray, ubA, G) -> np.ndarray | None:
