@@ -54,10 +54,15 @@ def _minsnap_path(rng: np.random.Generator, duration_s: float, v_avg: float):
         nxt = pts[-1] + step
         nxt[:2] = np.clip(nxt[:2], -5.0, 5.0)
         nxt[2] = np.clip(nxt[2], 0.8, 6.0)
+        if np.linalg.norm(nxt - pts[-1]) < 0.5:  # clipped against the box: draw again
+            continue
         length += float(np.linalg.norm(nxt - pts[-1]))
         pts.append(nxt)
         yaws.append(yaws[-1] + rng.uniform(-1.5, 1.5))
-    traj = MinSnap(np.array(pts), yaw_angles=np.array(yaws), v_avg=v_avg, v_max=3 * v_avg, verbose=False)
+    try:
+        traj = MinSnap(np.array(pts), yaw_angles=np.array(yaws), v_avg=v_avg, v_max=3 * v_avg, verbose=False)
+    except (ValueError, ArithmeticError, TypeError) as exc:  # cvxopt: singular or infeasible QP
+        raise RuntimeError(f"min-snap solve failed: {exc}") from None
     if traj.null or not np.all(np.isfinite(traj.x_poly)):
         raise RuntimeError("min-snap solve failed")
     knots, xp, yp = traj.t_keyframes, traj.x_poly, traj.yaw_poly
@@ -107,7 +112,6 @@ def _sweep_path(rng: np.random.Generator, duration_s: float, speed: float):
 
 def _steps_path(rng: np.random.Generator, duration_s: float, speed: float):
     """Random set-points joined by minimum-jerk transitions."""
-    times = [0.0]
     pts = [np.array([0.0, 0.0, START_Z_M])]
     yaws = [0.0]
     moves = []
@@ -121,7 +125,6 @@ def _steps_path(rng: np.random.Generator, duration_s: float, speed: float):
         pts.append(target)
         yaws.append(moves[-1][5])
         t += move_s + rng.uniform(0.5, 3.0)
-        times.append(t)
 
     def f(tt: np.ndarray):
         pos = np.tile(pts[0], (tt.size, 1))
@@ -330,7 +333,9 @@ def simulate_flights(
     else:
         import multiprocessing as mp
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        # fork (Linux) needs no __main__ guard in the caller's script; workers use numpy only
+        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method)) as pool:
             futures = {pool.submit(_fly_one, j): j["index"] for j in jobs}
             from concurrent.futures import as_completed
 
