@@ -28,6 +28,7 @@ import numpy as np
 from dkmpc.control.encoder import FastEncoder
 from dkmpc.control.base import STATUS_FALLBACK_HOVER, STATUS_FALLBACK_PLAN, STATUS_OK, ControlResult
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
+from dkmpc.control.latent_constraints import build_box, obstacle_rows
 from dkmpc.control.lqr import dare, prediction_matrices
 from dkmpc.control.qp import INF, FixedHessianQP
 from dkmpc.errors import ConfigError
@@ -141,30 +142,12 @@ class LatentMPC:
         self._cpred = np.ascontiguousarray(sh[:, None] * np.hstack([self._cphi, self._cgam]))
         self._c0_pred = sh * np.tile(self.c0, H + 1) + np.tile(np.asarray(model.s_center, float), H + 1)
         self._zu = np.empty(n + nU)
-        self._box = self._build_box()
+        self._box = build_box(self)
         self._obstacles = None  # (centers (H+1, M, 3), radii (M,))
         self._qps: dict[int, FixedHessianQP] = {}
         self.reset()
 
     # ---------------------------------------------------------------- set-up
-    def _build_box(self):
-        """Soft state box rows: ``G U - s <= b0 - E z0`` (both sides, k=1..H)."""
-        cfg, H = self.config, self.H
-        if not cfg.state_abs_max:
-            return None
-        names = self.model.state_names
-        idx = np.array([names.index(nm) for nm in cfg.state_abs_max])
-        lim = np.array([cfg.state_abs_max[nm] for nm in cfg.state_abs_max], float)
-        sh, sc = self.model.s_half[idx], self.model.s_center[idx]
-        cphi = self._cphi.reshape(H + 1, self.ds, self.n)[1:, idx]  # (H, nb, n)
-        cgam = self._cgam.reshape(H + 1, self.ds, -1)[1:, idx]
-        g = (sh[None, :, None] * cgam).reshape(-1, cgam.shape[-1])
-        e = (sh[None, :, None] * cphi).reshape(-1, self.n)
-        off = np.tile(sh * self.c0[idx] + sc, H)
-        lim_t = np.tile(lim, H)
-        return dict(G=np.vstack([g, -g]), E=np.vstack([e, -e]),
-                    b0=np.concatenate([lim_t - off, lim_t + off]))
-
     def _qp(self, n_obs_rows: int) -> FixedHessianQP:
         """The QP for the current constraint structure (built once per structure)."""
         key = n_obs_rows
@@ -276,28 +259,6 @@ class LatentMPC:
         f += self._f0
         return v[:n].copy(), f
 
-    def _obstacle_rows(self, z0, qp):
-        """Halfspaces ``n'(p_k - c_k) >= r + margin - s`` about the last predicted path."""
-        c, r = self._obstacles
-        H, nU, m = self.H, NU * self.H, self.model
-        ph = m.s_half[:3]
-        free = (self._cphi @ z0).reshape(H + 1, self.ds)[1:, :3]  # scaled, minus c0
-        p_free = ph * (free + self.c0[:3]) + m.s_center[:3]  # (H, 3) free-response positions
-        if self._pred_pos is None:
-            lin = np.tile(self._x_pos, (H, 1))  # no plan yet: linearise about where it is
-        else:
-            lin = np.vstack([self._pred_pos[2:], self._pred_pos[-1:]])
-        d = lin[:, None, :] - c[1:]  # (H, M, 3)
-        norm = np.linalg.norm(d, axis=-1, keepdims=True)
-        nrm = np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0]))
-        pg = (ph[None, :, None] * self._cgam.reshape(H + 1, self.ds, nU)[1:, :3])  # (H, 3, nU)
-        rows = -np.einsum("kmi,kiu->kmu", nrm, pg).reshape(-1, nU)
-        rhs = (-(r[None, :] + self.config.obstacle_margin_m)
-               + np.einsum("kmi,kmi->km", nrm, p_free[:, None, :] - c[1:])).reshape(-1)
-        G = qp.G_full.copy()
-        G[qp.n_box:, :nU] = rows
-        return G, rhs
-
     @property
     def last_command(self) -> np.ndarray:
         """``(4,)`` the command sent last [rad/s] (hover after ``reset``)."""
@@ -365,7 +326,7 @@ class LatentMPC:
             if self._box is not None:
                 np.subtract(self._box["b0"], self._box["E"] @ z0, out=ubA[: qp.n_box])
             if n_obs:
-                G, ubA[qp.n_box :] = self._obstacle_rows(z0, qp)
+                G, ubA[qp.n_box :] = obstacle_rows(self, z0, qp)
         ok = math.isfinite(float(f @ f)) and (ubA is None or bool(np.isfinite(ubA).all()))
         U = self._solve_qp(qp, f, ubA, G) if ok else None
         m = self.model
@@ -429,7 +390,7 @@ class LatentMPC:
         else:
             z = np.einsum("knm,m->kn", self._phi, z0) + np.einsum("knu,u->kn", self._gam, U)
             s = m.decode(z)
-        self._pred_pos = s[:, :3]
+        self._pred_pos = s[:, :3] if self._obstacles is None else s[:, :3].copy()
         return s
 
     # ------------------------------------------------------------------ info
