@@ -92,6 +92,8 @@ class NumpyKoopman:
     def encode(self, s: np.ndarray) -> np.ndarray:
         """``(N, state_dim)`` physical model states -> ``(N, n)`` latents."""
         s_sc = (np.asarray(s, dtype=float) - self.s_center) / self.s_half
+        if not self.encoder_layers:  # no learned features: the latent is the scaled state (DMD)
+            return s_sc - self.z_offset
         feat = _mlp(s_sc, self.encoder_layers, ACTIVATIONS[self.activation])
         if self.state_inclusive:
             feat = np.concatenate([s_sc, feat], axis=-1)

@@ -1,0 +1,158 @@
+"""The main job: data -> model -> evaluation -> every task -> report.
+
+``dkmpc demo`` runs a reduced version in minutes on 2 cores; ``dkmpc reproduce``
+runs the full size with the ``paper`` and ``default`` presets side by side.
+Everything DK-MPC flies is closed-loop on the true plant (RotorPy), never on the
+learned model; training and evaluation flights are disjoint whole flights.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from dkmpc.experiments.common import jsonable
+from dkmpc.experiments.setup import ControllerSpec, PlantSpec, shipped_model_path
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Sizes of one pipeline run.
+
+    Attributes:
+        flights, flight_s: simulated dataset size (flights x seconds each).
+        presets: model presets to train; the first one flies the tasks. Empty
+            with ``shipped_model``: fly the shipped model.
+        shipped_model: use the model shipped in the package instead of training.
+        controllers: controllers flown in every task.
+        horizon: MPC horizon of the single-horizon tasks [steps].
+        sweep_horizons: horizons of the sweep.
+        task_s: scale of task durations (1 = each task's default length).
+        eval_horizons: open-loop prediction horizons [steps].
+    """
+
+    flights: int = 24
+    flight_s: float = 30.0
+    presets: tuple[str, ...] = ("fast",)
+    shipped_model: bool = False
+    controllers: tuple[str, ...] = ("dkmpc", "nmpc_fast", "se3")
+    horizon: int = 10
+    sweep_horizons: tuple[int, ...] = (5, 15, 25)
+    task_s: float = 0.7
+    eval_horizons: tuple[int, ...] = (1, 10, 25, 50, 100)
+    tasks: tuple[str, ...] = ("stabilize", "track", "moving_target", "avoid", "sweep")
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def demo(cls, shipped_model: bool = False) -> "DemoConfig":
+        """The reduced run behind ``make demo``."""
+        cfg = cls()
+        return replace(cfg, shipped_model=True, presets=()) if shipped_model else cfg
+
+    @classmethod
+    def reproduce(cls) -> "DemoConfig":
+        """The full-size run: more data, paper and default presets, all controllers, every horizon."""
+        return cls(flights=80, flight_s=40.0, presets=("default", "paper"),
+                   controllers=("dkmpc", "nmpc_fast", "nmpc_ipopt", "se3"), horizon=10,
+                   sweep_horizons=(5, 10, 15, 20, 25), task_s=1.0)
+
+
+def _stage(name: str) -> float:
+    print(f"[dkmpc demo] {name} ...", file=sys.stderr, flush=True)
+    return time.perf_counter()
+
+
+def _train_models(cfg: DemoConfig, data_path: Path, out: Path, seed: int) -> dict[str, Path]:
+    from dkmpc.data.loaders import load_flights
+    from dkmpc.koopman.config import preset
+    from dkmpc.koopman.io import save_model
+    from dkmpc.koopman.train import fit_from_flights
+
+    if cfg.shipped_model:
+        return {"shipped": shipped_model_path()}
+    fs = load_flights(data_path)
+    models = {}
+    for name in cfg.presets:
+        t0 = _stage(f"training the '{name}' preset")
+        kcfg = replace(preset(name), seed=seed)
+        fit = fit_from_flights(fs, kcfg, progress=True)
+        models[name] = save_model(out / "models" / f"{name}.safetensors", fit.model, history=fit.result.history,
+                                  extra_meta={"preset": name, "data_file": str(data_path)})
+        print(f"  {name}: {fit.result.train_time_s:.0f} s, best epoch {fit.result.best_epoch}"
+              f" ({time.perf_counter() - t0:.0f} s with set-up)", file=sys.stderr)
+    return models
+
+
+def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str, Any]:
+    """Run the whole pipeline into ``out_dir`` and write ``report.md``/``report.html``.
+
+    Returns:
+        The summary written to ``out_dir/summary.json``.
+    """
+    from dkmpc.data.loaders import save_flights
+    from dkmpc.data.simulate import simulate_flights
+    from dkmpc.experiments import avoid, moving_target, stabilize, sweep, track
+    from dkmpc.experiments.report import write_report
+    from dkmpc.koopman.evaluate import evaluate_model_file
+    from dkmpc.plots.data_plots import data_figures
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    summary: dict[str, Any] = {"config": jsonable(cfg.__dict__), "seed": seed, "timings_s": {}}
+
+    t0 = _stage(f"simulating {cfg.flights} flights x {cfg.flight_s:.0f} s on RotorPy")
+    fs = simulate_flights(cfg.flights, cfg.flight_s, seed, progress=True)
+    data_path = save_flights(fs, out / "data" / "flights.npz")
+    for name, fig in data_figures(fs).items():
+        fig.savefig(out / "data" / f"{name}.png", dpi=110)
+    summary["data"] = {"file": str(data_path), "flights": len(fs), "samples": fs.samples,
+                       "minutes": fs.samples * fs.dt_s / 60.0, "dropped": fs.meta.get("dropped", None)}
+    summary["timings_s"]["simulate"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    models = _train_models(cfg, data_path, out, seed)
+    summary["timings_s"]["train"] = time.perf_counter() - t0
+
+    t0 = _stage("evaluating open-loop prediction on held-out flights")
+    summary["evaluation"] = {}
+    for name, path in models.items():
+        m = evaluate_model_file(path, data_path, out / "evaluate" / name, horizons=cfg.eval_horizons)
+        summary["evaluation"][name] = m
+    summary["timings_s"]["evaluate"] = time.perf_counter() - t0
+
+    flown = next(iter(models.values()))
+    summary["flown_model"] = str(flown)
+    spec = ControllerSpec(names=cfg.controllers, model_path=str(flown))
+    ctrl = spec.factories()
+    plant = PlantSpec().factory()
+    tasks_out = out / "tasks"
+    s = cfg.task_s
+    summary["tasks"] = {}
+    runners = {
+        "stabilize": lambda: stabilize.stabilize(ctrl, plant, tasks_out / "stabilize", horizon=cfg.horizon,
+                                                 hold_s=5.0 * max(s, 0.7), seed=seed, progress=True),
+        "track": lambda: track.track(ctrl, plant, tasks_out / "track", horizon=cfg.horizon,
+                                     duration_s=14.0 * s, seed=seed, progress=True),
+        "moving_target": lambda: moving_target.moving_target(ctrl, plant, tasks_out / "moving_target",
+                                                             horizon=cfg.horizon, duration_s=15.0 * s,
+                                                             seed=seed, progress=True),
+        "avoid": lambda: avoid.avoid(ctrl, plant, tasks_out / "avoid", horizon=cfg.horizon,
+                                     duration_s=10.0, seed=seed, progress=True),
+        "sweep": lambda: sweep.sweep(ctrl, plant, tasks_out / "sweep", horizons=cfg.sweep_horizons,
+                                     duration_s=10.0 * s, seed=seed, progress=True),
+    }
+    for task in cfg.tasks:
+        t0 = _stage(f"flying task '{task}' ({', '.join(cfg.controllers)})")
+        summary["tasks"][task] = runners[task]()
+        summary["timings_s"][task] = time.perf_counter() - t0
+
+    summary["timings_s"]["total"] = time.perf_counter() - t_start
+    (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2))
+    write_report(out, summary)
+    print(f"[dkmpc demo] done in {summary['timings_s']['total']:.0f} s", file=sys.stderr)
+    return summary

@@ -1,0 +1,162 @@
+"""``report.md`` and ``report.html`` from a pipeline summary (see :mod:`dkmpc.experiments.demo`).
+
+The report only formats what the run measured: every number comes from the
+summary's metrics, every figure from the run's output folder.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+from pathlib import Path
+from typing import Any
+
+TASK_TITLES = {
+    "stabilize": "Point stabilization (raw set-point steps)",
+    "track": "Trajectory tracking",
+    "moving_target": "Moving-target tracking",
+    "avoid": "Dynamic obstacle avoidance",
+    "sweep": "Horizon sweep",
+}
+
+
+def _f(v: Any, fmt: str = ".3g") -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        return format(v, fmt)
+    return str(v)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _run_row(label: str, m: dict) -> list[str]:
+    st = m.get("step_time_us") or {}
+    return [label, _f(m.get("r2_position"), ".4f"), _f(100 * m["rmse_position_m"], ".2f") if m.get("rmse_position_m")
+            is not None else "–", _f(100 * m["max_error_m"], ".1f") if m.get("max_error_m") is not None else "–",
+            _f(st.get("median"), ".0f"), _f(st.get("p99"), ".0f"), _f(m.get("solver_failures")), _f(m.get("crashed"))]
+
+
+RUN_HEADER = ["controller", "R² position", "RMSE [cm]", "max error [cm]", "step median [µs]", "step p99 [µs]",
+              "solver failures", "crashed"]
+
+
+def task_rows(task: str, metrics: dict) -> list[tuple[str, list[str]]]:
+    """``[(case, table row)]`` for one task's metrics."""
+    out = []
+    if task == "track":
+        for path, per in metrics["paths"].items():
+            out += [(path, _run_row(name, m)) for name, m in per.items()]
+    elif task == "avoid":
+        for scen, per in metrics["scenarios"].items():
+            out += [(scen, _run_row(name, m) + [_f(m.get("min_clearance_m"), ".2f"), _f(m.get("collisions")),
+                                               _f(m.get("reached_goal"))]) for name, m in per.items()]
+    elif task == "sweep":
+        out += [(f"H={r['horizon']}", _run_row(r["controller"], r)) for r in metrics["rows"]]
+    else:
+        for name, m in metrics["controllers"].items():
+            row = _run_row(name, m)
+            if task == "stabilize":
+                s = m.get("settling_time_s") or {}
+                row += [_f(s.get("band_abs_max"), ".2f"), _f(m.get("overshoot_pct_max"), ".1f")]
+            out.append(("", row))
+    return out
+
+
+def _header_for(task: str) -> list[str]:
+    h = ["case"] + RUN_HEADER
+    if task == "avoid":
+        h += ["min clearance [m]", "collisions", "reached goal"]
+    if task == "stabilize":
+        h += ["settling (5 cm) max [s]", "overshoot max [%]"]
+    return h
+
+
+def _eval_rows(ev: dict) -> tuple[list[str], list[list[str]]]:
+    hs = ev["horizons"]
+    header = ["model"] + [f"pos@{h} [mm]" for h in hs] + [f"att@{h} [mrad]" for h in hs]
+    rows = []
+    for name, m in ev["models"].items():
+        rows.append([name] + [_f(None if v is None else 1000 * v, ".1f") for v in m["position_rmse_m"]]
+                    + [_f(None if v is None else 1000 * v, ".1f") for v in m["attitude_rmse_rad"]])
+    return header, rows
+
+
+def build_markdown(out: Path, summary: dict) -> str:
+    """The report as Markdown (figure links relative to ``out``)."""
+    lines = ["# dkmpc report", ""]
+    d = summary.get("data", {})
+    t = summary.get("timings_s", {})
+    lines += [f"Run in {t.get('total', 0):.0f} s. Data: {d.get('flights')} simulated flights on RotorPy "
+              f"({d.get('minutes', 0):.1f} min of flight, {d.get('samples')} samples at 100 Hz). "
+              f"DK-MPC flies the model `{os.path.relpath(summary.get('flown_model', ''), out)}`; every task is "
+              "closed-loop on the true plant (RotorPy, Pelican parameters, aerodynamics on).", ""]
+    lines += ["## Data", ""] + [f"![{p.stem}]({p.relative_to(out)})" for p in sorted((out / "data").glob("*.png"))]
+    lines += ["", "## Model: open-loop prediction on held-out flights", ""]
+    for name, ev in summary.get("evaluation", {}).items():
+        header, rows = _eval_rows(ev)
+        lines += [f"### {name}", "", f"Spectral radius of A: {_f(ev.get('spectral_radius'), '.4f')}. "
+                  f"Test set: {ev.get('test_set', '')}. RMSE of position [mm] and attitude [mrad] per horizon "
+                  "[steps of 10 ms]:", ""] + _table(header, rows) + [""]
+        lines += [f"![{p.stem}]({p.relative_to(out)})" for p in sorted((out / "evaluate" / name).glob("*.png"))]
+        lines.append("")
+    for task, metrics in summary.get("tasks", {}).items():
+        lines += [f"## {TASK_TITLES.get(task, task)}", ""]
+        if "horizon" in metrics:
+            lines += [f"Horizon H = {metrics['horizon']} steps.", ""]
+        rows = task_rows(task, metrics)
+        lines += _table(_header_for(task), [[case] + r for case, r in rows]) + [""]
+        lines += [f"![{Path(f).stem}](tasks/{task}/{f})" for f in metrics.get("figures", [])] + [""]
+    lines += ["## Timings", ""] + _table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in t.items()]) + [""]
+    return "\n".join(lines)
+
+
+def markdown_to_html(md: str, title: str = "dkmpc report") -> str:
+    """A small, dependency-free rendering of the report's Markdown subset."""
+    body, in_table = [], False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if set("".join(cells)) <= set("-"):
+                continue
+            if not in_table:
+                body.append("<table>")
+                in_table = True
+                body.append("<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells) + "</tr>")
+            else:
+                body.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
+            continue
+        if in_table:
+            body.append("</table>")
+            in_table = False
+        if line.startswith("!["):
+            alt, src = line[2:].split("](", 1)
+            body.append(f'<figure><img src="{html.escape(src[:-1])}" alt="{html.escape(alt)}"></figure>')
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{html.escape(line[level:].strip())}</h{level}>")
+        elif line.strip():
+            text = html.escape(line)
+            while "`" in text and text.count("`") >= 2:
+                text = text.replace("`", "<code>", 1).replace("`", "</code>", 1)
+            body.append(f"<p>{text}</p>")
+    if in_table:
+        body.append("</table>")
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
+             "text-align:right}th{background:#eee}img{max-width:100%}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+def write_report(out_dir: str | Path, summary: dict) -> tuple[Path, Path]:
+    """Write ``report.md`` and ``report.html`` into ``out_dir``."""
+    out = Path(out_dir)
+    md = build_markdown(out, summary)
+    (out / "report.md").write_text(md)
+    (out / "report.html").write_text(markdown_to_html(md))
+    return out / "report.md", out / "report.html"
