@@ -13,7 +13,7 @@ def test_paper_preset_is_table_1():
     assert (p.lr, p.batch_size, p.latent_dim, p.epochs) == (1e-4, 32, 8, 50)
     assert (p.l1_recon, p.l2_linear, p.l3_stab, p.l4_weights) == (1.0, 50.0, 1.0, 1e-4)
     assert p.multistep_len == 1 and p.multistep_weight == 0.0
-    assert not p.state_inclusive and not p.rotor_states and not p.hover_origin
+    assert not p.state_inclusive and not p.rotor_states and not p.hover_origin and not p.trig_inputs
     assert p.lr_schedule == "constant" and p.init == "random" and p.grad_clip is None
 
 

@@ -71,3 +71,17 @@ def test_hover_is_latent_origin_and_equilibrium(lin_fs, hover_model):
     np.testing.assert_allclose(nk.scale_u(np.full((1, 4), 400.0)), 0.0)
     pred = nk.rollout(hover[None], np.full((1, 50, 4), 400.0))
     np.testing.assert_allclose(pred[0], np.repeat(hover[None], 51, 0), atol=1e-4)
+
+
+def test_trig_inputs_feed_sin_cos_of_the_angles(lin_fs, hover_model):
+    cfg = KoopmanConfig(latent_dim=20, hidden=(8,), rotor_states=True, trig_inputs=True)
+    model = hover_model(cfg, lin_fs).double()
+    assert model.encoder[0].in_features == 16 + 6
+    nk = model.to_numpy()
+    assert nk.trig_inputs == (3, 4, 5)
+    s = make_windows(lin_fs, 1, rotor_states=True, stride=50).s[:, 0]
+    h = np.concatenate([(s - nk.s_center) / nk.s_half, np.sin(s[:, 3:6]), np.cos(s[:, 3:6])], axis=1)
+    w, b = nk.encoder_layers[0]
+    w2, b2 = nk.encoder_layers[1]
+    feat = np.tanh(h @ w.T + b) @ w2.T + b2
+    np.testing.assert_allclose(nk.encode(s)[:, 16:], feat - nk.z_offset[16:], atol=1e-12)

@@ -39,6 +39,10 @@ class KoopmanConfig:
         activation: one of :data:`ACTIVATIONS`.
         state_inclusive: latent ``z = [s_sc, psi(s_sc)]`` with a linear read-out.
         rotor_states: model state = 12-state + 4 measured rotor speeds (16).
+        trig_inputs: feed sin and cos of roll, pitch and yaw to the encoder MLP
+            besides the scaled state (the thrust direction in the world frame
+            is a product of such terms; a tanh MLP on min-max scaled yaw,
+            which spans several turns, did not learn it; see docs/MODEL.md).
         hover_origin: offset the latent so hover maps to ``z = 0`` and centre
             the inputs at the hover rotor speed (hover is then an equilibrium
             of the bias-free ``A, B``).
@@ -51,6 +55,11 @@ class KoopmanConfig:
         l1_recon, l2_linear, l3_stab, l4_weights: loss weights (paper's lambdas).
         multistep_len: window length L (1 = the paper's one-step loss).
         multistep_weight: weight of the L-step decoded prediction loss.
+        linear_loss_steps: steps of each window in the latent linear-dynamics
+            loss (``None``: all L). The encoder then runs on only that many + 1
+            states per window, which makes a step several times cheaper; the
+            prediction loss still covers all L steps (it needs only ``enc(s_0)``
+            when the read-out is linear).
         window_stride: stride between training window starts [samples].
         init: ``random`` (PyTorch default), ``near_stable`` (A = 0.99 I + noise)
             or ``lstsq`` (A, B fitted by least squares to the initial encoder's
@@ -66,6 +75,7 @@ class KoopmanConfig:
     activation: str = "tanh"
     state_inclusive: bool = True
     rotor_states: bool = True
+    trig_inputs: bool = True
     hover_origin: bool = True
     hover_input_rad_s: float | None = None
     lr: float = 1e-3
@@ -78,6 +88,7 @@ class KoopmanConfig:
     l4_weights: float = 1e-6
     multistep_len: int = 25
     multistep_weight: float = 1.0
+    linear_loss_steps: int | None = None
     window_stride: int = 2
     init: str = "lstsq"
     ridge: float = 1e-6
@@ -105,6 +116,9 @@ class KoopmanConfig:
             _check(getattr(self, name) >= 0, name, ">= 0", getattr(self, name))
         _check(isinstance(self.multistep_len, int) and self.multistep_len >= 1, "multistep_len", "an int >= 1",
                self.multistep_len)
+        _check(self.linear_loss_steps is None or (isinstance(self.linear_loss_steps, int)
+                                                   and 1 <= self.linear_loss_steps <= self.multistep_len),
+               "linear_loss_steps", "None or an int in [1, multistep_len]", self.linear_loss_steps)
         _check(isinstance(self.window_stride, int) and self.window_stride >= 1, "window_stride", "an int >= 1",
                self.window_stride)
         _check(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "None or > 0", self.grad_clip)
@@ -159,7 +173,7 @@ def _check(ok: bool, name: str, expected: str, found: Any) -> None:
 
 PAPER = KoopmanConfig(
     latent_dim=8, hidden=(128, 128), activation="tanh", state_inclusive=False, rotor_states=False,
-    hover_origin=False, lr=1e-4, lr_schedule="constant", batch_size=32, epochs=50,
+    trig_inputs=False, hover_origin=False, lr=1e-4, lr_schedule="constant", batch_size=32, epochs=50,
     l1_recon=1.0, l2_linear=50.0, l3_stab=1.0, l4_weights=1e-4,
     multistep_len=1, multistep_weight=0.0, window_stride=1, init="random", grad_clip=None,
 )

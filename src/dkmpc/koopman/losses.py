@@ -4,7 +4,8 @@
 
 * ``L_recon = mean ||s_k - dec(enc(s_k))||^2`` over every state of a window;
 * ``L_linear = mean_j ||enc(s_{j+1}) - (A enc(s_j) + B u_j)||^2`` (one-step
-  latent consistency at every step of the window; the paper's term for L = 1);
+  latent consistency at every step of the window, or at the first
+  ``cfg.linear_loss_steps``; the paper's term for L = 1);
 * ``L_stab = max(0, rho(A) - 1)^2``, rho the spectral radius (exact value,
   analytic gradient of the dominant eigenvalue, see :func:`spectral_radius`);
 * ``||W||^2``: sum of squares of the encoder and decoder weight matrices
@@ -92,13 +93,14 @@ def loss_terms(model, s_sc: torch.Tensor, u_sc: torch.Tensor, cfg: KoopmanConfig
         terms; ``total`` is the weighted sum).
     """
     off = model.z_offset()
-    z = model.encode_scaled(s_sc, off)  # (B, L+1, n)
+    k = u_sc.shape[1] if cfg.linear_loss_steps is None else min(cfg.linear_loss_steps, u_sc.shape[1])
+    z = model.encode_scaled(s_sc[:, :k + 1], off)  # (B, k+1, n)
     zero = torch.zeros((), dtype=z.dtype)
     if model.decoder is not None and cfg.l1_recon > 0:
-        recon = torch.mean((model.decode_scaled(z, off) - s_sc) ** 2)
+        recon = torch.mean((model.decode_scaled(z, off) - s_sc[:, :k + 1]) ** 2)
     else:
         recon = zero  # linear read-out reconstructs exactly
-    z_next = model.step(z[:, :-1], u_sc)
+    z_next = model.step(z[:, :-1], u_sc[:, :k])
     linear = torch.mean((z[:, 1:] - z_next) ** 2)
     stab = stability_loss(model.A.weight) if cfg.l3_stab > 0 else zero
     weights = weight_penalty(model) if cfg.l4_weights > 0 else zero

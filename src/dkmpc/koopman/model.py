@@ -2,8 +2,9 @@
 
 The maths is that of :mod:`dkmpc.koopman.numpy_model` (the NumPy export the
 controllers run): scaled state ``s_sc = (s - s_center) / s_half``, scaled input
-``u_sc = (u - u_center) / u_half``, latent ``z = enc(s_sc) - z_offset`` (with
-``enc(s_sc) = [s_sc, mlp(s_sc)]`` when state-inclusive), ``z[k+1] = A z[k] +
+``u_sc = (u - u_center) / u_half``, latent ``z = enc(s) - z_offset`` (with
+``enc(s) = [s_sc, mlp(h)]`` when state-inclusive, ``h = s_sc`` or, with
+``cfg.trig_inputs``, ``[s_sc, sin, cos of roll, pitch, yaw]``), ``z[k+1] = A z[k] +
 B u_sc[k]`` and a decoder (MLP on ``z + z_offset``, or the linear read-out
 ``s_sc = z[:ds] + z_offset[:ds]``).
 
@@ -90,7 +91,9 @@ class DeepKoopman(nn.Module):
         n = cfg.latent_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
-            self.encoder = _mlp((ds, *cfg.hidden, cfg.feature_dim), cfg.activation)
+            self.trig_idx = (3, 4, 5) if cfg.trig_inputs else ()
+            n_in = ds + 2 * len(self.trig_idx)
+            self.encoder = _mlp((n_in, *cfg.hidden, cfg.feature_dim), cfg.activation)
             self.decoder = None if cfg.state_inclusive else _mlp((n, *reversed(cfg.hidden), ds), cfg.activation)
             self.A = nn.Linear(n, n, bias=False)
             self.B = nn.Linear(4, n, bias=False)
@@ -117,7 +120,12 @@ class DeepKoopman(nn.Module):
         return model_state_names(self.cfg.rotor_states)
 
     def _lift(self, s_sc: torch.Tensor) -> torch.Tensor:
-        feat = self.encoder(s_sc)
+        h = s_sc
+        if self.trig_idx:
+            idx = list(self.trig_idx)
+            ang = s_sc[..., idx] * self.s_half[idx] + self.s_center[idx]
+            h = torch.cat([s_sc, torch.sin(ang), torch.cos(ang)], dim=-1)
+        feat = self.encoder(h)
         return torch.cat([s_sc, feat], dim=-1) if self.cfg.state_inclusive else feat
 
     def z_offset(self) -> torch.Tensor:
@@ -220,4 +228,5 @@ class DeepKoopman(nn.Module):
                 state_names=self.state_names,
                 dt_s=self.dt_s,
                 meta=dict(self.meta),
+                trig_inputs=tuple(self.trig_idx),
             )

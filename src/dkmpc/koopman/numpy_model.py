@@ -10,9 +10,12 @@ Conventions:
       ``rotor_states`` is true (``state_dim == 16``). Names in ``state_names``.
     * Scaling (min-max to [-1, 1]): ``s_sc = (s - s_center) / s_half`` and
       ``u_sc = (u - u_center) / u_half``.
-    * Encoder: ``h = s_sc``; for each hidden layer ``h = act(W h + b)``; the last
-      layer is affine without activation. With ``state_inclusive`` the latent
-      is ``z = [s_sc, mlp(s_sc)] - z_offset``, else ``z = mlp(s_sc) - z_offset``.
+    * Encoder: ``h = s_sc``, or, when ``trig_inputs`` lists state indices,
+      ``h = [s_sc, sin(s[trig_inputs]), cos(s[trig_inputs])]`` (of the physical
+      angles, e.g. roll, pitch, yaw = 3, 4, 5); for each hidden layer
+      ``h = act(W h + b)``; the last layer is affine without activation. With
+      ``state_inclusive`` the latent is ``z = [s_sc, mlp(h)] - z_offset``, else
+      ``z = mlp(h) - z_offset``.
       ``z_offset`` (n,) is typically the encoding of hover so hover is z = 0.
     * Latent dynamics: ``z[k+1] = A z[k] + B u_sc[k]`` (bias-free).
     * Decoder: with ``decoder_layers`` an MLP on ``z + z_offset`` giving
@@ -60,6 +63,8 @@ class NumpyKoopman:
         state_names: names of the model state entries.
         dt_s: sample time the model was trained at [s].
         meta: anything else worth keeping (motor time constant, training data).
+        trig_inputs: model-state indices whose sin and cos feed the encoder
+            (empty: the encoder sees ``s_sc`` only).
     """
 
     A: np.ndarray
@@ -76,6 +81,7 @@ class NumpyKoopman:
     state_names: tuple[str, ...]
     dt_s: float
     meta: dict[str, Any] = field(default_factory=dict)
+    trig_inputs: tuple[int, ...] = ()
 
     @property
     def latent_dim(self) -> int:
@@ -91,10 +97,15 @@ class NumpyKoopman:
 
     def encode(self, s: np.ndarray) -> np.ndarray:
         """``(N, state_dim)`` physical model states -> ``(N, n)`` latents."""
-        s_sc = (np.asarray(s, dtype=float) - self.s_center) / self.s_half
+        s = np.asarray(s, dtype=float)
+        s_sc = (s - self.s_center) / self.s_half
         if not self.encoder_layers:  # no learned features: the latent is the scaled state (DMD)
             return s_sc - self.z_offset
-        feat = _mlp(s_sc, self.encoder_layers, ACTIVATIONS[self.activation])
+        h = s_sc
+        if self.trig_inputs:
+            ang = s[..., list(self.trig_inputs)]
+            h = np.concatenate([s_sc, np.sin(ang), np.cos(ang)], axis=-1)
+        feat = _mlp(h, self.encoder_layers, ACTIVATIONS[self.activation])
         if self.state_inclusive:
             feat = np.concatenate([s_sc, feat], axis=-1)
         return feat - self.z_offset
