@@ -7,7 +7,7 @@ import json
 import sys
 
 from dkmpc.errors import ConfigError
-from dkmpc.experiments.setup import CONTROLLER_NAMES, ControllerSpec, PlantSpec
+from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, CONTROLLER_NAMES, ControllerSpec, PlantSpec
 
 
 def _controllers(args: argparse.Namespace) -> ControllerSpec:
@@ -38,7 +38,8 @@ def _emit(args: argparse.Namespace, metrics: dict) -> int:
 def cmd_task(args: argparse.Namespace) -> int:
     from dkmpc.experiments import avoid, moving_target, stabilize, sweep, track
 
-    ctrl = _controllers(args).factories()
+    spec = _controllers(args)
+    ctrl = spec.factories(max_obstacles=AVOID_MAX_OBSTACLES if args.command == "avoid" else 0)
     plant = _plant(args).factory()
     common = {"seed": args.seed, "progress": not args.json}
     if args.command == "stabilize":

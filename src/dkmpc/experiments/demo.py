@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from dkmpc.experiments.common import jsonable
-from dkmpc.experiments.setup import ControllerSpec, PlantSpec, shipped_model_path
+from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, ControllerSpec, PlantSpec, shipped_model_path
 
 
 @dataclass(frozen=True)
@@ -141,7 +141,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str
         "moving_target": lambda: moving_target.moving_target(ctrl, plant, tasks_out / "moving_target",
                                                              horizon=cfg.horizon, duration_s=15.0 * s,
                                                              seed=seed, progress=True),
-        "avoid": lambda: avoid.avoid(ctrl, plant, tasks_out / "avoid", horizon=cfg.horizon,
+        "avoid": lambda: avoid.avoid(spec.factories(max_obstacles=AVOID_MAX_OBSTACLES), plant, tasks_out / "avoid", horizon=cfg.horizon,
                                      duration_s=10.0, seed=seed, progress=True),
         "sweep": lambda: sweep.sweep(ctrl, plant, tasks_out / "sweep", horizons=cfg.sweep_horizons,
                                      duration_s=10.0 * s, seed=seed, progress=True),

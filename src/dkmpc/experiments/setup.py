@@ -20,6 +20,8 @@ from dkmpc.experiments.common import ControllerFactory, PlantFactory
 CONTROLLER_NAMES = ("dkmpc", "nmpc_fast", "nmpc_ipopt", "se3")
 #: The model file shipped inside the package (see ``make default-model``).
 SHIPPED_MODEL = "default_model.safetensors"
+#: Obstacle slots the controllers get in the avoid task (its scenarios have at most 3 spheres).
+AVOID_MAX_OBSTACLES = 3
 
 
 def shipped_model_path() -> Path:
@@ -88,14 +90,23 @@ class ControllerSpec:
         if bad or not self.names:
             raise ConfigError(f"controllers {list(self.names)}: expected a non-empty subset of {list(CONTROLLER_NAMES)}")
 
-    def factories(self) -> dict[str, ControllerFactory]:
-        """name -> ``f(horizon) -> Controller``."""
+    def factories(self, max_obstacles: int = 0) -> dict[str, ControllerFactory]:
+        """name -> ``f(horizon) -> Controller``.
+
+        Args:
+            max_obstacles: obstacles the controllers must handle. NMPC supports
+                them only with IPOPT, so with obstacles every NMPC flies as
+                ``nmpc_ipopt`` (named so in the results).
+        """
         out: dict[str, ControllerFactory] = {}
         for name in self.names:
             if name == "dkmpc":
                 out[name] = dkmpc_factory(self.model_path, self.dkmpc)
             elif name.startswith("nmpc_"):
-                out[name] = nmpc_factory(name.removeprefix("nmpc_"), self.nmpc)
+                if max_obstacles:
+                    out["nmpc_ipopt"] = nmpc_factory("ipopt", {**self.nmpc, "max_obstacles": int(max_obstacles)})
+                else:
+                    out[name] = nmpc_factory(name.removeprefix("nmpc_"), self.nmpc)
             else:
                 out[name] = se3_factory()
         return out
