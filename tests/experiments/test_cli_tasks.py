@@ -1,0 +1,54 @@
+"""The experiment CLI on the true plant, with the SE3 controller (fast, no model needed)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from dkmpc.cli import main
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+REQUIRED = {"controller", "horizon", "r2_position", "r2", "rmse_position_m", "max_error_m", "step_time_us",
+            "solver_failures", "crashed"}
+
+
+def test_track_csv_reference_json(tmp_path, capsys):
+    rc = main(["track", "--reference", str(FIXTURES / "reference_line.csv"), "--controller", "se3",
+               "--out", str(tmp_path / "trk"), "--json"])
+    assert rc == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert REQUIRED <= set(metrics)
+    assert metrics["controller"] == "se3" and metrics["crashed"] is False
+    # a 0.5 m slow move flown by SE3 stays within a few cm of the reference
+    assert metrics["max_error_m"] < 0.1
+    assert set(metrics["step_time_us"]) == {"median", "p99", "max"}
+    assert (tmp_path / "trk" / "metrics.json").is_file()
+    assert list((tmp_path / "trk").glob("*.png"))
+
+
+def test_bad_controller_list_exits_2(tmp_path, capsys):
+    rc = main(["stabilize", "--controllers", "dkmpc,lqr", "--out", str(tmp_path / "x")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "lqr" in err and "expected a non-empty subset" in err
+
+
+def test_missing_model_file_exits_2(tmp_path, capsys):
+    rc = main(["track", "--model", str(tmp_path / "nope.safetensors"), "--controllers", "dkmpc",
+               "--out", str(tmp_path / "x")])
+    assert rc == 2
+    assert "nope.safetensors" in capsys.readouterr().err
+
+
+def test_bad_wind_exits_2(tmp_path, capsys):
+    rc = main(["track", "--controllers", "se3", "--wind-m-s", "1,2", "--out", str(tmp_path / "x")])
+    assert rc == 2
+    assert "three" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cmd", ["stabilize", "track", "moving-target", "avoid", "sweep", "demo", "reproduce"])
+def test_every_task_has_help(cmd, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([cmd, "--help"])
+    assert exc.value.code == 0
+    assert "--out" in capsys.readouterr().out
