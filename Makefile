@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/demo
 
-.PHONY: demo test install bench clean
+.PHONY: demo test install bench default-model reproduce clean
 
 $(BIN)/dkmpc: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,15 @@ test: install
 bench: install
 	$(BIN)/python benchmarks/control_step.py
 	$(BIN)/python benchmarks/train_throughput.py
+
+# Regenerate the model shipped in the package (seeded; about 15 min on 2 cores)
+default-model: install
+	$(BIN)/dkmpc data simulate --flights 60 --duration-s 40 --seed 0 --out out/default-data.npz
+	$(BIN)/dkmpc train --data out/default-data.npz --preset default --out src/dkmpc/assets/default_model.safetensors
+
+# The paper's results at full size (paper and default presets side by side)
+reproduce: install
+	$(BIN)/dkmpc reproduce --out out/reproduce
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
