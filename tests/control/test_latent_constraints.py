@@ -20,8 +20,8 @@ def test_soft_tilt_limit_holds_on_the_prediction(km):
     H = 15
     x, ref = np.zeros(12), np.zeros((H + 1, 12))
     ref[:, :2] = [2.0, 1.0]
-    free = LatentMPC(m, LatentMPCConfig(horizon=H, **BOUNDS)).compute(x, ref)
-    lim = LatentMPC(m, LatentMPCConfig(horizon=H, state_abs_max={"roll": 0.1, "pitch": 0.1, "vx": 0.5},
+    free = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, **BOUNDS)).compute(x, ref)
+    lim = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, state_abs_max={"roll": 0.1, "pitch": 0.1, "vx": 0.5},
                                        **BOUNDS)).compute(x, ref)
     assert np.max(np.abs(free.predicted_x[:, 3:5])) > 0.15  # the limit matters here
     assert np.max(np.abs(free.predicted_x[:, 6])) > 0.6

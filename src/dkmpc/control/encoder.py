@@ -40,8 +40,13 @@ class FastEncoder:
         self.model = model
         ds, n = model.state_dim, model.latent_dim
         self.ds, self.n = ds, n
-        inv_half = 1.0 / np.asarray(model.s_half, float)
-        shift = np.asarray(model.s_center, float) * inv_half  # s_sc = s * inv_half - shift
+        self._trig = list(model.trig_inputs)
+        t = len(self._trig)
+        self.di = di = ds + 2 * t  # encoder input [s, sin(s[trig]), cos(s[trig])]
+        inv_half = np.ones(di)
+        inv_half[:ds] = 1.0 / np.asarray(model.s_half, float)
+        shift = np.zeros(di)
+        shift[:ds] = np.asarray(model.s_center, float) * inv_half[:ds]  # s_sc = s * inv_half - shift
         off = np.asarray(model.z_offset, float)
         layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in model.encoder_layers]
         inc = bool(model.state_inclusive)
@@ -51,7 +56,7 @@ class FastEncoder:
             if i == 0:  # on raw s: fold the scaling in
                 w, b = w * inv_half[None, :], b - w @ shift
             self._hidden.append(np.ascontiguousarray(np.vstack([w.T, b[None, :]])))
-        # the final block product on [s, 1, h_last, 1] -> z
+        # the final block product on [s, trig, 1, h_last, 1] -> z
         if layers:
             w_l, b_l = layers[-1]
             if len(layers) == 1:
@@ -59,22 +64,22 @@ class FastEncoder:
             h_dim = w_l.shape[1] if len(layers) > 1 else 0
         else:
             h_dim = 0
-        final = np.zeros((ds + 1 + h_dim + 1, n))
+        final = np.zeros((di + 1 + h_dim + 1, n))
         feat = slice(ds, n) if inc else slice(0, n)
         if inc:
-            final[:ds, :ds] = np.diag(inv_half)
-            final[ds, :ds] = -shift
+            final[:ds, :ds] = np.diag(inv_half[:ds])
+            final[di, :ds] = -shift[:ds]
         if layers:
             if len(layers) == 1:  # the only layer acts on s directly
-                final[:ds, feat] += w_l.T
-                final[ds, feat] += b_l
+                final[:di, feat] += w_l.T
+                final[di, feat] += b_l
             else:
-                final[ds + 1 : ds + 1 + h_dim, feat] = w_l.T
-                final[ds + 1 + h_dim, feat] = b_l
+                final[di + 1 : di + 1 + h_dim, feat] = w_l.T
+                final[di + 1 + h_dim, feat] = b_l
         else:  # no MLP: the features are the scaled state itself
-            final[:ds, feat] += np.diag(inv_half)[:, : n - ds] if inc else np.diag(inv_half)
-            final[ds, feat] -= shift[: n - ds] if inc else shift
-        final[ds, :] -= off
+            final[:ds, feat] += np.diag(inv_half[:ds])[:, : n - ds] if inc else np.diag(inv_half[:ds])
+            final[di, feat] -= shift[: n - ds] if inc else shift[:ds]
+        final[di, :] -= off
         self._final = np.ascontiguousarray(final)
         act = model.activation
         if act in _INPLACE:
@@ -85,24 +90,29 @@ class FastEncoder:
         widths = [m.shape[1] for m in self._hidden]
         self._cat, self._aug, self._tmp = {}, {}, {}
         for k in range(1, max_rows + 1):
-            cat = np.ones((k, ds + 1 + h_dim + 1))  # [s, 1, h_last, 1]
+            cat = np.ones((k, di + 1 + h_dim + 1))  # [s, trig, 1, h_last, 1]
             self._cat[k] = cat
             self._aug[k] = [np.ones((k, wd + 1)) for wd in widths[:-1]]  # [h_i, 1] for inner layers
             self._tmp[k] = [np.empty((k, wd)) for wd in widths]
 
     def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Encode ``s (k, state_dim)`` into ``out (k, n)`` (C-contiguous float64); returns ``out``."""
-        k, ds = s.shape[0], self.ds
+        k, ds, di = s.shape[0], self.ds, self.di
         cat = self._cat[k]
         cat[:, :ds] = s
+        if self._trig:
+            t = len(self._trig)
+            ang = s[:, self._trig]
+            np.sin(ang, out=cat[:, ds : ds + t])
+            np.cos(ang, out=cat[:, ds + t : di])
         if self._hidden:
-            h = cat[:, : ds + 1]
+            h = cat[:, : di + 1]
             last = len(self._hidden) - 1
             aug, tmp = self._aug[k], self._tmp[k]
             for i, w in enumerate(self._hidden):
                 np.dot(h, w, out=tmp[i])
-                dst = cat[:, ds + 1 : -1] if i == last else aug[i][:, :-1]
+                dst = cat[:, di + 1 : -1] if i == last else aug[i][:, :-1]
                 self._act(tmp[i], dst)
-                h = cat[:, ds + 1 :] if i == last else aug[i]
+                h = cat[:, di + 1 :] if i == last else aug[i]
         np.dot(cat, self._final, out=out)
         return out

@@ -57,6 +57,13 @@ class LatentMPCConfig:
             states by name (e.g. ``{"roll": 0.5, "pitch": 0.5, "vx": 3}``).
         slack_quadratic, slack_linear: penalty ``rho s^2 + w s`` per slack.
         obstacle_margin_m: extra clearance kept from each obstacle [m].
+        governor_distance_m: reference governor: each window row's position
+            is pulled to within ``governor_distance_m + k dt governor_speed_m_s``
+            of the vehicle's current position (row k), so a raw step asks for
+            a bounded move; ``None`` turns the governor off.
+        governor_speed_m_s: how fast the governed funnel widens along the
+            window [m/s] (above any speed the smooth paths ask for).
+        governor_yaw_rad, governor_yaw_rate_rad_s: the same for yaw [rad, rad/s].
         unconstrained_shortcut: skip the solver when the unconstrained
             minimiser already satisfies every constraint (then it is the QP's
             exact solution); ``False`` always calls the solver.
@@ -79,6 +86,10 @@ class LatentMPCConfig:
     slack_quadratic: float = 1e4
     slack_linear: float = 3e4
     obstacle_margin_m: float = 0.1
+    governor_distance_m: float | None = 0.3
+    governor_speed_m_s: float = 1.5
+    governor_yaw_rad: float = 0.3
+    governor_yaw_rate_rad_s: float = 1.0
     unconstrained_shortcut: bool = True
 
     def __post_init__(self) -> None:
@@ -108,6 +119,11 @@ class LatentMPCConfig:
                 raise ConfigError(f"{name} = {getattr(self, name)!r}; expected a finite value >= 0")
         if self.slack_quadratic <= 0:
             raise ConfigError("slack_quadratic must be > 0 (it keeps the QP strictly convex)")
+        if self.governor_distance_m is not None and not (self.governor_distance_m > 0 and np.isfinite(self.governor_distance_m)):
+            raise ConfigError(f"governor_distance_m = {self.governor_distance_m!r}; expected a finite value > 0 or None")
+        for name in ("governor_speed_m_s", "governor_yaw_rad", "governor_yaw_rate_rad_s"):
+            if not (getattr(self, name) > 0 and np.isfinite(getattr(self, name))):
+                raise ConfigError(f"{name} = {getattr(self, name)!r}; expected a finite value > 0")
         if self.time_limit_s is not None and self.time_limit_s <= 0:
             raise ConfigError(f"time_limit_s = {self.time_limit_s!r}; expected > 0 or None")
 

@@ -72,3 +72,44 @@ def obstacle_rows(ctrl, z0: np.ndarray, qp):
     G[qp.n_box:, :nU] = rows
     return G, rhs
 
+
+
+def governor_limits(cfg, horizon: int, dt_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(H+1,)`` position [m] and yaw [rad] funnels of the reference governor, or ``None`` if off."""
+    if cfg.governor_distance_m is None:
+        return None
+    t = np.arange(horizon + 1) * dt_s
+    return (cfg.governor_distance_m + cfg.governor_speed_m_s * t,
+            cfg.governor_yaw_rad + cfg.governor_yaw_rate_rad_s * t)
+
+
+def govern_reference(x: np.ndarray, ref: np.ndarray, limits: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The reference window with every row pulled inside the governor's funnel.
+
+    Row ``k``'s position is moved along the line to the vehicle until it lies
+    within ``limits[0][k]`` of ``x``'s position, its yaw to within
+    ``limits[1][k]`` of ``x``'s yaw; rows already inside are untouched (a
+    smooth path flown closely is never changed, a raw step becomes a bounded
+    "carrot" that moves with the vehicle).
+
+    Args:
+        x: ``(12,)`` current state.
+        ref: ``(H+1, >=12)`` reference window.
+        limits: from :func:`governor_limits`.
+
+    Returns:
+        ``ref`` itself when nothing is outside the funnel, else a governed copy.
+    """
+    lim_p, lim_y = limits
+    d = ref[:, :3] - x[:3]
+    n = np.sqrt(np.einsum("ki,ki->k", d, d))
+    dy = ref[:, 5] - x[5]
+    over, yover = n > lim_p, np.abs(dy) > lim_y
+    if not (over.any() or yover.any()):
+        return ref
+    r = ref.copy()
+    if over.any():
+        r[over, :3] = x[:3] + d[over] * (lim_p[over] / n[over])[:, None]
+    if yover.any():
+        r[yover, 5] = x[5] + np.clip(dy[yover], -lim_y[yover], lim_y[yover])
+    return r

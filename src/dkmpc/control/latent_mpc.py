@@ -28,7 +28,7 @@ import numpy as np
 from dkmpc.control.encoder import FastEncoder
 from dkmpc.control.base import STATUS_FALLBACK_HOVER, STATUS_FALLBACK_PLAN, STATUS_OK, ControlResult
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
-from dkmpc.control.latent_constraints import build_box, obstacle_rows
+from dkmpc.control.latent_constraints import build_box, govern_reference, governor_limits, obstacle_rows
 from dkmpc.control.lqr import dare, prediction_matrices
 from dkmpc.control.qp import INF, FixedHessianQP
 from dkmpc.errors import ConfigError
@@ -143,6 +143,7 @@ class LatentMPC:
         self._c0_pred = sh * np.tile(self.c0, H + 1) + np.tile(np.asarray(model.s_center, float), H + 1)
         self._zu = np.empty(n + nU)
         self._box = build_box(self)
+        self._gov = governor_limits(cfg, H, self.dt_s)
         self._obstacles = None  # (centers (H+1, M, 3), radii (M,))
         self._qps: dict[int, FixedHessianQP] = {}
         self.reset()
@@ -285,6 +286,8 @@ class LatentMPC:
         t0 = time.perf_counter()
         x = np.asarray(x, float)
         ref = np.asarray(ref, float)
+        if self._gov is not None and x.shape == (12,) and ref.ndim == 2 and ref.shape[0] == self.H + 1:
+            ref = govern_reference(x, ref, self._gov)
         if self._fold_rotors and ref.shape == (self.H + 1, 12) and x.shape == (12,):
             n, s2, v = self.n, self._s2, self._v12
             s2[0, :12], s2[0, 12:], s2[1, :12] = x, self._rotor_hat, ref[-1]  # s2[1, 12:] stays hover
