@@ -85,7 +85,7 @@ class LatentMPCConfig:
     state_abs_max: Mapping[str, float] = field(default_factory=dict)
     slack_quadratic: float = 1e4
     slack_linear: float = 3e4
-    obstacle_margin_m: float = 0.1
+    obstacle_margin_m: float = 0.5
     governor_distance_m: float | None = 0.3
     governor_speed_m_s: float = 1.5
     governor_yaw_rad: float = 0.3

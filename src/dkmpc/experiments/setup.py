@@ -22,6 +22,8 @@ CONTROLLER_NAMES = ("dkmpc", "nmpc_fast", "nmpc_ipopt", "se3")
 SHIPPED_MODEL = "default_model.safetensors"
 #: Obstacle slots the controllers get in the avoid task (its scenarios have at most 3 spheres).
 AVOID_MAX_OBSTACLES = 3
+#: DK-MPC's default soft state limits in the experiments [rad, m/s].
+DKMPC_SOFT_LIMITS = {"roll": 0.35, "pitch": 0.35, "vx": 1.5, "vy": 1.5, "vz": 1.0}
 
 
 def shipped_model_path() -> Path:
@@ -123,7 +125,10 @@ def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | 
     model = load_numpy_model(model_path or shipped_model_path())
     # the actuator limits are the vehicle's, not the training data's range
     params = PelicanParams()
+    # soft tilt/speed limits keep a linear latent model inside the envelope it was trained on
+    # (measured: without them raw 1 m steps crashed at every horizon; see docs/CONTROL.md)
     base = {"u_min_rad_s": float(params.rotor_speed_min_rad_s), "u_max_rad_s": float(params.rotor_speed_max_rad_s),
+            "state_abs_max": {k: v for k, v in DKMPC_SOFT_LIMITS.items() if k in model.state_names},
             **dict(overrides or {})}
 
     def make(horizon: int):
