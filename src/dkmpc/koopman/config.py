@@ -55,8 +55,13 @@ class KoopmanConfig:
         l1_recon, l2_linear, l3_stab, l4_weights: loss weights (paper's lambdas).
         multistep_len: window length L (1 = the paper's one-step loss).
         multistep_weight: weight of the L-step decoded prediction loss.
+        pred_weights: per-channel weights of the prediction loss, one per
+            model state (12 or 16), or ``None`` for equal weights. Position and
+            velocity errors are small in min-max scaled units; weighting them
+            up is what made the multi-step position error drop (docs/MODEL.md).
         linear_loss_steps: steps of each window in the latent linear-dynamics
-            loss (``None``: all L). The encoder then runs on only that many + 1
+            loss (``None``: all L; default 1, measured as accurate as all 25 and
+            2.6x faster to train). The encoder then runs on only that many + 1
             states per window, which makes a step several times cheaper; the
             prediction loss still covers all L steps (it needs only ``enc(s_0)``
             when the read-out is linear).
@@ -81,14 +86,15 @@ class KoopmanConfig:
     lr: float = 1e-3
     lr_schedule: str = "cosine"
     batch_size: int = 256
-    epochs: int = 30
+    epochs: int = 60
     l1_recon: float = 1.0
     l2_linear: float = 1.0
     l3_stab: float = 1.0
     l4_weights: float = 1e-6
     multistep_len: int = 25
     multistep_weight: float = 1.0
-    linear_loss_steps: int | None = None
+    pred_weights: tuple[float, ...] | None = None
+    linear_loss_steps: int | None = 1
     window_stride: int = 2
     init: str = "lstsq"
     ridge: float = 1e-6
@@ -99,6 +105,8 @@ class KoopmanConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        if self.pred_weights is not None:
+            object.__setattr__(self, "pred_weights", tuple(float(w) for w in self.pred_weights))
         ds = self.state_dim
         _check(isinstance(self.latent_dim, int) and self.latent_dim >= 1, "latent_dim", "an int >= 1", self.latent_dim)
         if self.state_inclusive and self.latent_dim <= ds:
@@ -116,6 +124,10 @@ class KoopmanConfig:
             _check(getattr(self, name) >= 0, name, ">= 0", getattr(self, name))
         _check(isinstance(self.multistep_len, int) and self.multistep_len >= 1, "multistep_len", "an int >= 1",
                self.multistep_len)
+        _check(self.pred_weights is None or (len(self.pred_weights) == self.state_dim
+                                              and all(w >= 0 for w in self.pred_weights)
+                                              and any(w > 0 for w in self.pred_weights)),
+               "pred_weights", f"None or {self.state_dim} non-negative weights, not all zero", self.pred_weights)
         _check(self.linear_loss_steps is None or (isinstance(self.linear_loss_steps, int)
                                                    and 1 <= self.linear_loss_steps <= self.multistep_len),
                "linear_loss_steps", "None or an int in [1, multistep_len]", self.linear_loss_steps)
@@ -143,6 +155,8 @@ class KoopmanConfig:
         """JSON-serialisable dict of every field."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["hidden"] = list(self.hidden)
+        if self.pred_weights is not None:
+            d["pred_weights"] = list(self.pred_weights)
         return d
 
     @classmethod
@@ -179,10 +193,10 @@ PAPER = KoopmanConfig(
 )
 
 FAST = KoopmanConfig(
-    latent_dim=24, hidden=(64,), activation="tanh", state_inclusive=True, rotor_states=True,
-    hover_origin=True, lr=2e-3, lr_schedule="cosine", batch_size=256, epochs=4,
+    latent_dim=32, hidden=(64, 64), activation="tanh", state_inclusive=True, rotor_states=True,
+    trig_inputs=True, hover_origin=True, lr=2e-3, lr_schedule="cosine", batch_size=256, epochs=10,
     l1_recon=1.0, l2_linear=1.0, l3_stab=1.0, l4_weights=1e-6,
-    multistep_len=10, multistep_weight=1.0, window_stride=8, init="lstsq", grad_clip=1.0,
+    multistep_len=25, multistep_weight=1.0, linear_loss_steps=1, window_stride=4, init="lstsq", grad_clip=1.0,
 )
 
 DEFAULT = KoopmanConfig()

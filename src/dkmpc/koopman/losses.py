@@ -11,7 +11,8 @@
 * ``||W||^2``: sum of squares of the encoder and decoder weight matrices
   (biases and ``A, B`` excluded, so it does not pull the dynamics to zero);
 * ``L_pred = mean_{j=1..L} ||s_j - dec(A^j-propagated latent)||^2``: the
-  decoded multi-step prediction over the window (beyond the paper).
+  decoded multi-step prediction over the window (beyond the paper), each
+  channel weighted by ``cfg.pred_weights`` (normalised to mean 1) if given.
 
 "Mean" is over batch, steps and state channels (a mean squared error).
 """
@@ -106,7 +107,11 @@ def loss_terms(model, s_sc: torch.Tensor, u_sc: torch.Tensor, cfg: KoopmanConfig
     weights = weight_penalty(model) if cfg.l4_weights > 0 else zero
     with torch.set_grad_enabled(torch.is_grad_enabled() and cfg.multistep_weight > 0):
         zz = model.rollout_latent(z[:, 0], u_sc)[:, 1:]  # always reported, trained on if weighted
-        pred = torch.mean((model.decode_scaled(zz, off) - s_sc[:, 1:]) ** 2)
+        sq = (model.decode_scaled(zz, off) - s_sc[:, 1:]) ** 2
+        if cfg.pred_weights is not None:
+            w = torch.as_tensor(cfg.pred_weights, dtype=sq.dtype)
+            sq = sq * (w * (w.numel() / w.sum()))  # weights normalised to mean 1
+        pred = torch.mean(sq)
     total = (cfg.l1_recon * recon + cfg.l2_linear * linear + cfg.l3_stab * stab
              + cfg.l4_weights * weights + cfg.multistep_weight * pred)
     return {"recon": recon, "linear": linear, "stab": stab, "weights": weights, "pred": pred, "total": total}
