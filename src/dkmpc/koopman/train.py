@@ -300,7 +300,7 @@ def build_model(cfg: KoopmanConfig, train_fs: FlightSet, *, dt_s: float | None =
     m = dict(meta or {})
     m.setdefault("hover_input_rad_s", hover)
     return DeepKoopman(cfg, s_center=s_scaler.center, s_half=s_scaler.half, u_center=u_center, u_half=u_half,
-                       hover_state=hover_state, dt_s=dt_s or train_fs.dt_s, meta=m)
+                       hover_state=hover_state, dt_s=round(dt_s or train_fs.dt_s, 9), meta=m)
 
 
 @dataclass
