@@ -97,7 +97,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str
     from dkmpc.data.simulate import simulate_flights
     from dkmpc.experiments import avoid, moving_target, stabilize, sweep, track
     from dkmpc.experiments.report import write_report
-    from dkmpc.koopman.evaluate import evaluate_model_file
+    from dkmpc.koopman.assess import evaluate_model_file
     from dkmpc.plots.data_plots import data_figures
 
     out = Path(out_dir)

@@ -62,49 +62,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from dkmpc.data.loaders import load_flights
-    from dkmpc.koopman.baselines import NominalModel, fit_baselines
-    from dkmpc.koopman.evaluate import evaluate, example_prediction
-    from dkmpc.koopman.io import load_model, read_model_file
-    from dkmpc.plots.koopman_plots import error_vs_horizon, loss_convergence, prediction_plot
+    from dkmpc.koopman.assess import evaluate_model_file
 
-    model = load_model(args.model)
-    _, info, _ = read_model_file(args.model)
-    fs = load_flights(args.data)
-    split = model.meta.get("split", {})
-    note = ""
-    if model.meta.get("data_fingerprint") == fs.fingerprint() and split.get("test"):
-        test, train_fs = fs.subset(split["test"]), fs.subset(split["train"])
-        note = f"held-out test flights {split['test']} of the training data file"
-    else:
-        test = fs
-        train_fs = load_flights(args.baseline_data) if args.baseline_data else None
-        note = "every flight of --data (not the model's training data)"
     horizons = [int(h) for h in args.horizons.split(",") if h]
-    models = {"deep_koopman": model.to_numpy()}
-    if train_fs is not None:
-        models.update(fit_baselines(train_fs, model.dt_s))
-    else:
-        models["nominal"] = NominalModel(model.dt_s)
-    metrics = evaluate(models, test, horizons, stride=args.stride)
-    metrics["test_set"] = note
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    error_vs_horizon(metrics, model.dt_s).savefig(out / "error_vs_horizon.png", dpi=120)
-    if info.get("history"):
-        loss_convergence(info["history"]).savefig(out / "loss_convergence.png", dpi=120)
-    t, true, pred = example_prediction(models["deep_koopman"], test, length=max(horizons))
-    preds = {"deep_koopman": pred}
-    for name in ("dmdc", "edmd", "nominal"):
-        if name in models:
-            preds[name] = example_prediction(models[name], test, length=max(horizons))[2]
-    prediction_plot(t, true, preds).savefig(out / "prediction.png", dpi=120)
+    metrics = evaluate_model_file(args.model, args.data, args.out, horizons=horizons, stride=args.stride,
+                                  baseline_data=args.baseline_data)
     if args.json:
         print(json.dumps(metrics))
     else:
         print(format_table(metrics))
-        print(f"test set: {note}; wrote {out}/metrics.json and figures")
+        print(f"test set: {metrics['test_set']}; wrote {args.out}/metrics.json and figures")
     return 0
 
 
