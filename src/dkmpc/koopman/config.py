@@ -49,6 +49,7 @@ class KoopmanConfig:
         hover_input_rad_s: hover rotor speed [rad/s]; ``None`` estimates it as
             the median commanded rotor speed of the training flights.
         lr: Adam learning rate.
+        dynamics_lr_scale: learning rate of ``A, B`` relative to ``lr``.
         lr_schedule: ``constant`` or ``cosine`` (decay to 5 % of ``lr``).
         batch_size: windows per gradient step.
         epochs: passes over the training windows.
@@ -84,6 +85,7 @@ class KoopmanConfig:
     hover_origin: bool = True
     hover_input_rad_s: float | None = None
     lr: float = 1e-3
+    dynamics_lr_scale: float = 1.0
     lr_schedule: str = "cosine"
     batch_size: int = 256
     epochs: int = 60
@@ -118,6 +120,7 @@ class KoopmanConfig:
         _check(self.init in INITS, "init", f"one of {INITS}", self.init)
         _check(self.lr_schedule in SCHEDULES, "lr_schedule", f"one of {SCHEDULES}", self.lr_schedule)
         _check(self.lr > 0, "lr", "> 0", self.lr)
+        _check(self.dynamics_lr_scale > 0, "dynamics_lr_scale", "> 0", self.dynamics_lr_scale)
         _check(isinstance(self.batch_size, int) and self.batch_size >= 1, "batch_size", "an int >= 1", self.batch_size)
         _check(isinstance(self.epochs, int) and self.epochs >= 1, "epochs", "an int >= 1", self.epochs)
         for name in ("l1_recon", "l2_linear", "l3_stab", "l4_weights", "multistep_weight", "ridge"):

@@ -203,7 +203,10 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
     n = len(tr)
     steps_per_epoch = math.ceil(n / cfg.batch_size)
     total_steps = steps_per_epoch * cfg.epochs
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    dyn = [model.A.weight, model.B.weight]
+    nets = [p for name, p in model.named_parameters() if name not in ("A.weight", "B.weight")]
+    opt = torch.optim.Adam([{"params": nets, "scale": 1.0}, {"params": dyn, "scale": cfg.dynamics_lr_scale}],
+                           lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     result = TrainResult(history={f"{p}_{t}": [] for p in ("train", "val") for t in TERMS})
     best_state = None
@@ -232,7 +235,7 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
         for b in range(steps_per_epoch):
             idx = perm[b * cfg.batch_size:(b + 1) * cfg.batch_size]
             for g in opt.param_groups:
-                g["lr"] = _lr_at(cfg, epoch * steps_per_epoch + b, total_steps)
+                g["lr"] = g["scale"] * _lr_at(cfg, epoch * steps_per_epoch + b, total_steps)
             terms = loss_terms(model, *tr.batch(idx), cfg)
             opt.zero_grad(set_to_none=True)
             terms["total"].backward()
