@@ -98,7 +98,8 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     print(f"{info['path']}: deep Koopman model (format {info['format']} v{info['format_version']}, "
           f"dkmpc {info['package_version']})")
     print(f"  latent {info['latent_dim']}, state {info['state_dim']} ({', '.join(info['state_names'])})")
-    print(f"  state_inclusive={c['state_inclusive']} hover_origin={c['hover_origin']} hidden={c['hidden']} "
+    print(f"  state_inclusive={c['state_inclusive']} hover_origin={c['hover_origin']} "
+          f"trig_inputs={c.get('trig_inputs')} hidden={c['hidden']} "
           f"activation={c['activation']}, {info['parameters']} parameters")
     print(f"  dt {info['dt_s']} s, spectral radius of A {info['spectral_radius']:.6f}")
     meta = info["meta"]
