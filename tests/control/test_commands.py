@@ -31,7 +31,8 @@ def test_info_json_reports_the_qp(model_file, capsys):
     assert main(["control", "info", "--model", str(model_file), "--horizon", "5", "--tilt-max-rad", "0.4",
                  "--solver", "osqp", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["variables"] == 21 and info["constraints"] == 2 * 2 * 5 and info["solver"] == "osqp"
+    # 20 inputs + one slack per limited state (roll, pitch)
+    assert info["variables"] == 22 and info["constraints"] == 2 * 2 * 5 and info["solver"] == "osqp"
 
 
 def test_info_human_output(model_file, capsys):

@@ -253,9 +253,10 @@ def test_daqp_and_osqp_agree_with_active_constraints(km):
 def test_qp_info_sizes(km):
     m = km.hover(n_features=4)
     info = LatentMPC(m, LatentMPCConfig(horizon=7, state_abs_max={"roll": 0.5, "vx": 2.0})).qp_info()
-    assert info["input_variables"] == 28 and info["slack_variables"] == 1 and info["variables"] == 29
+    # one slack per limited state (roll, vx)
+    assert info["input_variables"] == 28 and info["slack_variables"] == 2 and info["variables"] == 30
     assert info["constraints"] == 2 * 2 * 7 and info["latent_dim"] == 16 and info["solver"] == "daqp"
-    assert info["hessian_shape"] == [29, 29] and info["hessian_condition"] >= 1.0
+    assert info["hessian_shape"] == [30, 30] and info["hessian_condition"] >= 1.0
 
 
 def test_config_validation(km):

@@ -56,7 +56,20 @@ class LatentMPCConfig:
         state_abs_max: soft limits ``|s_j| <= value`` on predicted model
             states by name (e.g. ``{"roll": 0.5, "pitch": 0.5, "vx": 3}``).
         slack_quadratic, slack_linear: penalty ``rho s^2 + w s`` per slack.
+        state_slack_factor: the state box's slack weighs this many times the
+            obstacles' (both terms): > 1 makes the tilt and speed limits win
+            when they and the keep-out cannot both hold, so the vehicle brakes
+            or passes closer rather than tilting beyond the envelope.
         obstacle_margin_m: extra clearance kept from each obstacle [m].
+        obstacle_lookahead_s: the keep-out also holds for the plan's end
+            extrapolated at its predicted velocity up to this time from now
+            [s] (one more row per obstacle while ``horizon dt`` is shorter;
+            0: off); see :func:`~dkmpc.control.latent_constraints.obstacle_rows`.
+        deflect_reference: with obstacles, push every (governed) reference
+            row out of each obstacle's ``radius + obstacle_margin_m`` ball
+            before planning, so the plan tracks a reference that goes around
+            (or waits) and the keep-out rows are rarely the only thing that
+            steers; see :func:`~dkmpc.control.latent_constraints.deflect_reference`.
         governor_distance_m: reference governor: each window row's position
             is pulled to within ``governor_distance_m + k dt governor_speed_m_s``
             of the vehicle's current position (row k), so a raw step asks for
@@ -85,7 +98,10 @@ class LatentMPCConfig:
     state_abs_max: Mapping[str, float] = field(default_factory=dict)
     slack_quadratic: float = 1e4
     slack_linear: float = 3e4
+    state_slack_factor: float = 1.0
     obstacle_margin_m: float = 0.5
+    obstacle_lookahead_s: float = 0.5
+    deflect_reference: bool = True
     governor_distance_m: float | None = 0.3
     governor_speed_m_s: float = 1.5
     governor_yaw_rad: float = 0.3
@@ -114,9 +130,11 @@ class LatentMPCConfig:
                     raise ConfigError(f"{name}[{k!r}] = {v!r}; expected a finite value > 0")
         if self.q_latent is not None and (len(self.q_latent) == 0 or min(self.q_latent) < 0):
             raise ConfigError(f"q_latent = {self.q_latent!r}; expected non-negative weights")
-        for name in ("slack_quadratic", "slack_linear", "osqp_eps", "obstacle_margin_m"):
+        for name in ("slack_quadratic", "slack_linear", "osqp_eps", "obstacle_margin_m", "obstacle_lookahead_s"):
             if getattr(self, name) < 0 or not np.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} = {getattr(self, name)!r}; expected a finite value >= 0")
+        if not (self.state_slack_factor > 0 and np.isfinite(self.state_slack_factor)):
+            raise ConfigError(f"state_slack_factor = {self.state_slack_factor!r}; expected a finite value > 0")
         if self.slack_quadratic <= 0:
             raise ConfigError("slack_quadratic must be > 0 (it keeps the QP strictly convex)")
         if self.governor_distance_m is not None and not (self.governor_distance_m > 0 and np.isfinite(self.governor_distance_m)):

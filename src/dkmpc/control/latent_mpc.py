@@ -1,7 +1,7 @@
 """DK-MPC: linear MPC on the deep Koopman latent model, condensed to a small QP.
 
 Decision variables: ``U = [u_0 .. u_{H-1}]`` in the model's *scaled* input
-coordinates, plus one slack per soft-constraint group (state box, obstacles).
+coordinates, plus one slack per limited state and one for all obstacle rows.
 Cost (``z`` latent, ``r`` encoded reference, ``u`` scaled inputs)::
 
     sum_{k=1}^{H-1} (z_k - r_k)' W (z_k - r_k) + (z_H - r_H)' P (z_H - r_H)
@@ -28,7 +28,9 @@ import numpy as np
 from dkmpc.control.encoder import FastEncoder
 from dkmpc.control.base import STATUS_FALLBACK_HOVER, STATUS_FALLBACK_PLAN, STATUS_OK, ControlResult
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
-from dkmpc.control.latent_constraints import build_box, govern_reference, governor_limits, obstacle_rows
+from dkmpc.control.latent_constraints import (build_box, deflect_reference, govern_reference, governor_limits, lookahead_s,
+                                              obstacle_row_count,
+                                              obstacle_rows)
 from dkmpc.control.lqr import dare, prediction_matrices
 from dkmpc.control.qp import INF, FixedHessianQP
 from dkmpc.errors import ConfigError
@@ -156,24 +158,29 @@ class LatentMPC:
             return self._qps[key]
         cfg, nU = self.config, NU * self.H
         n_box = 0 if self._box is None else self._box["G"].shape[0]
-        n_slack = int(n_box > 0) + int(n_obs_rows > 0)
+        # one slack per limited state (so a limit the current state already breaks loosens no other),
+        # then one for all obstacle rows; the states' weigh state_slack_factor times the obstacles'
+        nb = 0 if self._box is None else self._box["n_states"]
+        n_slack = nb + int(n_obs_rows > 0)
         nv = nU + n_slack
         hess = np.zeros((nv, nv))
         hess[:nU, :nU] = self._hess_u
-        hess[nU:, nU:] = 2.0 * cfg.slack_quadratic * np.eye(n_slack)
+        weight = np.ones(n_slack)
+        weight[:nb] = cfg.state_slack_factor
+        hess[nU:, nU:] = 2.0 * cfg.slack_quadratic * np.diag(weight)
         lb = np.concatenate([np.tile(self.lb_u, self.H), np.zeros(n_slack)])
         ub = np.concatenate([np.tile(self.ub_u, self.H), np.full(n_slack, INF)])
         G = np.zeros((n_box + n_obs_rows, nv))
         if n_box:
             G[:n_box, :nU] = self._box["G"]
-            G[:n_box, nU] = -1.0
+            G[np.arange(n_box), nU + np.arange(n_box) % nb] = -1.0  # rows: side, step, state (fastest)
         if n_obs_rows:
             G[n_box:, nv - 1] = -1.0
         qp = FixedHessianQP(hess, lb, ub, G if G.shape[0] else None, solver=cfg.solver,
                             eps=cfg.osqp_eps, time_limit_s=cfg.time_limit_s)
         qp.n_box, qp.n_slack, qp.G_full = n_box, n_slack, G
         qp.f_buffer = np.zeros(nv)
-        qp.f_buffer[nU:] = cfg.slack_linear
+        qp.f_buffer[nU:] = cfg.slack_linear * weight
         qp.ubA_buffer = np.zeros(G.shape[0])
         qp.lbA_inf = np.full(G.shape[0], -INF)
         self._qps[key] = qp
@@ -288,6 +295,9 @@ class LatentMPC:
         ref = np.asarray(ref, float)
         if self._gov is not None and x.shape == (12,) and ref.ndim == 2 and ref.shape[0] == self.H + 1:
             ref = govern_reference(x, ref, self._gov)
+        if self._obstacles is not None and self.config.deflect_reference and ref.ndim == 2 \
+                and ref.shape[0] == self.H + 1:
+            ref = deflect_reference(ref, self._obstacles[0], self._obstacles[1], self.config.obstacle_margin_m)
         if self._fold_rotors and ref.shape == (self.H + 1, 12) and x.shape == (12,):
             n, s2, v = self.n, self._s2, self._v12
             s2[0, :12], s2[0, 12:], s2[1, :12] = x, self._rotor_hat, ref[-1]  # s2[1, 12:] stays hover
@@ -321,7 +331,7 @@ class LatentMPC:
     def _solve_and_apply(self, s0: np.ndarray, z0: np.ndarray, f: np.ndarray, t0: float) -> ControlResult:
         """Constraints, solve, fallbacks, observer update: the rest of a step."""
         self._x_pos = s0[:3]
-        n_obs = 0 if self._obstacles is None else self.H * self._obstacles[1].shape[0]
+        n_obs = obstacle_row_count(self)
         qp = self._qps.get(n_obs) or self._qp(n_obs)
         ubA = G = None
         if qp.m:
@@ -411,7 +421,7 @@ class LatentMPC:
             "slack_variables": qp.n_slack,
             "simple_bounds": qp.n,
             "constraints": qp.m,
-            "obstacle_rows_per_obstacle": self.H,
+            "obstacle_rows_per_obstacle": self.H + int(lookahead_s(self) > 0),
             "hessian_shape": list(qp.H.shape),
             "hessian_condition": float(ev[-1] / ev[0]),
             "terminal": self.config.terminal,

@@ -24,6 +24,11 @@ SHIPPED_MODEL = "default_model.safetensors"
 AVOID_MAX_OBSTACLES = 3
 #: DK-MPC's default soft state limits in the experiments [rad, m/s].
 DKMPC_SOFT_LIMITS = {"roll": 0.35, "pitch": 0.35, "vx": 1.5, "vy": 1.5, "vz": 1.0}
+#: ... and with obstacles, a yaw-rate limit too [rad/s]: pressed by the keep-out rows the QP otherwise
+#: spent the model's small spurious yaw-to-position coupling, yaw ran away and the world-frame linear
+#: model then pointed the thrust wrongly (measured: flipped in 'crossing' at H = 10; docs/CONTROL.md).
+#: Not in the tracking set: it slows the 45 deg yaw step (settling 0.99 -> 1.68 s at H = 10).
+DKMPC_AVOID_SOFT_LIMITS = {**DKMPC_SOFT_LIMITS, "r": 0.5}
 
 
 def shipped_model_path() -> Path:
@@ -103,7 +108,7 @@ class ControllerSpec:
         out: dict[str, ControllerFactory] = {}
         for name in self.names:
             if name == "dkmpc":
-                out[name] = dkmpc_factory(self.model_path, self.dkmpc)
+                out[name] = dkmpc_factory(self.model_path, self.dkmpc, obstacles=bool(max_obstacles))
             elif name.startswith("nmpc_"):
                 if max_obstacles:
                     out["nmpc_ipopt"] = nmpc_factory("ipopt", {**self.nmpc, "max_obstacles": int(max_obstacles)})
@@ -114,8 +119,12 @@ class ControllerSpec:
         return out
 
 
-def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | None = None) -> ControllerFactory:
-    """``f(horizon) -> LatentMPC`` on the model file at ``model_path`` (loaded once)."""
+def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | None = None, *,
+                  obstacles: bool = False) -> ControllerFactory:
+    """``f(horizon) -> LatentMPC`` on the model file at ``model_path`` (loaded once).
+
+    ``obstacles``: use :data:`DKMPC_AVOID_SOFT_LIMITS` instead of :data:`DKMPC_SOFT_LIMITS`.
+    """
     from dkmpc.control.latent_config import LatentMPCConfig
     from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.koopman.io import load_numpy_model
@@ -128,7 +137,8 @@ def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | 
     # soft tilt/speed limits keep a linear latent model inside the envelope it was trained on
     # (measured: without them raw 1 m steps crashed at every horizon; see docs/CONTROL.md)
     base = {"u_min_rad_s": float(params.rotor_speed_min_rad_s), "u_max_rad_s": float(params.rotor_speed_max_rad_s),
-            "state_abs_max": {k: v for k, v in DKMPC_SOFT_LIMITS.items() if k in model.state_names},
+            "state_abs_max": {k: v for k, v in (DKMPC_AVOID_SOFT_LIMITS if obstacles else DKMPC_SOFT_LIMITS).items()
+                              if k in model.state_names},
             **dict(overrides or {})}
 
     def make(horizon: int):
