@@ -29,6 +29,10 @@ DKMPC_SOFT_LIMITS = {"roll": 0.35, "pitch": 0.35, "vx": 1.5, "vy": 1.5, "vz": 1.
 #: model then pointed the thrust wrongly (measured: flipped in 'crossing' at H = 10; docs/CONTROL.md).
 #: Not in the tracking set: it slows the 45 deg yaw step (settling 0.99 -> 1.68 s at H = 10).
 DKMPC_AVOID_SOFT_LIMITS = {**DKMPC_SOFT_LIMITS, "r": 0.5}
+#: DK-MPC's input weight in the experiments. Measured on the shipped model (docs/CONTROL.md): with
+#: r_input = 1 raw 1 m steps crashed at H = 5; with 3 no horizon 5..25 crashed, and the 1 m/s circle
+#: went from 0.45 / 0.34 / 0.58 to 0.51 / 0.38 / 0.67 cm RMSE at H = 5 / 10 / 25.
+DKMPC_R_INPUT = 3.0
 
 
 def shipped_model_path() -> Path:
@@ -128,7 +132,6 @@ def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | 
     from dkmpc.control.latent_config import LatentMPCConfig
     from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.koopman.io import load_numpy_model
-
     from dkmpc.plant.pelican import PelicanParams
 
     model = load_numpy_model(model_path or shipped_model_path())
@@ -137,6 +140,7 @@ def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | 
     # soft tilt/speed limits keep a linear latent model inside the envelope it was trained on
     # (measured: without them raw 1 m steps crashed at every horizon; see docs/CONTROL.md)
     base = {"u_min_rad_s": float(params.rotor_speed_min_rad_s), "u_max_rad_s": float(params.rotor_speed_max_rad_s),
+            "r_input": DKMPC_R_INPUT,
             "state_abs_max": {k: v for k, v in (DKMPC_AVOID_SOFT_LIMITS if obstacles else DKMPC_SOFT_LIMITS).items()
                               if k in model.state_names},
             **dict(overrides or {})}
