@@ -16,7 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from dkmpc.experiments.common import jsonable
-from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, ControllerSpec, PlantSpec, shipped_model_path
+from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, ControllerSpec, PlantSpec, dkmpc_factory, shipped_model_path
+
+#: Name of DK-MPC on the shipped default model in the demo's results.
+SHIPPED_NAME = "dkmpc_shipped"
 
 
 @dataclass(frozen=True)
@@ -31,7 +34,9 @@ class DemoConfig:
         controllers: controllers flown in every task.
         horizon: MPC horizon of the single-horizon tasks [steps].
         sweep_horizons: horizons of the sweep.
-        task_s: scale of task durations (1 = each task's default length).
+        hold_s: time per set-point of the stabilize task [s].
+        track_s, target_s, avoid_s, sweep_s: durations of the track (per path),
+            moving-target, avoid (per scenario) and sweep (per run) tasks [s].
         eval_horizons: open-loop prediction horizons [steps].
     """
 
@@ -42,7 +47,11 @@ class DemoConfig:
     controllers: tuple[str, ...] = ("dkmpc", "nmpc_fast", "se3")
     horizon: int = 10
     sweep_horizons: tuple[int, ...] = (5, 15, 25)
-    task_s: float = 0.7
+    hold_s: float = 3.5
+    track_s: float = 10.0
+    target_s: float = 10.0
+    avoid_s: float = 10.0
+    sweep_s: float = 7.0
     eval_horizons: tuple[int, ...] = (1, 10, 25, 50, 100)
     tasks: tuple[str, ...] = ("stabilize", "track", "moving_target", "avoid", "sweep")
     extra: dict[str, Any] = field(default_factory=dict)
@@ -58,7 +67,8 @@ class DemoConfig:
         """The full-size run: more data, paper and default presets, all controllers, every horizon."""
         return cls(flights=80, flight_s=40.0, presets=("default", "paper"),
                    controllers=("dkmpc", "nmpc_fast", "nmpc_ipopt", "se3"), horizon=10,
-                   sweep_horizons=(5, 10, 15, 20, 25), task_s=1.0)
+                   sweep_horizons=(5, 10, 15, 20, 25), hold_s=5.0, track_s=14.0, target_s=15.0,
+                   sweep_s=10.0)
 
 
 def _stage(name: str) -> float:
@@ -129,22 +139,26 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str
     summary["flown_model"] = str(flown)
     spec = ControllerSpec(names=cfg.controllers, model_path=str(flown))
     ctrl = spec.factories()
+    avoid_ctrl = spec.factories(max_obstacles=AVOID_MAX_OBSTACLES)
+    if not cfg.shipped_model and "dkmpc" in cfg.controllers:
+        # fly the shipped default model beside the one just trained, so the report shows both
+        ctrl[SHIPPED_NAME] = dkmpc_factory(None)
+        avoid_ctrl[SHIPPED_NAME] = dkmpc_factory(None, obstacles=True)
     plant = PlantSpec().factory()
     tasks_out = out / "tasks"
-    s = cfg.task_s
     summary["tasks"] = {}
     runners = {
         "stabilize": lambda: stabilize.stabilize(ctrl, plant, tasks_out / "stabilize", horizon=cfg.horizon,
-                                                 hold_s=5.0 * max(s, 0.7), seed=seed, progress=True),
+                                                 hold_s=cfg.hold_s, seed=seed, progress=True),
         "track": lambda: track.track(ctrl, plant, tasks_out / "track", horizon=cfg.horizon,
-                                     duration_s=14.0 * s, seed=seed, progress=True),
+                                     duration_s=cfg.track_s, seed=seed, progress=True),
         "moving_target": lambda: moving_target.moving_target(ctrl, plant, tasks_out / "moving_target",
-                                                             horizon=cfg.horizon, duration_s=15.0 * s,
+                                                             horizon=cfg.horizon, duration_s=cfg.target_s,
                                                              seed=seed, progress=True),
-        "avoid": lambda: avoid.avoid(spec.factories(max_obstacles=AVOID_MAX_OBSTACLES), plant, tasks_out / "avoid", horizon=cfg.horizon,
-                                     duration_s=10.0, seed=seed, progress=True),
+        "avoid": lambda: avoid.avoid(avoid_ctrl, plant, tasks_out / "avoid", horizon=cfg.horizon,
+                                     duration_s=cfg.avoid_s, seed=seed, progress=True),
         "sweep": lambda: sweep.sweep(ctrl, plant, tasks_out / "sweep", horizons=cfg.sweep_horizons,
-                                     duration_s=10.0 * s, seed=seed, progress=True),
+                                     duration_s=cfg.sweep_s, seed=seed, progress=True),
     }
     for task in cfg.tasks:
         t0 = _stage(f"flying task '{task}' ({', '.join(cfg.controllers)})")
