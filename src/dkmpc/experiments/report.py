@@ -93,7 +93,7 @@ def build_markdown(out: Path, summary: dict) -> str:
     t = summary.get("timings_s", {})
     lines += [f"Run in {t.get('total', 0):.0f} s. Data: {d.get('flights')} simulated flights on RotorPy "
               f"({d.get('minutes', 0):.1f} min of flight, {d.get('samples')} samples at 100 Hz). "
-              f"DK-MPC flies the model `{os.path.relpath(summary.get("flown_model", ""), out)}` (and `dkmpc_shipped` the shipped default model, when the run trained one); every task is "
+              f"DK-MPC flies the model `{os.path.relpath(summary.get('flown_model', ''), out)}` (and `dkmpc_shipped` the shipped default model, when the run trained one); every task is "
               "closed-loop on the true plant (RotorPy, Pelican parameters, aerodynamics on).", ""]
     lines += ["## Data", ""] + [f"![{p.stem}]({p.relative_to(out)})" for p in sorted((out / "data").glob("*.png"))]
     lines += ["", "## Model: open-loop prediction on held-out flights", ""]
