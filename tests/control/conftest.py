@@ -96,7 +96,23 @@ def hover_koopman(*, n_features=8, hidden=(16,), rotor_states=False, seed=0, dt_
     return m
 
 
+def double_integrator(dt):
+    """Positions integrate velocities, which integrate inputs 1..3; input 4 drives yaw rate."""
+    A = np.eye(12)
+    for i in range(3):
+        A[i, 6 + i] = dt
+    for i in (3, 4, 9, 10):
+        A[i, i] = 0.9
+    A[5, 11] = dt
+    B = np.zeros((12, 4))
+    for i in range(3):
+        B[6 + i, i] = dt
+    B[11, 3] = dt
+    return A, B
+
+
 @pytest.fixture
 def km():
     """The model builders of this module."""
-    return SimpleNamespace(hover=hover_koopman, linear=linear_koopman, jacobians=nominal_jacobians)
+    return SimpleNamespace(hover=hover_koopman, linear=linear_koopman, jacobians=nominal_jacobians,
+                           double_integrator=double_integrator)

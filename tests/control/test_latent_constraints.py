@@ -45,25 +45,10 @@ def test_tilt_and_speed_limits_fly_a_raw_step_on_the_nominal_model(km):
     assert tilt < 0.5
 
 
-def _double_integrator(dt):
-    """Positions integrate velocities, which integrate inputs 1..3; input 4 drives yaw rate."""
-    A = np.eye(12)
-    for i in range(3):
-        A[i, 6 + i] = dt
-    for i in (3, 4, 9, 10):
-        A[i, i] = 0.9
-    A[5, 11] = dt
-    B = np.zeros((12, 4))
-    for i in range(3):
-        B[6 + i, i] = dt
-    B[11, 3] = dt
-    return A, B
-
-
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])
 def test_obstacle_on_the_straight_path_is_avoided(km, solver):
     dt, H = 0.05, 20
-    A, B = _double_integrator(dt)
+    A, B = km.double_integrator(dt)
     m = km.linear(A, B, names=STATE_NAMES, dt_s=dt)
     q = {"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1}
     cfg = LatentMPCConfig(horizon=H, q_state=q, r_input=0.1, u_min_rad_s=-2, u_max_rad_s=2, u_hover_rad_s=0.0,

@@ -15,24 +15,9 @@ P = PelicanParams()
 BOUNDS = dict(u_min_rad_s=P.rotor_speed_min_rad_s, u_max_rad_s=P.rotor_speed_max_rad_s)
 
 
-def _double_integrator(dt):
-    """Positions integrate velocities, which integrate inputs 1..3; input 4 drives yaw rate."""
-    A = np.eye(12)
-    for i in range(3):
-        A[i, 6 + i] = dt
-    for i in (3, 4, 9, 10):
-        A[i, i] = 0.9
-    A[5, 11] = dt
-    B = np.zeros((12, 4))
-    for i in range(3):
-        B[6 + i, i] = dt
-    B[11, 3] = dt
-    return A, B
-
-
 def _di_controller(km, H, lookahead_s):
     dt = 0.01
-    m = km.linear(*_double_integrator(dt), names=STATE_NAMES, dt_s=dt)
+    m = km.linear(*km.double_integrator(dt), names=STATE_NAMES, dt_s=dt)
     q = {"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1}
     cfg = LatentMPCConfig(horizon=H, q_state=q, r_input=0.1, u_min_rad_s=-2, u_max_rad_s=2, u_hover_rad_s=0.0,
                           obstacle_margin_m=0.05, obstacle_lookahead_s=lookahead_s, deflect_reference=False,
