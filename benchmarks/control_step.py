@@ -29,6 +29,7 @@ from threadpoolctl import threadpool_limits
 from dkmpc.control.latent_config import LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.nmpc import NMPC, NMPCConfig
+from dkmpc.experiments.setup import dkmpc_settings
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.plant.nominal import rk4_step
 from dkmpc.plant.pelican import PelicanParams
@@ -116,10 +117,13 @@ def time_controller(ctrl, states: np.ndarray, horizon: int) -> np.ndarray:
 def make_controllers(model: NumpyKoopman, horizon: int):
     p = PelicanParams()
     bounds = dict(u_min_rad_s=p.rotor_speed_min_rad_s, u_max_rad_s=p.rotor_speed_max_rad_s)
+    # DK-MPC exactly as the experiments fly it (soft tilt/speed limits, input weight, bounds)
+    flown = dkmpc_settings(model)
     return {
-        "dkmpc": LatentMPC(model, LatentMPCConfig(horizon=horizon, **bounds)),
+        "dkmpc": LatentMPC(model, LatentMPCConfig.from_dict({**flown, "horizon": horizon})),
         # the same controller calling DAQP every step (no unconstrained shortcut)
-        "dkmpc_always_qp": LatentMPC(model, LatentMPCConfig(horizon=horizon, unconstrained_shortcut=False, **bounds)),
+        "dkmpc_always_qp": LatentMPC(model, LatentMPCConfig.from_dict(
+            {**flown, "horizon": horizon, "unconstrained_shortcut": False})),
         "nmpc_ipopt": NMPC(p, NMPCConfig(horizon=horizon, solver="ipopt", **bounds)),
         "nmpc_fast": NMPC(p, NMPCConfig(horizon=horizon, solver="fast", **bounds)),
     }

@@ -123,27 +123,35 @@ class ControllerSpec:
         return out
 
 
-def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | None = None, *,
-                  obstacles: bool = False) -> ControllerFactory:
-    """``f(horizon) -> LatentMPC`` on the model file at ``model_path`` (loaded once).
+def dkmpc_settings(model, overrides: Mapping[str, Any] | None = None, *, obstacles: bool = False) -> dict[str, Any]:
+    """The :class:`~dkmpc.control.latent_config.LatentMPCConfig` fields DK-MPC flies with in the
+    experiments (everything but the horizon), for ``model`` (a ``NumpyKoopman``).
 
     ``obstacles``: use :data:`DKMPC_AVOID_SOFT_LIMITS` instead of :data:`DKMPC_SOFT_LIMITS`.
     """
-    from dkmpc.control.latent_config import LatentMPCConfig
-    from dkmpc.control.latent_mpc import LatentMPC
-    from dkmpc.koopman.io import load_numpy_model
     from dkmpc.plant.pelican import PelicanParams
 
-    model = load_numpy_model(model_path or shipped_model_path())
     # the actuator limits are the vehicle's, not the training data's range
     params = PelicanParams()
     # soft tilt/speed limits keep a linear latent model inside the envelope it was trained on
     # (measured: without them raw 1 m steps crashed at every horizon; see docs/CONTROL.md)
-    base = {"u_min_rad_s": float(params.rotor_speed_min_rad_s), "u_max_rad_s": float(params.rotor_speed_max_rad_s),
+    limits = DKMPC_AVOID_SOFT_LIMITS if obstacles else DKMPC_SOFT_LIMITS
+    return {"u_min_rad_s": float(params.rotor_speed_min_rad_s), "u_max_rad_s": float(params.rotor_speed_max_rad_s),
             "r_input": DKMPC_R_INPUT,
-            "state_abs_max": {k: v for k, v in (DKMPC_AVOID_SOFT_LIMITS if obstacles else DKMPC_SOFT_LIMITS).items()
-                              if k in model.state_names},
+            "state_abs_max": {k: v for k, v in limits.items() if k in model.state_names},
             **dict(overrides or {})}
+
+
+def dkmpc_factory(model_path: str | Path | None, overrides: Mapping[str, Any] | None = None, *,
+                  obstacles: bool = False) -> ControllerFactory:
+    """``f(horizon) -> LatentMPC`` on the model file at ``model_path`` (loaded once), with
+    :func:`dkmpc_settings`."""
+    from dkmpc.control.latent_config import LatentMPCConfig
+    from dkmpc.control.latent_mpc import LatentMPC
+    from dkmpc.koopman.io import load_numpy_model
+
+    model = load_numpy_model(model_path or shipped_model_path())
+    base = dkmpc_settings(model, overrides, obstacles=obstacles)
 
     def make(horizon: int):
         return LatentMPC(model, LatentMPCConfig.from_dict({**base, "horizon": int(horizon)}))
