@@ -56,7 +56,8 @@ def task_rows(task: str, metrics: dict) -> list[tuple[str, list[str]]]:
             out += [(scen, _run_row(name, m) + [_f(m.get("min_clearance_m"), ".2f"), _f(m.get("collisions")),
                                                _f(m.get("reached_goal"))]) for name, m in per.items()]
     elif task == "sweep":
-        out += [(f"H={r['horizon']}", _run_row(r["controller"], r)) for r in metrics["rows"]]
+        out += [(f"H={r['horizon']}" if r.get("horizon") is not None else "no horizon", _run_row(r["controller"], r))
+                for r in metrics["rows"]]
     else:
         for name, m in metrics["controllers"].items():
             row = _run_row(name, m)
