@@ -42,6 +42,11 @@ class FastEncoder:
         self.ds, self.n = ds, n
         self._trig = list(model.trig_inputs)
         t = len(self._trig)
+        # a contiguous run of trig columns is read as a slice (a view), not by fancy indexing (a copy)
+        if t and self._trig == list(range(self._trig[0], self._trig[0] + t)):
+            self._trig_idx = slice(self._trig[0], self._trig[0] + t)
+        else:
+            self._trig_idx = self._trig
         self.di = di = ds + 2 * t  # encoder input [s, sin(s[trig]), cos(s[trig])]
         inv_half = np.ones(di)
         inv_half[:ds] = 1.0 / np.asarray(model.s_half, float)
@@ -102,7 +107,7 @@ class FastEncoder:
         cat[:, :ds] = s
         if self._trig:
             t = len(self._trig)
-            ang = s[:, self._trig]
+            ang = s[:, self._trig_idx]
             np.sin(ang, out=cat[:, ds : ds + t])
             np.cos(ang, out=cat[:, ds + t : di])
         if self._hidden:

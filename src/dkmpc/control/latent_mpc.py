@@ -143,6 +143,10 @@ class LatentMPC:
         sh = np.tile(np.asarray(model.s_half, float), H + 1)
         self._cpred = np.ascontiguousarray(sh[:, None] * np.hstack([self._cphi, self._cgam]))
         self._c0_pred = sh * np.tile(self.c0, H + 1) + np.tile(np.asarray(model.s_center, float), H + 1)
+        # the same read-out for the 12 physical states only (what ``compute`` returns)
+        keep = (np.arange(H + 1)[:, None] * ds + np.arange(min(12, ds))).reshape(-1)
+        self._cpred12 = np.ascontiguousarray(self._cpred[keep])
+        self._c0_pred12 = self._c0_pred[keep]
         self._zu = np.empty(n + nU)
         self._box = build_box(self)
         self._gov = governor_limits(cfg, H, self.dt_s)
@@ -305,7 +309,7 @@ class LatentMPC:
             v[: 2 * n] = z2.reshape(-1)
             v[2 * n : v.size - NU - 1] = ref[1:-1].reshape(-1)
             v[v.size - NU - 1 : -1] = self._u_prev
-            res = self._solve_and_apply(x, z2[0], self._Mf12 @ v, t0)
+            res = self._solve_and_apply(x, z2[0], self._Mf12 @ v, t0, physical_only=True)
         else:
             s0, sr = self._model_states(x, ref)
             res = self.compute_model_state(s0, sr)
@@ -328,8 +332,12 @@ class LatentMPC:
         z0, f = self._encode_and_linear_term(s0, sref)
         return self._solve_and_apply(s0, z0, f, t0)
 
-    def _solve_and_apply(self, s0: np.ndarray, z0: np.ndarray, f: np.ndarray, t0: float) -> ControlResult:
-        """Constraints, solve, fallbacks, observer update: the rest of a step."""
+    def _solve_and_apply(self, s0: np.ndarray, z0: np.ndarray, f: np.ndarray, t0: float,
+                         physical_only: bool = False) -> ControlResult:
+        """Constraints, solve, fallbacks, observer update: the rest of a step.
+
+        ``physical_only``: predict only the 12 physical states (rows of the full prediction).
+        """
         self._x_pos = s0[:3]
         n_obs = obstacle_row_count(self)
         qp = self._qps.get(n_obs) or self._qp(n_obs)
@@ -354,7 +362,7 @@ class LatentMPC:
             self._plan = None
             u_sc = np.clip(m.scale_u(self.u_hover), self.lb_u, self.ub_u)
             status = STATUS_FALLBACK_HOVER
-        pred = self._predict(z0, self._plan) if ok else None
+        pred = self._predict(z0, self._plan, physical_only) if ok else None
         u = u_sc * m.u_half
         u += m.u_center
         np.minimum(np.maximum(u, self.u_min, out=u), self.u_max, out=u)
@@ -390,16 +398,21 @@ class LatentMPC:
             return None
         return np.minimum(np.maximum(res.x[:nU], self._lb_tile), self._ub_tile)
 
-    def _predict(self, z0: np.ndarray, plan: np.ndarray | None) -> np.ndarray:
-        """``(H+1, state_dim)`` predicted physical model states along ``plan`` (hover if none)."""
+    def _predict(self, z0: np.ndarray, plan: np.ndarray | None, physical_only: bool = False) -> np.ndarray:
+        """``(H+1, state_dim)`` predicted physical model states along ``plan`` (hover if none);
+        ``(H+1, 12)`` with ``physical_only`` (the same numbers, fewer rows computed)."""
         m = self.model
         U = (np.tile(m.scale_u(self.u_hover), self.H) if plan is None else plan.reshape(-1))
         if m.state_inclusive or not m.decoder_layers:
             zu = self._zu
             zu[: self.n], zu[self.n :] = z0, U
-            s = self._cpred @ zu
-            s += self._c0_pred
-            s = s.reshape(self.H + 1, self.ds)
+            if physical_only:
+                s = self._cpred12 @ zu
+                s += self._c0_pred12
+            else:
+                s = self._cpred @ zu
+                s += self._c0_pred
+            s = s.reshape(self.H + 1, -1)
         else:
             z = np.einsum("knm,m->kn", self._phi, z0) + np.einsum("knu,u->kn", self._gam, U)
             s = m.decode(z)
