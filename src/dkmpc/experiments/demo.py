@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +54,6 @@ class DemoConfig:
     sweep_s: float = 7.0
     eval_horizons: tuple[int, ...] = (1, 10, 25, 50, 100)
     tasks: tuple[str, ...] = ("stabilize", "track", "moving_target", "avoid", "sweep")
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def demo(cls, shipped_model: bool = False) -> "DemoConfig":
