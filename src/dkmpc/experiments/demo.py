@@ -160,7 +160,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str
                                      duration_s=cfg.sweep_s, seed=seed, progress=True),
     }
     for task in cfg.tasks:
-        t0 = _stage(f"flying task '{task}' ({', '.join(cfg.controllers)})")
+        t0 = _stage(f"flying task '{task}' ({', '.join(avoid_ctrl if task == 'avoid' else ctrl)})")
         summary["tasks"][task] = runners[task]()
         summary["timings_s"][task] = time.perf_counter() - t0
 
