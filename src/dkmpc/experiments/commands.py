@@ -42,6 +42,8 @@ def cmd_task(args: argparse.Namespace) -> int:
     ctrl = spec.factories(max_obstacles=AVOID_MAX_OBSTACLES if args.command == "avoid" else 0)
     plant = _plant(args).factory()
     common = {"seed": args.seed, "progress": not args.json}
+    # --duration-s overrides each task's own default length
+    dur = {"duration_s": args.duration_s} if args.duration_s else {}
     if args.command == "stabilize":
         m = stabilize.stabilize(ctrl, plant, args.out, horizon=args.horizon, **common)
     elif args.command == "track":
@@ -53,7 +55,7 @@ def cmd_task(args: argparse.Namespace) -> int:
 
             refs = {Path(args.reference).stem: from_csv(args.reference)}
         m = track.track(ctrl, plant, args.out, horizon=args.horizon, references=refs,
-                        **({"duration_s": args.duration_s} if args.duration_s else {}), **common)
+                        **dur, **common)
         if args.json and len(ctrl) == 1 and len(m["paths"]) == 1:
             # one controller on one path: print that run's metrics object
             (only,) = m["paths"].values()
@@ -61,14 +63,14 @@ def cmd_task(args: argparse.Namespace) -> int:
             return _emit(args, metrics)
     elif args.command == "moving-target":
         m = moving_target.moving_target(ctrl, plant, args.out, horizon=args.horizon,
-                                        **({"duration_s": args.duration_s} if args.duration_s else {}), **common)
+                                        **dur, **common)
     elif args.command == "avoid":
         m = avoid.avoid(ctrl, plant, args.out, horizon=args.horizon,
-                        **({"duration_s": args.duration_s} if args.duration_s else {}), **common)
+                        **dur, **common)
     else:
         horizons = tuple(int(h) for h in args.horizons.split(","))
         m = sweep.sweep(ctrl, plant, args.out, horizons=horizons,
-                        **({"duration_s": args.duration_s} if args.duration_s else {}), **common)
+                        **dur, **common)
     return _emit(args, m)
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from dkmpc.experiments.common import jsonable
+from dkmpc.experiments.common import jsonable, prepare_out
 from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, ControllerSpec, PlantSpec, dkmpc_factory, shipped_model_path
 
 #: Name of DK-MPC on the shipped default model in the demo's results.
@@ -109,8 +109,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str
     from dkmpc.koopman.assess import evaluate_model_file
     from dkmpc.plots.data_plots import data_figures
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out(out_dir)
     t_start = time.perf_counter()
     summary: dict[str, Any] = {"config": jsonable(cfg.__dict__), "seed": seed, "timings_s": {}}
 
