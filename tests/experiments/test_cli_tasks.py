@@ -52,3 +52,13 @@ def test_every_task_has_help(cmd, capsys):
         main([cmd, "--help"])
     assert exc.value.code == 0
     assert "--out" in capsys.readouterr().out
+
+
+def test_stabilize_duration_is_split_over_the_set_points(tmp_path, capsys):
+    from dkmpc.experiments.stabilize import DEFAULT_TARGETS
+
+    rc = main(["stabilize", "--controllers", "se3", "--duration-s", "2", "--out", str(tmp_path / "st"), "--json"])
+    assert rc == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["hold_s"] == 2 / len(DEFAULT_TARGETS)
+    assert abs(m["controllers"]["se3"]["duration_s"] - 2.0) < 0.011

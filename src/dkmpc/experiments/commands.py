@@ -45,7 +45,9 @@ def cmd_task(args: argparse.Namespace) -> int:
     # --duration-s overrides each task's own default length
     dur = {"duration_s": args.duration_s} if args.duration_s else {}
     if args.command == "stabilize":
-        m = stabilize.stabilize(ctrl, plant, args.out, horizon=args.horizon, **common)
+        # the run is one hold per set-point: --duration-s is split evenly over them
+        hold = {"hold_s": args.duration_s / len(stabilize.DEFAULT_TARGETS)} if args.duration_s else {}
+        m = stabilize.stabilize(ctrl, plant, args.out, horizon=args.horizon, **hold, **common)
     elif args.command == "track":
         refs = None
         if args.reference:
