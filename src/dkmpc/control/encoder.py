@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.koopman.numpy_model import ACTIVATIONS, NumpyKoopman
+from dkmpc.koopman.config import N_THRUST_FEATURES
+from dkmpc.koopman.numpy_model import ACTIVATIONS, NumpyKoopman, thrust_observables
 
 _INPLACE = {
     "tanh": lambda h, out: np.tanh(h, out=out),
@@ -38,6 +39,7 @@ class FastEncoder:
 
     def __init__(self, model: NumpyKoopman, max_rows: int = 2) -> None:
         self.model = model
+        self._max_rows = max_rows
         ds, n = model.state_dim, model.latent_dim
         self.ds, self.n = ds, n
         self._trig = list(model.trig_inputs)
@@ -55,6 +57,8 @@ class FastEncoder:
         off = np.asarray(model.z_offset, float)
         layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in model.encoder_layers]
         inc = bool(model.state_inclusive)
+        self._thrust_w2 = float(model.thrust_w2) if inc else 0.0
+        nf = N_THRUST_FEATURES if self._thrust_w2 > 0 else 0  # fixed thrust observables after the state
         # the hidden layers: h_{i+1} = act([h_i, 1] @ [W_i'; b_i'])
         self._hidden = []
         for i, (w, b) in enumerate(layers[:-1]):
@@ -70,7 +74,7 @@ class FastEncoder:
         else:
             h_dim = 0
         final = np.zeros((di + 1 + h_dim + 1, n))
-        feat = slice(ds, n) if inc else slice(0, n)
+        feat = slice(ds + nf, n) if inc else slice(0, n)
         if inc:
             final[:ds, :ds] = np.diag(inv_half[:ds])
             final[di, :ds] = -shift[:ds]
@@ -93,6 +97,9 @@ class FastEncoder:
             f = ACTIVATIONS[act]
             self._act = lambda h, out: np.copyto(out, f(h))
         widths = [m.shape[1] for m in self._hidden]
+        self._thrust_fast = bool(nf) and self._trig == [3, 4, 5]
+        if self._thrust_fast:
+            self._setup_thrust(ds, di)
         self._cat, self._aug, self._tmp = {}, {}, {}
         for k in range(1, max_rows + 1):
             cat = np.ones((k, di + 1 + h_dim + 1))  # [s, trig, 1, h_last, 1]
@@ -120,4 +127,40 @@ class FastEncoder:
                 self._act(tmp[i], dst)
                 h = cat[:, di + 1 :] if i == last else aug[i]
         np.dot(cat, self._final, out=out)
+        if self._thrust_fast:
+            g = self._g[k]
+            np.take(cat, self._mono_idx, axis=1, out=g)
+            m = np.multiply.reduce(g, axis=2)  # (k, 13) monomials of sin, cos, p, q
+            f = m @ self._mono_coef  # (k, 9): [R e3, q R e1, p R e2]
+            w = cat[:, 12:16]
+            f *= ((w * w) @ self._quarter_w2)[:, None]  # times T = mean(w_i^2) / w_hover^2
+            out[:, ds : ds + N_THRUST_FEATURES] += f
+        elif self._thrust_w2:
+            out[:, ds : ds + N_THRUST_FEATURES] += thrust_observables(s, self._thrust_w2)
         return out
+
+    def _setup_thrust(self, ds: int, di: int) -> None:
+        """The thrust observables as monomials of the columns ``encode`` already holds.
+
+        Each entry of ``[R e3, q R e1, p R e2]`` is a signed sum of products of up
+        to four of: sin and cos of roll, pitch, yaw (written for the encoder
+        input), the body rates ``p, q`` and the constant-1 column; one gather,
+        one product and one matrix product give all nine (the same maths as
+        :func:`dkmpc.koopman.numpy_model.thrust_observables`).
+        """
+        sr, sp, sy, cr, cp, cy, one, p, q = ds, ds + 1, ds + 2, ds + 3, ds + 4, ds + 5, di, 9, 10
+        monomials = [  # (factors, feature, sign)
+            ((cy, sp, cr, one), 0, 1), ((sy, sr, one, one), 0, 1),
+            ((sy, sp, cr, one), 1, 1), ((cy, sr, one, one), 1, -1),
+            ((cp, cr, one, one), 2, 1),
+            ((cy, cp, q, one), 3, 1), ((sy, cp, q, one), 4, 1), ((sp, q, one, one), 5, -1),
+            ((cy, sp, sr, p), 6, 1), ((sy, cr, p, one), 6, -1),
+            ((sy, sp, sr, p), 7, 1), ((cy, cr, p, one), 7, 1),
+            ((cp, sr, p, one), 8, 1),
+        ]
+        self._mono_idx = np.array([fa for fa, _, _ in monomials], dtype=np.intp)  # (13, 4)
+        self._mono_coef = np.zeros((len(monomials), N_THRUST_FEATURES))
+        for i, (_, j, sign) in enumerate(monomials):
+            self._mono_coef[i, j] = sign
+        self._quarter_w2 = np.full(4, 0.25 / self._thrust_w2)
+        self._g = {k: np.empty((k,) + self._mono_idx.shape) for k in range(1, self._max_rows + 1)}

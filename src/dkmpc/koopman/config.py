@@ -9,9 +9,10 @@ Three presets (:data:`PRESETS`):
   2 cores (demo and tests).
 * ``default``: the most accurate configuration we measured on held-out
   simulated flights (see ``docs/MODEL.md`` for the numbers that chose it):
-  state-inclusive latent of 40 (16 scaled states incl. rotor speeds + 24 MLP
-  features), linear read-out, A and B started from a least-squares fit, hover
-  as latent origin, 25-step prediction loss.
+  state-inclusive latent of 48 (16 scaled states incl. rotor speeds, 9 thrust
+  observables, 23 MLP features), linear read-out, kinematic position rows,
+  A and B started from a least-squares fit, hover as latent origin, 25-step
+  prediction loss weighted towards position, 10 epochs.
 """
 
 from __future__ import annotations
@@ -22,6 +23,11 @@ from typing import Any
 
 from dkmpc.errors import ConfigError
 
+#: Prediction-loss weights of the ``default`` preset (16-state): position 300, velocity 3, the rest 1.
+#: In min-max scaled units position errors are tiny (+-6 m range) and roll/pitch/p/q dominated the loss.
+DEFAULT_PRED_WEIGHTS = (300.0,) * 3 + (1.0,) * 3 + (3.0,) * 3 + (1.0,) * 7
+#: Fixed thrust observables of ``thrust_features`` (see dkmpc.koopman.numpy_model.thrust_observables).
+N_THRUST_FEATURES = 9
 ACTIVATIONS = ("tanh", "relu", "elu", "gelu_tanh")
 INITS = ("random", "near_stable", "lstsq")
 SCHEDULES = ("constant", "cosine")
@@ -43,9 +49,28 @@ class KoopmanConfig:
             besides the scaled state (the thrust direction in the world frame
             is a product of such terms; a tanh MLP on min-max scaled yaw,
             which spans several turns, did not learn it; see docs/MODEL.md).
+        thrust_features: add 9 fixed observables of the 16-state to a
+            state-inclusive lift, after the scaled state and before the MLP
+            features: the world-frame thrust vector ``T R e3`` (``R`` from the
+            Euler angles, ``T = mean(w_i^2) / w_hover^2`` the normalised
+            collective thrust) and the two terms of its rotation,
+            ``q T R e1`` and ``p T R e2`` (``d(R e3)/dt = q R e1 - p R e2``).
+            The thrust acceleration is ``T R e3`` times a constant, so the
+            velocity rows of ``A`` carry it linearly, and its first
+            derivative is linear in the features too. Measured: 1-step
+            velocity error 1.5 -> 0.3 mm/s, 25-step position error 5.2 ->
+            4.2 mm (docs/MODEL.md). Needs ``rotor_states`` and
+            ``state_inclusive``.
         hover_origin: offset the latent so hover maps to ``z = 0`` and centre
             the inputs at the hover rotor speed (hover is then an equilibrium
             of the bias-free ``A, B``).
+        kinematic_rows: the position rows of ``A, B`` are not learned but fixed
+            by the kinematics ``p[k+1] = p[k] + dt (v[k] + v[k+1]) / 2``
+            (trapezoidal rule, with ``v[k+1]`` the model's own velocity
+            prediction), so position is exactly the integral of the predicted
+            velocity. Needs ``state_inclusive`` and ``hover_origin``. Learned
+            position rows were limited by optimiser noise (0.4 mm 1-step error
+            against 0.01 mm with these rows; docs/MODEL.md).
         hover_input_rad_s: hover rotor speed [rad/s]; ``None`` estimates it as
             the median commanded rotor speed of the training flights.
         lr: Adam learning rate.
@@ -72,6 +97,13 @@ class KoopmanConfig:
             latents of the training data).
         ridge: ridge weight of the least-squares initialisation.
         grad_clip: max gradient norm, or ``None``.
+        polish_iters: after Adam, refit ``A, B`` with the encoder frozen:
+            this many L-BFGS iterations in float64 on the decoded L-step
+            prediction loss (plus the stability term) over at most
+            ``POLISH_MAX_WINDOWS`` training windows; kept only if the
+            validation loss does not get worse. 0 = no polish. Adam's
+            steps leave ``A, B`` dithering at the scale of the learning rate;
+            the polish removes that (docs/MODEL.md).
         seed: seeds weights and shuffling.
         val_fraction, test_fraction: share of whole flights held out.
     """
@@ -82,7 +114,9 @@ class KoopmanConfig:
     state_inclusive: bool = True
     rotor_states: bool = True
     trig_inputs: bool = True
+    thrust_features: bool = False
     hover_origin: bool = True
+    kinematic_rows: bool = False
     hover_input_rad_s: float | None = None
     lr: float = 1e-3
     dynamics_lr_scale: float = 1.0
@@ -101,6 +135,7 @@ class KoopmanConfig:
     init: str = "lstsq"
     ridge: float = 1e-6
     grad_clip: float | None = 1.0
+    polish_iters: int = 0
     seed: int = 0
     val_fraction: float = 0.15
     test_fraction: float = 0.15
@@ -115,6 +150,15 @@ class KoopmanConfig:
             raise ConfigError(
                 f"latent_dim is {self.latent_dim}; a state-inclusive latent needs more than the {ds} model states"
             )
+        if self.thrust_features and not (self.rotor_states and self.state_inclusive):
+            raise ConfigError("thrust_features needs rotor_states and state_inclusive (they are observables of the "
+                              "16-state placed in a state-inclusive latent)")
+        if self.state_inclusive and self.latent_dim <= ds + self.n_fixed_features:
+            raise ConfigError(f"latent_dim is {self.latent_dim}; it needs more than the {ds} model states and "
+                              f"{self.n_fixed_features} thrust features")
+        if self.kinematic_rows and not (self.state_inclusive and self.hover_origin):
+            raise ConfigError("kinematic_rows needs state_inclusive and hover_origin (position and velocity must be "
+                              "latent coordinates that vanish at hover)")
         _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden", "widths >= 1", self.hidden)
         _check(self.activation in ACTIVATIONS, "activation", f"one of {ACTIVATIONS}", self.activation)
         _check(self.init in INITS, "init", f"one of {INITS}", self.init)
@@ -136,6 +180,8 @@ class KoopmanConfig:
                "linear_loss_steps", "None or an int in [1, multistep_len]", self.linear_loss_steps)
         _check(isinstance(self.window_stride, int) and self.window_stride >= 1, "window_stride", "an int >= 1",
                self.window_stride)
+        _check(isinstance(self.polish_iters, int) and self.polish_iters >= 0, "polish_iters", "an int >= 0",
+               self.polish_iters)
         _check(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "None or > 0", self.grad_clip)
         _check(self.hover_input_rad_s is None or self.hover_input_rad_s > 0, "hover_input_rad_s", "None or > 0",
                self.hover_input_rad_s)
@@ -150,9 +196,16 @@ class KoopmanConfig:
         return 16 if self.rotor_states else 12
 
     @property
+    def n_fixed_features(self) -> int:
+        """Fixed (not learned) observables in the lift besides the state (thrust features)."""
+        return N_THRUST_FEATURES if self.thrust_features else 0
+
+    @property
     def feature_dim(self) -> int:
         """Output width of the encoder MLP."""
-        return self.latent_dim - self.state_dim if self.state_inclusive else self.latent_dim
+        if not self.state_inclusive:
+            return self.latent_dim
+        return self.latent_dim - self.state_dim - self.n_fixed_features
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict of every field."""
@@ -202,6 +255,7 @@ FAST = KoopmanConfig(
     multistep_len=25, multistep_weight=1.0, linear_loss_steps=1, window_stride=4, init="lstsq", grad_clip=1.0,
 )
 
+# the class defaults plus the options that need a 16-state, state-inclusive model
 DEFAULT = KoopmanConfig()
 
 #: Named configurations.

@@ -111,8 +111,7 @@ def evaluate(
         result["models"][name] = horizon_metrics(predict_windows(m, w), w.s, horizons)
     km = models.get(koopman_key)
     if km is not None:
-        a = km.A.weight.detach().double().numpy() if hasattr(km.A, "weight") else np.asarray(km.A)
-        eig = np.linalg.eigvals(a)
+        eig = km.eigenvalues() if hasattr(km, "eigenvalues") else np.linalg.eigvals(np.asarray(km.A))
         result["spectral_radius"] = float(np.max(np.abs(eig)))
         result["eigenvalues"] = [[float(v.real), float(v.imag)] for v in eig[np.argsort(-np.abs(eig))]]
     return result

@@ -80,6 +80,18 @@ def weight_penalty(model: torch.nn.Module) -> torch.Tensor:
     return total
 
 
+def prediction_loss(model, z0: torch.Tensor, s_next: torch.Tensor, u_sc: torch.Tensor, off: torch.Tensor,
+                    cfg: KoopmanConfig) -> torch.Tensor:
+    """``L_pred``: decoded ``A^j``-propagated latents from ``z0 (B, n)`` against
+    ``s_next (B, L, ds)`` (scaled states 1..L of the windows) under ``u_sc (B, L, 4)``."""
+    zz = model.rollout_latent(z0, u_sc)[:, 1:]
+    sq = (model.decode_scaled(zz, off) - s_next) ** 2
+    if cfg.pred_weights is not None:
+        w = torch.as_tensor(cfg.pred_weights, dtype=sq.dtype)
+        sq = sq * (w * (w.numel() / w.sum()))  # weights normalised to mean 1
+    return torch.mean(sq)
+
+
 def loss_terms(model, s_sc: torch.Tensor, u_sc: torch.Tensor, cfg: KoopmanConfig) -> dict[str, torch.Tensor]:
     """Every loss term for a batch of windows.
 
@@ -103,15 +115,10 @@ def loss_terms(model, s_sc: torch.Tensor, u_sc: torch.Tensor, cfg: KoopmanConfig
         recon = zero  # linear read-out reconstructs exactly
     z_next = model.step(z[:, :-1], u_sc[:, :k])
     linear = torch.mean((z[:, 1:] - z_next) ** 2)
-    stab = stability_loss(model.A.weight) if cfg.l3_stab > 0 else zero
+    stab = stability_loss(model.dynamics()[0]) if cfg.l3_stab > 0 else zero
     weights = weight_penalty(model) if cfg.l4_weights > 0 else zero
     with torch.set_grad_enabled(torch.is_grad_enabled() and cfg.multistep_weight > 0):
-        zz = model.rollout_latent(z[:, 0], u_sc)[:, 1:]  # always reported, trained on if weighted
-        sq = (model.decode_scaled(zz, off) - s_sc[:, 1:]) ** 2
-        if cfg.pred_weights is not None:
-            w = torch.as_tensor(cfg.pred_weights, dtype=sq.dtype)
-            sq = sq * (w * (w.numel() / w.sum()))  # weights normalised to mean 1
-        pred = torch.mean(sq)
+        pred = prediction_loss(model, z[:, 0], s_sc[:, 1:], u_sc, off, cfg)  # always reported
     total = (cfg.l1_recon * recon + cfg.l2_linear * linear + cfg.l3_stab * stab
              + cfg.l4_weights * weights + cfg.multistep_weight * pred)
     return {"recon": recon, "linear": linear, "stab": stab, "weights": weights, "pred": pred, "total": total}

@@ -26,6 +26,7 @@ from dkmpc.errors import ConfigError
 from dkmpc.data.windows import model_state_names
 from dkmpc.koopman.config import KoopmanConfig
 from dkmpc.koopman.numpy_model import NumpyKoopman
+from dkmpc.state import POS, VEL
 
 _ACT = {
     "tanh": nn.Tanh,
@@ -126,7 +127,34 @@ class DeepKoopman(nn.Module):
             ang = s_sc[..., idx] * self.s_half[idx] + self.s_center[idx]
             h = torch.cat([s_sc, torch.sin(ang), torch.cos(ang)], dim=-1)
         feat = self.encoder(h)
-        return torch.cat([s_sc, feat], dim=-1) if self.cfg.state_inclusive else feat
+        if not self.cfg.state_inclusive:
+            return feat
+        if self.cfg.thrust_features:
+            return torch.cat([s_sc, self._thrust(s_sc), feat], dim=-1)
+        return torch.cat([s_sc, feat], dim=-1)
+
+    def thrust_w2(self) -> float:
+        """Normaliser of the thrust observables: mean squared hover rotor speed [rad^2/s^2] (0: none)."""
+        if not self.cfg.thrust_features:
+            return 0.0
+        w = self.hover_state[12:16].double()
+        if not bool(torch.all(w > 0)):  # no hover state: the centre of the input scaler
+            w = self.u_center.double()
+        return float(torch.mean(w**2))
+
+    def _thrust(self, s_sc: torch.Tensor) -> torch.Tensor:
+        """Torch twin of :func:`dkmpc.koopman.numpy_model.thrust_observables` on scaled states."""
+        s = s_sc[..., 3:16] * self.s_half[3:16] + self.s_center[3:16]  # roll .. rotor speeds
+        sr, cr = torch.sin(s[..., 0]), torch.cos(s[..., 0])
+        sp, cp = torch.sin(s[..., 1]), torch.cos(s[..., 1])
+        sy, cy = torch.sin(s[..., 2]), torch.cos(s[..., 2])
+        t = torch.mean(s[..., 9:13] ** 2, dim=-1) / self.thrust_w2()
+        tp, tq = t * s[..., 6], t * s[..., 7]
+        return torch.stack([
+            (cy * sp * cr + sy * sr) * t, (sy * sp * cr - cy * sr) * t, cp * cr * t,  # T R e3
+            cy * cp * tq, sy * cp * tq, -sp * tq,  # q T R e1
+            (cy * sp * sr - sy * cr) * tp, (sy * sp * sr + cy * cr) * tp, cp * sr * tp,  # p T R e2
+        ], dim=-1)
 
     def z_offset(self) -> torch.Tensor:
         """``(n,)`` latent offset: the lift of hover, or zeros."""
@@ -156,16 +184,55 @@ class DeepKoopman(nn.Module):
         ds = self.state_dim
         return z[..., :ds] + off[:ds]
 
+    def dynamics(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The latent ``(A (n, n), B (n, 4))`` the model steps with.
+
+        These are ``A.weight`` and ``B.weight``, except with
+        ``cfg.kinematic_rows``: the position rows are then the trapezoidal
+        integral of the velocity rows, ``A_p = E_p + c (E_v + A_v)``,
+        ``B_p = c B_v`` with ``c = dt / 2 * s_half_v / s_half_p`` per axis
+        (in these latent coordinates position and velocity are scaled and
+        vanish at hover, where the velocity is zero), and the stored position
+        rows of ``A.weight`` are ignored (see :meth:`sync_dynamics`).
+        """
+        a, b = self.A.weight, self.B.weight
+        if not self.cfg.kinematic_rows:
+            return a, b
+        c = (0.5 * self.dt_s * self.s_half[VEL] / self.s_half[POS]).to(a.dtype)[:, None]  # (3, 1)
+        a_p = c * a[VEL]
+        a_p = a_p + torch.cat([torch.eye(3, dtype=a.dtype), torch.zeros(3, 3, dtype=a.dtype),
+                               torch.diag(c[:, 0]), torch.zeros(3, a.shape[1] - 9, dtype=a.dtype)], dim=1)
+        return torch.cat([a_p, a[3:]], dim=0), torch.cat([c * b[VEL], b[3:]], dim=0)
+
+    @torch.no_grad()
+    def sync_dynamics(self) -> None:
+        """Write :meth:`dynamics` into ``A.weight, B.weight`` (a no-op without kinematic rows),
+        so the stored weights are the matrices the model steps with."""
+        a, b = self.dynamics()
+        a, b = a.clone(), b.clone()
+        self.A.weight.copy_(a)
+        self.B.weight.copy_(b)
+
     def step(self, z: torch.Tensor, u_sc: torch.Tensor) -> torch.Tensor:
         """One latent step ``A z + B u_sc``: ``(..., n), (..., 4) -> (..., n)``."""
-        return self.A(z) + self.B(u_sc)
+        if not self.cfg.kinematic_rows:
+            return self.A(z) + self.B(u_sc)
+        a, b = self.dynamics()
+        return z @ a.T + u_sc @ b.T
 
     def rollout_latent(self, z0: torch.Tensor, u_sc: torch.Tensor) -> torch.Tensor:
         """``(N, n)`` and ``(N, L, 4)`` scaled inputs -> ``(N, L+1, n)`` latents."""
         zs = [z0]
         z = z0
+        if not self.cfg.kinematic_rows:
+            for k in range(u_sc.shape[1]):
+                z = self.step(z, u_sc[:, k])
+                zs.append(z)
+            return torch.stack(zs, dim=1)
+        a, b = self.dynamics()  # built once per rollout
+        at, bu = a.T, u_sc @ b.T
         for k in range(u_sc.shape[1]):
-            z = self.step(z, u_sc[:, k])
+            z = z @ at + bu[:, k]
             zs.append(z)
         return torch.stack(zs, dim=1)
 
@@ -201,7 +268,7 @@ class DeepKoopman(nn.Module):
     @torch.no_grad()
     def eigenvalues(self) -> np.ndarray:
         """``(n,)`` complex eigenvalues of ``A``."""
-        return np.linalg.eigvals(self.A.weight.double().numpy())
+        return np.linalg.eigvals(self.dynamics()[0].double().numpy())
 
     def to_numpy(self) -> NumpyKoopman:
         """The model as a :class:`NumpyKoopman` (float64), exactly equivalent."""
@@ -213,9 +280,10 @@ class DeepKoopman(nn.Module):
                     for m in seq if isinstance(m, nn.Linear)]
 
         with torch.no_grad():
+            a, b = self.dynamics()
             return NumpyKoopman(
-                A=self.A.weight.detach().double().numpy().copy(),
-                B=self.B.weight.detach().double().numpy().copy(),
+                A=a.detach().double().numpy().copy(),
+                B=b.detach().double().numpy().copy(),
                 encoder_layers=layers(self.encoder),
                 decoder_layers=layers(self.decoder),
                 activation=self.cfg.activation,
@@ -229,4 +297,5 @@ class DeepKoopman(nn.Module):
                 dt_s=self.dt_s,
                 meta=dict(self.meta),
                 trig_inputs=tuple(self.trig_idx),
+                thrust_w2=self.thrust_w2(),
             )

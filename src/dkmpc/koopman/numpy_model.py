@@ -15,7 +15,9 @@ Conventions:
       angles, e.g. roll, pitch, yaw = 3, 4, 5); for each hidden layer
       ``h = act(W h + b)``; the last layer is affine without activation. With
       ``state_inclusive`` the latent is ``z = [s_sc, mlp(h)] - z_offset``, else
-      ``z = mlp(h) - z_offset``.
+      ``z = mlp(h) - z_offset``. With ``thrust_w2 > 0`` (16-state,
+      state-inclusive) nine fixed observables sit between the two:
+      ``z = [s_sc, thrust_observables(s, thrust_w2), mlp(h)] - z_offset``.
       ``z_offset`` (n,) is typically the encoding of hover so hover is z = 0.
     * Latent dynamics: ``z[k+1] = A z[k] + B u_sc[k]`` (bias-free).
     * Decoder: with ``decoder_layers`` an MLP on ``z + z_offset`` giving
@@ -36,6 +38,28 @@ ACTIVATIONS = {
     "elu": lambda v: np.where(v > 0, v, np.expm1(np.minimum(v, 0.0))),
     "gelu_tanh": lambda v: 0.5 * v * (1 + np.tanh(0.7978845608028654 * (v + 0.044715 * v**3))),
 }
+
+
+def thrust_observables(s: np.ndarray, w2: float) -> np.ndarray:
+    """``(..., 16)`` model states -> ``(..., 9)`` thrust observables.
+
+    ``[T R e3, q T R e1, p T R e2]``: ``R`` the body-to-world rotation of the
+    ZYX Euler angles (:mod:`dkmpc.state`), ``e1, e2, e3`` its columns' unit
+    vectors, ``p, q`` body rates, and ``T = mean(w_i^2) / w2`` the collective
+    thrust normalised by the hover rotor speed squared ``w2`` [rad^2/s^2]
+    (``T R e3 = [0, 0, 1]`` at hover).
+    """
+    s = np.asarray(s, dtype=float)
+    sr, cr = np.sin(s[..., 3]), np.cos(s[..., 3])
+    sp, cp = np.sin(s[..., 4]), np.cos(s[..., 4])
+    sy, cy = np.sin(s[..., 5]), np.cos(s[..., 5])
+    t = np.mean(s[..., 12:16] ** 2, axis=-1) / w2
+    tp, tq = t * s[..., 9], t * s[..., 10]
+    return np.stack([
+        (cy * sp * cr + sy * sr) * t, (sy * sp * cr - cy * sr) * t, cp * cr * t,
+        cy * cp * tq, sy * cp * tq, -sp * tq,
+        (cy * sp * sr - sy * cr) * tp, (sy * sp * sr + cy * cr) * tp, cp * sr * tp,
+    ], axis=-1)
 
 
 def _mlp(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.ndarray:
@@ -65,6 +89,8 @@ class NumpyKoopman:
         meta: anything else worth keeping (motor time constant, training data).
         trig_inputs: model-state indices whose sin and cos feed the encoder
             (empty: the encoder sees ``s_sc`` only).
+        thrust_w2: hover rotor speed squared [rad^2/s^2] normalising the
+            thrust observables of the lift, or 0 when the lift has none.
     """
 
     A: np.ndarray
@@ -82,6 +108,7 @@ class NumpyKoopman:
     dt_s: float
     meta: dict[str, Any] = field(default_factory=dict)
     trig_inputs: tuple[int, ...] = ()
+    thrust_w2: float = 0.0
 
     @property
     def latent_dim(self) -> int:
@@ -107,7 +134,8 @@ class NumpyKoopman:
             h = np.concatenate([s_sc, np.sin(ang), np.cos(ang)], axis=-1)
         feat = _mlp(h, self.encoder_layers, ACTIVATIONS[self.activation])
         if self.state_inclusive:
-            feat = np.concatenate([s_sc, feat], axis=-1)
+            fixed = [thrust_observables(s, self.thrust_w2)] if self.thrust_w2 > 0 else []
+            feat = np.concatenate([s_sc, *fixed, feat], axis=-1)
         return feat - self.z_offset
 
     def decode(self, z: np.ndarray) -> np.ndarray:

@@ -26,10 +26,12 @@ from dkmpc.data.scaling import fit_flights
 from dkmpc.data.windows import make_windows, model_states, split_by_flight
 from dkmpc.errors import ConfigError, ModelFileError
 from dkmpc.koopman.config import KoopmanConfig
-from dkmpc.koopman.losses import TERMS, loss_terms
+from dkmpc.koopman.losses import TERMS, loss_terms, prediction_loss, stability_loss
 from dkmpc.koopman.model import DeepKoopman
 
 EVAL_CHUNK = 4096
+#: Training windows (evenly thinned) the L-BFGS polish of ``A, B`` fits.
+POLISH_MAX_WINDOWS = 8_000
 CHECKPOINT_FORMAT = "dkmpc-koopman-checkpoint-1"
 
 
@@ -46,6 +48,9 @@ class TrainResult:
         epochs_run: epochs completed (including ones before a resume).
         train_time_s: wall time of the epochs of this call [s].
         samples_per_s: training windows processed per second in this call.
+        polish: what the ``A, B`` polish did (empty without one): iterations,
+            loss evaluations, prediction loss before and after on its training
+            windows, validation score before and after, ``kept``, ``time_s``.
     """
 
     history: dict[str, list[float]] = field(default_factory=dict)
@@ -54,6 +59,7 @@ class TrainResult:
     epochs_run: int = 0
     train_time_s: float = 0.0
     samples_per_s: float = 0.0
+    polish: dict[str, Any] = field(default_factory=dict)
 
 
 class ScaledWindows:
@@ -223,6 +229,8 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
         start_epoch = int(st["epoch"])
     elif cfg.init == "lstsq":
         init_dynamics_lstsq(model, tr, cfg.ridge)
+        if model.cfg.kinematic_rows:
+            model.sync_dynamics()
 
     bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, disable=not progress,
                desc="train", unit="batch", dynamic_ncols=True)
@@ -274,8 +282,88 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
     result.epochs_run = cfg.epochs
     if best_state is not None:
         model.load_state_dict(best_state)
+    if model.cfg.kinematic_rows:
+        model.sync_dynamics()
     model.eval()
+    if cfg.polish_iters > 0:
+        result.polish = polish_dynamics(model, tr, val, cfg)
     return result
+
+
+def _polish_score(model: DeepKoopman, data: ScaledWindows, cfg: KoopmanConfig) -> float:
+    """What the polish minimises (``pred + l3 stab``), averaged over every window of ``data``."""
+    terms = evaluate_terms(model, data, cfg)
+    return terms["pred"] + cfg.l3_stab * terms["stab"]
+
+
+def polish_dynamics(model: DeepKoopman, tr: ScaledWindows, val: ScaledWindows | None,
+                    cfg: KoopmanConfig) -> dict[str, Any]:
+    """Refit ``A, B`` of a trained model with its encoder frozen (see ``KoopmanConfig.polish_iters``).
+
+    L-BFGS (strong Wolfe line search) in float64 on ``L_pred + l3 L_stab`` over
+    at most :data:`POLISH_MAX_WINDOWS` evenly spaced training windows, whose
+    latents are computed once. The result is kept only if that objective on
+    the validation windows (the training windows without validation flights)
+    does not get worse.
+    """
+    t0 = time.perf_counter()
+    which = torch.arange(len(tr))
+    if len(tr) > POLISH_MAX_WINDOWS:
+        which = torch.linspace(0, len(tr) - 1, POLISH_MAX_WINDOWS).long()
+    m64 = DeepKoopman(model.cfg, s_center=model.s_center.double().numpy(), s_half=model.s_half.double().numpy(),
+                      u_center=model.u_center.double().numpy(), u_half=model.u_half.double().numpy(),
+                      hover_state=model.hover_state.double().numpy(), dt_s=model.dt_s).double()
+    m64.load_state_dict({k: v.double() for k, v in model.state_dict().items()})
+    with torch.no_grad():
+        s_sc, u_sc = tr.batch(which)
+        s_sc, u_sc = s_sc.double(), u_sc.double()
+        off = m64.z_offset()
+        z0 = m64.encode_scaled(s_sc[:, 0], off)
+    for p in m64.parameters():
+        p.requires_grad_(False)
+    params = [m64.A.weight, m64.B.weight]
+    for p in params:
+        p.requires_grad_(True)
+    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=cfg.polish_iters, history_size=20,
+                            line_search_fn="strong_wolfe", tolerance_grad=1e-12, tolerance_change=1e-15)
+    evals = [0]
+
+    def objective() -> torch.Tensor:
+        loss = prediction_loss(m64, z0, s_sc[:, 1:], u_sc, off, cfg)
+        if cfg.l3_stab > 0:
+            loss = loss + cfg.l3_stab * stability_loss(m64.dynamics()[0])
+        return loss
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad(set_to_none=True)
+        loss = objective()
+        loss.backward()
+        evals[0] += 1
+        return loss
+
+    with torch.no_grad():
+        before = float(objective())
+    opt.step(closure)
+    m64.sync_dynamics()
+    with torch.no_grad():
+        after = float(objective())
+    record: dict[str, Any] = {"iters": cfg.polish_iters, "evaluations": evals[0], "windows": int(which.numel()),
+                              "train_loss_before": before, "train_loss_after": after}
+    old = (model.A.weight.detach().clone(), model.B.weight.detach().clone())
+    check = val if val is not None else tr
+    score_before = _polish_score(model, check, cfg)
+    with torch.no_grad():
+        model.A.weight.copy_(m64.A.weight.to(model.A.weight.dtype))
+        model.B.weight.copy_(m64.B.weight.to(model.B.weight.dtype))
+    score_after = _polish_score(model, check, cfg)
+    kept = math.isfinite(score_after) and score_after <= score_before
+    if not kept:
+        with torch.no_grad():
+            model.A.weight.copy_(old[0])
+            model.B.weight.copy_(old[1])
+    record.update(val_loss_before=score_before, val_loss_after=score_after, kept=kept,
+                  time_s=time.perf_counter() - t0)
+    return record
 
 
 def build_model(cfg: KoopmanConfig, train_fs: FlightSet, *, dt_s: float | None = None,
@@ -356,4 +444,6 @@ def fit_from_flights(
                    threads=threads)
     model.meta["train_time_s"] = result.train_time_s
     model.meta["best_epoch"] = result.best_epoch
+    if result.polish:
+        model.meta["polish"] = result.polish
     return FitResult(model, result, train_fs, val_fs, test_fs)

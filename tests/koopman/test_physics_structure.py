@@ -1,0 +1,158 @@
+"""Kinematic position rows, thrust observables and the least-squares polish of A, B."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from dkmpc.control.encoder import FastEncoder
+from dkmpc.data.windows import make_windows
+from dkmpc.errors import ConfigError
+from dkmpc.koopman.config import KoopmanConfig, N_THRUST_FEATURES
+from dkmpc.koopman.model import DeepKoopman
+from dkmpc.koopman.numpy_model import thrust_observables
+from dkmpc.koopman.train import ScaledWindows, init_dynamics_lstsq, polish_dynamics, train
+from dkmpc.state import POS, VEL
+
+HOVER_W = 500.0
+
+
+def _model(cfg, seed=0):
+    rng = np.random.default_rng(seed)
+    hover = np.zeros(16)
+    hover[:3] = rng.normal(size=3)
+    hover[12:] = HOVER_W
+    return DeepKoopman(cfg, s_center=hover + rng.normal(size=16) * 0.1 * np.r_[np.ones(12), np.zeros(4)],
+                       s_half=1.0 + rng.random(16) * np.r_[np.ones(12), 100 * np.ones(4)],
+                       u_center=np.full(4, HOVER_W), u_half=np.full(4, 200.0), hover_state=hover,
+                       dt_s=0.01).double()
+
+
+def _states(n, seed=1):
+    rng = np.random.default_rng(seed)
+    s = rng.normal(size=(n, 16)) * 0.5
+    s[:, 12:] = HOVER_W + rng.normal(size=(n, 4)) * 60
+    return s
+
+
+CFG = KoopmanConfig(latent_dim=30, hidden=(16,), kinematic_rows=True, thrust_features=True, multistep_len=5,
+                    init="random")
+
+
+def test_thrust_observables_known_answers():
+    s = np.zeros((1, 16))
+    s[0, 12:] = HOVER_W
+    np.testing.assert_allclose(thrust_observables(s, HOVER_W**2)[0], [0, 0, 1, 0, 0, 0, 0, 0, 0], atol=1e-15)
+    # random attitude, rates and rotor speeds: the columns of the rotation matrix of state.py's ZYX angles
+    rng = np.random.default_rng(3)
+    s = _states(20)
+    t = np.mean(s[:, 12:] ** 2, axis=1) / HOVER_W**2
+    r = Rotation.from_euler("ZYX", s[:, [5, 4, 3]]).as_matrix()  # yaw, pitch, roll (intrinsic)
+    want = np.concatenate([r[:, :, 2] * t[:, None], r[:, :, 0] * (t * s[:, 10])[:, None],
+                           r[:, :, 1] * (t * s[:, 9])[:, None]], axis=1)
+    np.testing.assert_allclose(thrust_observables(s, HOVER_W**2), want, atol=1e-12)
+    # doubling every rotor speed quadruples the thrust
+    s2 = s.copy()
+    s2[:, 12:] *= 2
+    np.testing.assert_allclose(thrust_observables(s2, HOVER_W**2), 4 * thrust_observables(s, HOVER_W**2))
+    assert rng is not None
+
+
+def test_thrust_features_torch_numpy_fast_encoder_agree():
+    m = _model(CFG)
+    nk = m.to_numpy()
+    assert nk.thrust_w2 == pytest.approx(HOVER_W**2)
+    s = _states(6)
+    z_t = m.encode(torch.as_tensor(s)).detach().numpy()
+    z_n = nk.encode(s)
+    np.testing.assert_allclose(z_t, z_n, atol=1e-12)
+    fe = FastEncoder(nk, max_rows=2)
+    assert fe._thrust_fast  # the monomial path (sin/cos of the angles are encoder inputs)
+    np.testing.assert_allclose(fe.encode(s[:2].copy(), np.empty((2, nk.latent_dim))), z_n[:2], atol=1e-12)
+    np.testing.assert_allclose(fe.encode(s[2:3].copy(), np.empty((1, nk.latent_dim))), z_n[2:3], atol=1e-12)
+    plain = _model(CFG.replace(trig_inputs=False)).to_numpy()  # the generic path
+    fe2 = FastEncoder(plain, max_rows=2)
+    assert not fe2._thrust_fast
+    np.testing.assert_allclose(fe2.encode(s[:2].copy(), np.empty((2, plain.latent_dim))), plain.encode(s[:2]),
+                               atol=1e-12)
+    # the lift is [s_sc, thrust observables, MLP features] - offset; hover is the origin
+    ds = 16
+    np.testing.assert_allclose(z_n[:, ds:ds + N_THRUST_FEATURES] + nk.z_offset[ds:ds + N_THRUST_FEATURES],
+                               thrust_observables(s, HOVER_W**2), atol=1e-12)
+    hover = m.hover_state.numpy()[None]
+    np.testing.assert_allclose(nk.encode(hover), 0.0, atol=1e-12)
+    u = np.random.default_rng(2).normal(size=(6, 4, 4)) * 50 + HOVER_W
+    np.testing.assert_allclose(m.rollout(s, u), nk.rollout(s, u), atol=1e-9)
+
+
+def test_kinematic_rows_integrate_the_predicted_velocity():
+    m = _model(CFG)
+    nk = m.to_numpy()
+    s = _states(8)
+    u = np.random.default_rng(4).normal(size=(8, 6, 4)) * 80 + HOVER_W
+    pred = nk.rollout(s, u)  # (8, 7, 16)
+    dp = pred[:, 1:, POS] - pred[:, :-1, POS]
+    trap = 0.5 * m.dt_s * (pred[:, 1:, VEL] + pred[:, :-1, VEL])
+    np.testing.assert_allclose(dp, trap, atol=1e-12)
+    # without the option the (random) position rows do not
+    free = _model(CFG.replace(kinematic_rows=False)).to_numpy().rollout(s, u)
+    assert np.abs((free[:, 1:, POS] - free[:, :-1, POS]) - 0.5 * m.dt_s * (free[:, 1:, VEL] + free[:, :-1, VEL])).max() > 1e-3
+    # the stored weights are the matrices stepped with once synced (as training leaves them)
+    a, b = m.dynamics()
+    m.sync_dynamics()
+    assert torch.equal(m.A.weight, a) and torch.equal(m.B.weight, b)
+
+
+def test_options_need_their_prerequisites():
+    with pytest.raises(ConfigError, match="thrust_features"):
+        KoopmanConfig(rotor_states=False, thrust_features=True)
+    with pytest.raises(ConfigError, match="thrust_features"):
+        KoopmanConfig(state_inclusive=False, thrust_features=True, hover_origin=True)
+    with pytest.raises(ConfigError, match="kinematic_rows"):
+        KoopmanConfig(kinematic_rows=True, hover_origin=False)
+    with pytest.raises(ConfigError, match="latent_dim"):
+        KoopmanConfig(latent_dim=20, thrust_features=True)  # 16 states + 9 features do not fit
+    with pytest.raises(ConfigError, match="polish_iters"):
+        KoopmanConfig(polish_iters=-1)
+
+
+def test_polish_refits_a_known_linear_system(lin_fs, hover_model, lin_system):
+    """The true system is in the model class (prediction loss minimum ~0): from a perturbed
+    least-squares fit, the polish alone cuts the validation prediction loss by orders of
+    magnitude and brings the eigenvalues back towards the true ones."""
+    a_true, _ = lin_system
+    true = np.linalg.eigvals(a_true)
+    cfg = KoopmanConfig(latent_dim=13, hidden=(4,), rotor_states=False, multistep_len=10, window_stride=3,
+                        polish_iters=100, trig_inputs=False, l3_stab=0.0)
+    model = hover_model(cfg, lin_fs).double()
+    tr = ScaledWindows(model, make_windows(lin_fs.subset([0, 1, 2, 3]), 10, stride=3))
+    va = ScaledWindows(model, make_windows(lin_fs.subset([4, 5]), 10, stride=3))
+    init_dynamics_lstsq(model, tr, ridge=1e-9)
+    with torch.no_grad():
+        model.A.weight.add_(torch.as_tensor(np.random.default_rng(0).normal(size=(13, 13)) * 0.01))
+
+    def dist():
+        est = model.eigenvalues()
+        return max(np.min(np.abs(est - lam)) for lam in true)
+
+    before = dist()
+    rec = polish_dynamics(model, tr, va, cfg)
+    assert rec["kept"] and rec["val_loss_after"] < 1e-3 * rec["val_loss_before"]
+    assert rec["train_loss_after"] < 1e-3 * rec["train_loss_before"]
+    assert dist() < 0.3 * before
+
+
+def test_polish_is_dropped_when_validation_gets_worse(lin_fs, hover_model, monkeypatch):
+    import dkmpc.koopman.train as train_mod
+
+    cfg = KoopmanConfig(latent_dim=13, hidden=(4,), rotor_states=False, multistep_len=5, window_stride=5,
+                        polish_iters=5, trig_inputs=False)
+    model = hover_model(cfg, lin_fs).double()
+    tr = ScaledWindows(model, make_windows(lin_fs.subset([0]), 5, stride=5))
+    va = ScaledWindows(model, make_windows(lin_fs.subset([4]), 5, stride=5))
+    a0, b0 = model.A.weight.detach().clone(), model.B.weight.detach().clone()
+    scores = iter([1.0, 2.0])  # validation before, after: worse
+    monkeypatch.setattr(train_mod, "_polish_score", lambda *a: next(scores))
+    rec = polish_dynamics(model, tr, va, cfg)
+    assert not rec["kept"] and rec["train_loss_after"] < rec["train_loss_before"]
+    assert torch.equal(model.A.weight, a0) and torch.equal(model.B.weight, b0)
