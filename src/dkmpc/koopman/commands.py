@@ -11,7 +11,7 @@ from dkmpc.errors import ConfigError
 #: ``--flag`` -> config field, for the overrides of ``dkmpc train``.
 OVERRIDES = {
     "epochs": int, "lr": float, "batch_size": int, "latent_dim": int, "seed": int,
-    "multistep_len": int, "window_stride": int,
+    "multistep_len": int, "window_stride": int, "polish_iters": int,
 }
 
 
@@ -58,6 +58,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(f"trained {args.preset} on {len(fit.train)} flights ({len(fit.val)} val, {len(fit.test)} test held out) "
           f"in {r.train_time_s:.1f} s ({r.samples_per_s:.0f} windows/s); best epoch {r.best_epoch}, "
           f"val loss {r.best_val:.4g}; wrote {path}")
+    if r.polish:
+        pol = r.polish
+        print(f"polish of A, B ({pol['evaluations']} loss evaluations, {pol['time_s']:.1f} s): validation prediction "
+              f"loss {pol['val_loss_before']:.4g} -> {pol['val_loss_after']:.4g}, "
+              f"{'kept' if pol['kept'] else 'dropped (worse)'}")
     return 0
 
 
@@ -99,7 +104,8 @@ def cmd_model_info(args: argparse.Namespace) -> int:
           f"dkmpc {info['package_version']})")
     print(f"  latent {info['latent_dim']}, state {info['state_dim']} ({', '.join(info['state_names'])})")
     print(f"  state_inclusive={c['state_inclusive']} hover_origin={c['hover_origin']} "
-          f"trig_inputs={c.get('trig_inputs')} hidden={c['hidden']} "
+          f"trig_inputs={c.get('trig_inputs')} thrust_features={c.get('thrust_features', False)} "
+          f"kinematic_rows={c.get('kinematic_rows', False)} hidden={c['hidden']} "
           f"activation={c['activation']}, {info['parameters']} parameters")
     print(f"  dt {info['dt_s']} s, spectral radius of A {info['spectral_radius']:.6f}")
     meta = info["meta"]

@@ -5,8 +5,9 @@ Three presets (:data:`PRESETS`):
 * ``paper``: the paper's Table 1 exactly (Adam, lr 1e-4, batch 32, latent 8,
   50 epochs, lambdas 1, 50, 1, 1e-4, one-step loss, 12-state, MLP decoder).
   The paper does not state hidden sizes; we use 128-128 tanh.
-* ``fast``: a small state-inclusive model that trains in about a minute on
-  2 cores (demo and tests).
+* ``fast``: a small state-inclusive model with the physics structure of
+  ``default`` (latent 32 = 16 states + 9 thrust observables + 7 MLP
+  features) that trains in seconds on the demo's data (demo and tests).
 * ``default``: the most accurate configuration we measured on held-out
   simulated flights (see ``docs/MODEL.md`` for the numbers that chose it):
   state-inclusive latent of 48 (16 scaled states incl. rotor speeds, 9 thrust
@@ -108,7 +109,7 @@ class KoopmanConfig:
         val_fraction, test_fraction: share of whole flights held out.
     """
 
-    latent_dim: int = 40
+    latent_dim: int = 48
     hidden: tuple[int, ...] = (128, 128)
     activation: str = "tanh"
     state_inclusive: bool = True
@@ -122,7 +123,7 @@ class KoopmanConfig:
     dynamics_lr_scale: float = 1.0
     lr_schedule: str = "cosine"
     batch_size: int = 256
-    epochs: int = 60
+    epochs: int = 10
     l1_recon: float = 1.0
     l2_linear: float = 1.0
     l3_stab: float = 1.0
@@ -253,10 +254,11 @@ FAST = KoopmanConfig(
     trig_inputs=True, hover_origin=True, lr=2e-3, lr_schedule="cosine", batch_size=256, epochs=10,
     l1_recon=1.0, l2_linear=1.0, l3_stab=1.0, l4_weights=1e-6,
     multistep_len=25, multistep_weight=1.0, linear_loss_steps=1, window_stride=4, init="lstsq", grad_clip=1.0,
+    thrust_features=True, kinematic_rows=True, pred_weights=DEFAULT_PRED_WEIGHTS,
 )
 
 # the class defaults plus the options that need a 16-state, state-inclusive model
-DEFAULT = KoopmanConfig()
+DEFAULT = KoopmanConfig(thrust_features=True, kinematic_rows=True, pred_weights=DEFAULT_PRED_WEIGHTS)
 
 #: Named configurations.
 PRESETS: dict[str, KoopmanConfig] = {"paper": PAPER, "fast": FAST, "default": DEFAULT}
