@@ -29,7 +29,7 @@ bench: install
 	$(BIN)/python benchmarks/control_step.py
 	$(BIN)/python benchmarks/train_throughput.py
 
-# Regenerate the model shipped in the package (seeded; about 15 min on 2 cores)
+# Regenerate the model shipped in the package (seeded; about 5-6 min on 2 cores)
 default-model: install
 	$(BIN)/dkmpc data simulate --flights 60 --duration-s 40 --seed 0 --out out/default-data.npz
 	$(BIN)/dkmpc train --data out/default-data.npz --preset default --out src/dkmpc/assets/default_model.safetensors
