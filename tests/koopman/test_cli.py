@@ -31,7 +31,7 @@ def trained(lin_fs, tmp_path_factory):
     lin_fs.save(data)
     model = d / "m.dkm"
     rc = main(["train", "--data", str(data), "--preset", "fast", "--epochs", "1", "--hidden", "8",
-               "--latent-dim", "28", "--polish-iters", "3", "--out", str(model), "--no-progress"])
+               "--latent-dim", "31", "--polish-iters", "3", "--out", str(model), "--no-progress"])
     assert rc == 0
     return data, model
 
@@ -41,7 +41,7 @@ def test_model_info_json(trained, lin_fs, capsys):
     capsys.readouterr()
     assert main(["model", "info", str(model), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["latent_dim"] == 28 and info["state_dim"] == 16
+    assert info["latent_dim"] == 31 and info["state_dim"] == 16
     assert info["config"]["thrust_features"] and info["config"]["kinematic_rows"]
     assert info["meta"]["polish"]["iters"] == 3 and isinstance(info["meta"]["polish"]["kept"], bool)
     assert info["meta"]["data_fingerprint"] == lin_fs.fingerprint() and info["meta"]["preset"] == "fast"

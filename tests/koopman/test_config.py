@@ -52,6 +52,6 @@ def test_invalid_values_rejected(changes, word):
 
 
 def test_feature_dim():
-    assert preset("default").feature_dim == preset("default").latent_dim - 16 - 9  # state, thrust observables
-    assert preset("fast").feature_dim == preset("fast").latent_dim - 16 - 9
+    assert preset("default").feature_dim == preset("default").latent_dim - 16 - 12  # state, thrust observables
+    assert preset("fast").feature_dim == preset("fast").latent_dim - 16 - 12
     assert preset("paper").feature_dim == 8

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from dkmpc.control.encoder import FastEncoder
 from dkmpc.data.windows import make_windows
 from dkmpc.errors import ConfigError
-from dkmpc.koopman.config import KoopmanConfig, N_THRUST_FEATURES
+from dkmpc.koopman.config import KoopmanConfig, N_THRUST_FEATURES, ROTATION2_SCALE
 from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.numpy_model import thrust_observables
 from dkmpc.koopman.train import ScaledWindows, init_dynamics_lstsq, polish_dynamics, train
@@ -42,20 +42,41 @@ CFG = KoopmanConfig(latent_dim=30, hidden=(16,), kinematic_rows=True, thrust_fea
 def test_thrust_observables_known_answers():
     s = np.zeros((1, 16))
     s[0, 12:] = HOVER_W
-    np.testing.assert_allclose(thrust_observables(s, HOVER_W**2)[0], [0, 0, 1, 0, 0, 0, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(thrust_observables(s, HOVER_W**2)[0], [0, 0, 1] + [0] * 9, atol=1e-15)
     # random attitude, rates and rotor speeds: the columns of the rotation matrix of state.py's ZYX angles
     rng = np.random.default_rng(3)
     s = _states(20)
     t = np.mean(s[:, 12:] ** 2, axis=1) / HOVER_W**2
     r = Rotation.from_euler("ZYX", s[:, [5, 4, 3]]).as_matrix()  # yaw, pitch, roll (intrinsic)
+    p_, q_, r_ = s[:, 9:10], s[:, 10:11], s[:, 11:12]
+    second = r_ * (p_ * r[:, :, 0] + q_ * r[:, :, 1]) - (p_**2 + q_**2) * r[:, :, 2]
     want = np.concatenate([r[:, :, 2] * t[:, None], r[:, :, 0] * (t * s[:, 10])[:, None],
-                           r[:, :, 1] * (t * s[:, 9])[:, None]], axis=1)
+                           r[:, :, 1] * (t * s[:, 9])[:, None], ROTATION2_SCALE * second * t[:, None]], axis=1)
     np.testing.assert_allclose(thrust_observables(s, HOVER_W**2), want, atol=1e-12)
     # doubling every rotor speed quadruples the thrust
     s2 = s.copy()
     s2[:, 12:] *= 2
     np.testing.assert_allclose(thrust_observables(s2, HOVER_W**2), 4 * thrust_observables(s, HOVER_W**2))
     assert rng is not None
+
+
+def test_rotation_terms_are_the_derivatives_of_the_thrust_direction():
+    """For constant body rates, d(R e3)/dt = q R e1 - p R e2 and
+    d2(R e3)/dt2 = r (p R e1 + q R e2) - (p^2 + q^2) R e3: what the observables carry."""
+    rng = np.random.default_rng(5)
+    r0 = Rotation.from_euler("ZYX", rng.normal(size=3) * 0.5)
+    w = rng.normal(size=3)  # body rates p, q, r
+    h = 1e-4
+
+    def e3(t):
+        return (r0 * Rotation.from_rotvec(w * t)).as_matrix()[:, 2]
+
+    m = r0.as_matrix()
+    p, q, r = w
+    d1 = (e3(h) - e3(-h)) / (2 * h)
+    d2 = (e3(h) - 2 * e3(0.0) + e3(-h)) / h**2
+    np.testing.assert_allclose(d1, q * m[:, 0] - p * m[:, 1], atol=1e-7)
+    np.testing.assert_allclose(d2, r * (p * m[:, 0] + q * m[:, 1]) - (p**2 + q**2) * m[:, 2], atol=1e-5)
 
 
 def test_thrust_features_torch_numpy_fast_encoder_agree():
@@ -111,7 +132,7 @@ def test_options_need_their_prerequisites():
     with pytest.raises(ConfigError, match="kinematic_rows"):
         KoopmanConfig(kinematic_rows=True, hover_origin=False)
     with pytest.raises(ConfigError, match="latent_dim"):
-        KoopmanConfig(latent_dim=20, thrust_features=True)  # 16 states + 9 features do not fit
+        KoopmanConfig(latent_dim=20, thrust_features=True)  # 16 states + 12 features do not fit
     with pytest.raises(ConfigError, match="polish_iters"):
         KoopmanConfig(polish_iters=-1)
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.koopman.config import N_THRUST_FEATURES
+from dkmpc.koopman.config import N_THRUST_FEATURES, ROTATION2_SCALE
 from dkmpc.koopman.numpy_model import ACTIVATIONS, NumpyKoopman, thrust_observables
 
 _INPLACE = {
@@ -130,8 +130,8 @@ class FastEncoder:
         if self._thrust_fast:
             g = self._g[k]
             np.take(cat, self._mono_idx, axis=1, out=g)
-            m = np.multiply.reduce(g, axis=2)  # (k, 13) monomials of sin, cos, p, q
-            f = m @ self._mono_coef  # (k, 9): [R e3, q R e1, p R e2]
+            m = np.multiply.reduce(g, axis=2)  # (k, monomials) of sin, cos, p, q, r
+            f = m @ self._mono_coef  # (k, 12) observables divided by T
             w = cat[:, 12:16]
             f *= ((w * w) @ self._quarter_w2)[:, None]  # times T = mean(w_i^2) / w_hover^2
             out[:, ds : ds + N_THRUST_FEATURES] += f
@@ -142,25 +142,31 @@ class FastEncoder:
     def _setup_thrust(self, ds: int, di: int) -> None:
         """The thrust observables as monomials of the columns ``encode`` already holds.
 
-        Each entry of ``[R e3, q R e1, p R e2]`` is a signed sum of products of up
-        to four of: sin and cos of roll, pitch, yaw (written for the encoder
-        input), the body rates ``p, q`` and the constant-1 column; one gather,
-        one product and one matrix product give all nine (the same maths as
-        :func:`dkmpc.koopman.numpy_model.thrust_observables`).
+        Each of the observables of :func:`dkmpc.koopman.numpy_model.thrust_observables`
+        (divided by ``T``) is a signed sum of products of up to five of: sin and cos of
+        roll, pitch, yaw (written for the encoder input), the body rates ``p, q, r`` and
+        the constant-1 column; one gather, one product, one matrix product and the
+        scaling by ``T`` give all of them.
         """
-        sr, sp, sy, cr, cp, cy, one, p, q = ds, ds + 1, ds + 2, ds + 3, ds + 4, ds + 5, di, 9, 10
-        monomials = [  # (factors, feature, sign)
-            ((cy, sp, cr, one), 0, 1), ((sy, sr, one, one), 0, 1),
-            ((sy, sp, cr, one), 1, 1), ((cy, sr, one, one), 1, -1),
-            ((cp, cr, one, one), 2, 1),
-            ((cy, cp, q, one), 3, 1), ((sy, cp, q, one), 4, 1), ((sp, q, one, one), 5, -1),
-            ((cy, sp, sr, p), 6, 1), ((sy, cr, p, one), 6, -1),
-            ((sy, sp, sr, p), 7, 1), ((cy, cr, p, one), 7, 1),
-            ((cp, sr, p, one), 8, 1),
-        ]
-        self._mono_idx = np.array([fa for fa, _, _ in monomials], dtype=np.intp)  # (13, 4)
+        sr, sp, sy, cr, cp, cy, p, q, r = ds, ds + 1, ds + 2, ds + 3, ds + 4, ds + 5, 9, 10, 11
+        e3 = [[(1, (cy, sp, cr)), (1, (sy, sr))], [(1, (sy, sp, cr)), (-1, (cy, sr))], [(1, (cp, cr))]]
+        e1 = [[(1, (cy, cp))], [(1, (sy, cp))], [(-1, (sp,))]]
+        e2 = [[(1, (cy, sp, sr)), (-1, (sy, cr))], [(1, (sy, sp, sr)), (1, (cy, cr))], [(1, (cp, sr))]]
+
+        def times(terms, coef, *extra):
+            return [(c * coef, f + extra) for c, f in terms]
+
+        k = ROTATION2_SCALE
+        features = ([e3[i] for i in range(3)] + [times(e1[i], 1, q) for i in range(3)]
+                    + [times(e2[i], 1, p) for i in range(3)]
+                    + [times(e1[i], k, r, p) + times(e2[i], k, r, q) + times(e3[i], -k, p, p)
+                       + times(e3[i], -k, q, q) for i in range(3)])
+        assert len(features) == N_THRUST_FEATURES
+        monomials = [(j, c, f) for j, terms in enumerate(features) for c, f in terms]
+        width = max(len(f) for _, _, f in monomials)
+        self._mono_idx = np.array([f + (di,) * (width - len(f)) for _, _, f in monomials], dtype=np.intp)
         self._mono_coef = np.zeros((len(monomials), N_THRUST_FEATURES))
-        for i, (_, j, sign) in enumerate(monomials):
-            self._mono_coef[i, j] = sign
+        for i, (j, c, _) in enumerate(monomials):
+            self._mono_coef[i, j] = c
         self._quarter_w2 = np.full(4, 0.25 / self._thrust_w2)
-        self._g = {k: np.empty((k,) + self._mono_idx.shape) for k in range(1, self._max_rows + 1)}
+        self._g = {n: np.empty((n,) + self._mono_idx.shape) for n in range(1, self._max_rows + 1)}

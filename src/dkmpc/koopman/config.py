@@ -6,12 +6,12 @@ Three presets (:data:`PRESETS`):
   50 epochs, lambdas 1, 50, 1, 1e-4, one-step loss, 12-state, MLP decoder).
   The paper does not state hidden sizes; we use 128-128 tanh.
 * ``fast``: a small state-inclusive model with the physics structure of
-  ``default`` (latent 32 = 16 states + 9 thrust observables + 7 MLP
+  ``default`` (latent 36 = 16 states + 12 thrust observables + 8 MLP
   features) that trains in seconds on the demo's data (demo and tests).
 * ``default``: the most accurate configuration we measured on held-out
   simulated flights (see ``docs/MODEL.md`` for the numbers that chose it):
-  state-inclusive latent of 48 (16 scaled states incl. rotor speeds, 9 thrust
-  observables, 23 MLP features), linear read-out, kinematic position rows,
+  state-inclusive latent of 48 (16 scaled states incl. rotor speeds, 12 thrust
+  observables, 20 MLP features), linear read-out, kinematic position rows,
   A and B started from a least-squares fit, hover as latent origin, 25-step
   prediction loss weighted towards position, 10 epochs.
 """
@@ -28,7 +28,10 @@ from dkmpc.errors import ConfigError
 #: In min-max scaled units position errors are tiny (+-6 m range) and roll/pitch/p/q dominated the loss.
 DEFAULT_PRED_WEIGHTS = (300.0,) * 3 + (1.0,) * 3 + (3.0,) * 3 + (1.0,) * 7
 #: Fixed thrust observables of ``thrust_features`` (see dkmpc.koopman.numpy_model.thrust_observables).
-N_THRUST_FEATURES = 9
+N_THRUST_FEATURES = 12
+#: Weight of the three second-order rotation observables among them (measured: 1, 0.1 and 0.02 gave
+#: 50-step position errors of 28.90, 29.11 and 28.51 mm, and 1 cost attitude; docs/MODEL.md).
+ROTATION2_SCALE = 0.02
 ACTIVATIONS = ("tanh", "relu", "elu", "gelu_tanh")
 INITS = ("random", "near_stable", "lstsq")
 SCHEDULES = ("constant", "cosine")
@@ -50,17 +53,19 @@ class KoopmanConfig:
             besides the scaled state (the thrust direction in the world frame
             is a product of such terms; a tanh MLP on min-max scaled yaw,
             which spans several turns, did not learn it; see docs/MODEL.md).
-        thrust_features: add 9 fixed observables of the 16-state to a
+        thrust_features: add 12 fixed observables of the 16-state to a
             state-inclusive lift, after the scaled state and before the MLP
             features: the world-frame thrust vector ``T R e3`` (``R`` from the
             Euler angles, ``T = mean(w_i^2) / w_hover^2`` the normalised
-            collective thrust) and the two terms of its rotation,
-            ``q T R e1`` and ``p T R e2`` (``d(R e3)/dt = q R e1 - p R e2``).
-            The thrust acceleration is ``T R e3`` times a constant, so the
-            velocity rows of ``A`` carry it linearly, and its first
-            derivative is linear in the features too. Measured: 1-step
-            velocity error 1.5 -> 0.3 mm/s, 25-step position error 5.2 ->
-            4.2 mm (docs/MODEL.md). Needs ``rotor_states`` and
+            collective thrust), the two terms of its rotation, ``q T R e1``
+            and ``p T R e2`` (``d(R e3)/dt = q R e1 - p R e2``), and the
+            second-order rotation term ``T (r (p R e1 + q R e2) - (p^2 + q^2)
+            R e3)`` weighted by ``ROTATION2_SCALE``. The thrust acceleration is
+            ``T R e3`` times a constant, so the velocity rows of ``A`` carry it
+            linearly, and its first two derivatives are linear in the
+            observables up to the rate and thrust changes. Measured: 1-step
+            velocity error 1.5 -> 0.3 mm/s, 50-step position error 34.0 ->
+            28.5 mm (docs/MODEL.md). Needs ``rotor_states`` and
             ``state_inclusive``.
         hover_origin: offset the latent so hover maps to ``z = 0`` and centre
             the inputs at the hover rotor speed (hover is then an equilibrium
@@ -250,7 +255,7 @@ PAPER = KoopmanConfig(
 )
 
 FAST = KoopmanConfig(
-    latent_dim=32, hidden=(64, 64), activation="tanh", state_inclusive=True, rotor_states=True,
+    latent_dim=36, hidden=(64, 64), activation="tanh", state_inclusive=True, rotor_states=True,
     trig_inputs=True, hover_origin=True, lr=2e-3, lr_schedule="cosine", batch_size=256, epochs=10,
     l1_recon=1.0, l2_linear=1.0, l3_stab=1.0, l4_weights=1e-6,
     multistep_len=25, multistep_weight=1.0, linear_loss_steps=1, window_stride=4, init="lstsq", grad_clip=1.0,

@@ -24,7 +24,7 @@ from torch import nn
 
 from dkmpc.errors import ConfigError
 from dkmpc.data.windows import model_state_names
-from dkmpc.koopman.config import KoopmanConfig
+from dkmpc.koopman.config import ROTATION2_SCALE, KoopmanConfig
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import POS, VEL
 
@@ -149,12 +149,15 @@ class DeepKoopman(nn.Module):
         sp, cp = torch.sin(s[..., 1]), torch.cos(s[..., 1])
         sy, cy = torch.sin(s[..., 2]), torch.cos(s[..., 2])
         t = torch.mean(s[..., 9:13] ** 2, dim=-1) / self.thrust_w2()
-        tp, tq = t * s[..., 6], t * s[..., 7]
-        return torch.stack([
-            (cy * sp * cr + sy * sr) * t, (sy * sp * cr - cy * sr) * t, cp * cr * t,  # T R e3
-            cy * cp * tq, sy * cp * tq, -sp * tq,  # q T R e1
-            (cy * sp * sr - sy * cr) * tp, (sy * sp * sr + cy * cr) * tp, cp * sr * tp,  # p T R e2
-        ], dim=-1)
+        p, q, r = s[..., 6], s[..., 7], s[..., 8]
+        tp, tq = t * p, t * q
+        e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]  # R e3
+        e1 = [cy * cp, sy * cp, -sp]  # R e1
+        e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]  # R e2
+        k2 = ROTATION2_SCALE * t
+        pq2 = p * p + q * q
+        return torch.stack([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
+                           + [k2 * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], dim=-1)
 
     def z_offset(self) -> torch.Tensor:
         """``(n,)`` latent offset: the lift of hover, or zeros."""

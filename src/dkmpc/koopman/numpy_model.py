@@ -16,7 +16,7 @@ Conventions:
       ``h = act(W h + b)``; the last layer is affine without activation. With
       ``state_inclusive`` the latent is ``z = [s_sc, mlp(h)] - z_offset``, else
       ``z = mlp(h) - z_offset``. With ``thrust_w2 > 0`` (16-state,
-      state-inclusive) nine fixed observables sit between the two:
+      state-inclusive) twelve fixed observables sit between the two:
       ``z = [s_sc, thrust_observables(s, thrust_w2), mlp(h)] - z_offset``.
       ``z_offset`` (n,) is typically the encoding of hover so hover is z = 0.
     * Latent dynamics: ``z[k+1] = A z[k] + B u_sc[k]`` (bias-free).
@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from dkmpc.koopman.config import ROTATION2_SCALE
+
 ACTIVATIONS = {
     "tanh": np.tanh,
     "relu": lambda v: np.maximum(v, 0.0),
@@ -41,25 +43,28 @@ ACTIVATIONS = {
 
 
 def thrust_observables(s: np.ndarray, w2: float) -> np.ndarray:
-    """``(..., 16)`` model states -> ``(..., 9)`` thrust observables.
+    """``(..., 16)`` model states -> ``(..., 12)`` thrust observables.
 
-    ``[T R e3, q T R e1, p T R e2]``: ``R`` the body-to-world rotation of the
-    ZYX Euler angles (:mod:`dkmpc.state`), ``e1, e2, e3`` its columns' unit
-    vectors, ``p, q`` body rates, and ``T = mean(w_i^2) / w2`` the collective
-    thrust normalised by the hover rotor speed squared ``w2`` [rad^2/s^2]
-    (``T R e3 = [0, 0, 1]`` at hover).
+    ``[T R e3, q T R e1, p T R e2, k T (r (p R e1 + q R e2) - (p^2 + q^2) R e3)]``:
+    ``R`` the body-to-world rotation of the ZYX Euler angles (:mod:`dkmpc.state`),
+    ``R e1, R e2, R e3`` its columns, ``p, q, r`` body rates, ``T = mean(w_i^2) / w2``
+    the collective thrust normalised by the hover rotor speed squared ``w2``
+    [rad^2/s^2] (``T R e3 = [0, 0, 1]`` at hover) and ``k`` =
+    :data:`dkmpc.koopman.config.ROTATION2_SCALE`.
     """
     s = np.asarray(s, dtype=float)
     sr, cr = np.sin(s[..., 3]), np.cos(s[..., 3])
     sp, cp = np.sin(s[..., 4]), np.cos(s[..., 4])
     sy, cy = np.sin(s[..., 5]), np.cos(s[..., 5])
     t = np.mean(s[..., 12:16] ** 2, axis=-1) / w2
-    tp, tq = t * s[..., 9], t * s[..., 10]
-    return np.stack([
-        (cy * sp * cr + sy * sr) * t, (sy * sp * cr - cy * sr) * t, cp * cr * t,
-        cy * cp * tq, sy * cp * tq, -sp * tq,
-        (cy * sp * sr - sy * cr) * tp, (sy * sp * sr + cy * cr) * tp, cp * sr * tp,
-    ], axis=-1)
+    p, q, r = s[..., 9], s[..., 10], s[..., 11]
+    tp, tq = t * p, t * q
+    e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]
+    e1 = [cy * cp, sy * cp, -sp]
+    e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]
+    k2, pq2 = ROTATION2_SCALE * t, p * p + q * q
+    return np.stack([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
+                    + [k2 * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], axis=-1)
 
 
 def _mlp(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.ndarray:
