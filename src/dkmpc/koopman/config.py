@@ -64,7 +64,7 @@ class KoopmanConfig:
             ``T R e3`` times a constant, so the velocity rows of ``A`` carry it
             linearly, and its first two derivatives are linear in the
             observables up to the rate and thrust changes. Measured: 1-step
-            velocity error 1.5 -> 0.3 mm/s, 50-step position error 34.0 ->
+            velocity error 1.5 -> 0.4 mm/s, 50-step position error 34.0 ->
             28.5 mm (docs/MODEL.md). Needs ``rotor_states`` and
             ``state_inclusive``.
         hover_origin: offset the latent so hover maps to ``z = 0`` and centre
