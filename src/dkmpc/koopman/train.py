@@ -302,9 +302,9 @@ def polish_dynamics(model: DeepKoopman, tr: ScaledWindows, val: ScaledWindows | 
 
     L-BFGS (strong Wolfe line search) in float64 on ``L_pred + l3 L_stab`` over
     at most :data:`POLISH_MAX_WINDOWS` evenly spaced training windows, whose
-    latents are computed once. The result is kept only if that objective on
-    the validation windows (the training windows without validation flights)
-    does not get worse.
+    latents are computed once. The result is kept only if that objective,
+    averaged over every validation window (every training window when there
+    are no validation flights), does not get worse.
     """
     t0 = time.perf_counter()
     which = torch.arange(len(tr))
