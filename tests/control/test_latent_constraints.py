@@ -84,3 +84,38 @@ def test_obstacle_shapes_are_checked(km):
     assert ctrl.compute(np.zeros(12), np.zeros((5, 12))).status == STATUS_OK
     ctrl.set_obstacles(None)
     assert ctrl.compute(np.zeros(12), np.zeros((5, 12))).status == STATUS_OK
+
+
+def test_soft_floor_holds_on_the_prediction(km):
+    """A lower limit alone (an altitude floor) bounds the predicted state from below only."""
+    m = km.hover()
+    H = 15
+    x, ref = np.zeros(12), np.zeros((H + 1, 12))
+    ref[:, 2] = -1.0  # a reference 1 m below the start
+    free = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, **BOUNDS)).compute(x, ref)
+    floor = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, state_min={"pz": -0.05},
+                                         **BOUNDS)).compute(x, ref)
+    assert np.min(free.predicted_x[:, 2]) < -0.1  # the floor matters here
+    assert np.min(floor.predicted_x[:, 2]) >= -0.05 - 1e-6
+    # upward motion is not limited by a floor
+    up = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, state_min={"pz": -0.05},
+                                      **BOUNDS)).compute(x, -ref)
+    free_up = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, **BOUNDS)).compute(x, -ref)
+    np.testing.assert_allclose(up.predicted_x, free_up.predicted_x, atol=1e-6)
+
+
+def test_floor_and_abs_limit_combine_and_bad_floors_are_refused(km):
+    m = km.hover()
+    H = 10
+    x, ref = np.zeros(12), np.zeros((H + 1, 12))
+    ref[:, 2] = -1.0
+    res = LatentMPC(m, LatentMPCConfig(horizon=H, governor_distance_m=None, state_abs_max={"vz": 0.3},
+                                       state_min={"vz": -0.1}, **BOUNDS)).compute(x, ref)
+    vz = res.predicted_x[:, 8]
+    assert vz.min() >= -0.1 - 1e-6 and vz.max() <= 0.3 + 1e-6
+    with pytest.raises(ConfigError, match="state_min"):
+        LatentMPCConfig(horizon=H, state_abs_max={"vz": 0.3}, state_min={"vz": 0.5})
+    with pytest.raises(ConfigError, match="state_min"):
+        LatentMPCConfig(horizon=H, state_min={"pz": float("nan")})
+    with pytest.raises(ConfigError, match="state_min"):
+        LatentMPC(m, LatentMPCConfig(horizon=H, state_min={"altitude": 0.5}, **BOUNDS))

@@ -55,6 +55,9 @@ class LatentMPCConfig:
         time_limit_s: QP time limit [s] (``None``: none).
         state_abs_max: soft limits ``|s_j| <= value`` on predicted model
             states by name (e.g. ``{"roll": 0.5, "pitch": 0.5, "vx": 3}``).
+        state_min: soft lower limits ``s_j >= value`` by name (e.g. an altitude
+            floor ``{"pz": 0.5}``); combined with ``state_abs_max`` where both
+            name a state. Same slack and penalty as the box.
         slack_quadratic, slack_linear: penalty ``rho s^2 + w s`` per slack.
         state_slack_factor: the state box's slack weighs this many times the
             obstacles' (both terms): > 1 makes the tilt and speed limits win
@@ -96,6 +99,7 @@ class LatentMPCConfig:
     osqp_eps: float = 1e-6
     time_limit_s: float | None = None
     state_abs_max: Mapping[str, float] = field(default_factory=dict)
+    state_min: Mapping[str, float] = field(default_factory=dict)
     slack_quadratic: float = 1e4
     slack_linear: float = 3e4
     state_slack_factor: float = 1.0
@@ -128,6 +132,12 @@ class LatentMPCConfig:
             for k, v in mapping.items():
                 if not np.isfinite(v) or v < 0 or (name == "state_abs_max" and v == 0):
                     raise ConfigError(f"{name}[{k!r}] = {v!r}; expected a finite value > 0")
+        for k, v in self.state_min.items():
+            if not np.isfinite(v):
+                raise ConfigError(f"state_min[{k!r}] = {v!r}; expected a finite value")
+            if k in self.state_abs_max and v >= self.state_abs_max[k]:
+                raise ConfigError(f"state_min[{k!r}] = {v!r} is not below state_abs_max[{k!r}] = "
+                                  f"{self.state_abs_max[k]!r}; the soft limits are empty")
         if self.q_latent is not None and (len(self.q_latent) == 0 or min(self.q_latent) < 0):
             raise ConfigError(f"q_latent = {self.q_latent!r}; expected non-negative weights")
         for name in ("slack_quadratic", "slack_linear", "osqp_eps", "obstacle_margin_m", "obstacle_lookahead_s"):
@@ -220,7 +230,7 @@ def resolve_model_constants(model: NumpyKoopman, cfg: LatentMPCConfig) -> ModelC
             length, or empty/infeasible input bounds.
     """
     names = tuple(model.state_names)
-    checks = [("state_abs_max", cfg.state_abs_max)]
+    checks = [("state_abs_max", cfg.state_abs_max), ("state_min", cfg.state_min)]
     if cfg.q_latent is None:
         checks.append(("q_state", cfg.q_state))
     for key, mapping in checks:

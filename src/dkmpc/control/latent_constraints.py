@@ -10,10 +10,16 @@ from __future__ import annotations
 import numpy as np
 
 NU = 4
+#: Bound of a box side that is not limited (a state with only a lower limit): never reached.
+UNBOUNDED = 1e6
 
 
 def build_box(ctrl):
     """Soft state box rows ``G U - s <= b0 - E z0`` (both sides, steps k = 1..H).
+
+    The limited states are those of ``state_abs_max`` (``-max <= s_j <= max``) and
+    ``state_min`` (``s_j >= min``; with only a lower limit the upper row is kept
+    with an unreachable bound, :data:`UNBOUNDED`).
 
     Args:
         ctrl: a :class:`~dkmpc.control.latent_mpc.LatentMPC` being set up.
@@ -24,20 +30,22 @@ def build_box(ctrl):
         step, state with the state fastest).
     """
     cfg, H = ctrl.config, ctrl.H
-    if not cfg.state_abs_max:
+    limited = list(cfg.state_abs_max) + [k for k in cfg.state_min if k not in cfg.state_abs_max]
+    if not limited:
         return None
     names = ctrl.model.state_names
-    idx = np.array([names.index(nm) for nm in cfg.state_abs_max])
-    lim = np.array([cfg.state_abs_max[nm] for nm in cfg.state_abs_max], float)
+    idx = np.array([names.index(nm) for nm in limited])
+    hi = np.array([cfg.state_abs_max.get(nm, UNBOUNDED) for nm in limited], float)
+    lo = np.array([max(-cfg.state_abs_max.get(nm, UNBOUNDED), cfg.state_min.get(nm, -UNBOUNDED))
+                   for nm in limited], float)
     sh, sc = ctrl.model.s_half[idx], ctrl.model.s_center[idx]
     cphi = ctrl._cphi.reshape(H + 1, ctrl.ds, ctrl.n)[1:, idx]  # (H, nb, n)
     cgam = ctrl._cgam.reshape(H + 1, ctrl.ds, -1)[1:, idx]
     g = (sh[None, :, None] * cgam).reshape(-1, cgam.shape[-1])
     e = (sh[None, :, None] * cphi).reshape(-1, ctrl.n)
     off = np.tile(sh * ctrl.c0[idx] + sc, H)
-    lim_t = np.tile(lim, H)
     return dict(G=np.vstack([g, -g]), E=np.vstack([e, -e]),
-                b0=np.concatenate([lim_t - off, lim_t + off]), n_states=int(idx.size))
+                b0=np.concatenate([np.tile(hi, H) - off, off - np.tile(lo, H)]), n_states=int(idx.size))
 
 
 def lookahead_s(ctrl) -> float:

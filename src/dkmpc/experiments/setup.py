@@ -29,6 +29,10 @@ DKMPC_SOFT_LIMITS = {"roll": 0.35, "pitch": 0.35, "vx": 1.5, "vy": 1.5, "vz": 1.
 #: model then pointed the thrust wrongly (measured: flipped in 'crossing' at H = 10; docs/CONTROL.md).
 #: Not in the tracking set: it slows the 45 deg yaw step (settling 0.99 -> 1.68 s at H = 10).
 DKMPC_AVOID_SOFT_LIMITS = {**DKMPC_SOFT_LIMITS, "r": 0.5}
+#: ... and a soft altitude floor [m]: at H = 5 the keep-out rows (50 ms of plan) made DK-MPC dodge
+#: downwards until it hit the ground in 'head_on' (measured with the shipped model; with the floor
+#: both scenarios reached the goal without a collision at H = 5; README "Results").
+DKMPC_AVOID_FLOOR = {"pz": 0.5}
 #: DK-MPC's input weight in the experiments. Measured on the shipped model (docs/CONTROL.md): with
 #: r_input = 1 raw 1 m steps crashed at H = 5; with 3 no horizon 5..25 crashed, and the 1 m/s circle
 #: went from 0.45 / 0.34 / 0.58 to 0.51 / 0.38 / 0.67 cm RMSE at H = 5 / 10 / 25.
@@ -127,7 +131,8 @@ def dkmpc_settings(model, overrides: Mapping[str, Any] | None = None, *, obstacl
     """The :class:`~dkmpc.control.latent_config.LatentMPCConfig` fields DK-MPC flies with in the
     experiments (everything but the horizon), for ``model`` (a ``NumpyKoopman``).
 
-    ``obstacles``: use :data:`DKMPC_AVOID_SOFT_LIMITS` instead of :data:`DKMPC_SOFT_LIMITS`.
+    ``obstacles``: use :data:`DKMPC_AVOID_SOFT_LIMITS` instead of :data:`DKMPC_SOFT_LIMITS`, and
+    the altitude floor :data:`DKMPC_AVOID_FLOOR`.
     """
     from dkmpc.plant.pelican import PelicanParams
 
@@ -139,6 +144,7 @@ def dkmpc_settings(model, overrides: Mapping[str, Any] | None = None, *, obstacl
     return {"u_min_rad_s": float(params.rotor_speed_min_rad_s), "u_max_rad_s": float(params.rotor_speed_max_rad_s),
             "r_input": DKMPC_R_INPUT,
             "state_abs_max": {k: v for k, v in limits.items() if k in model.state_names},
+            "state_min": dict(DKMPC_AVOID_FLOOR) if obstacles else {},
             **dict(overrides or {})}
 
 
