@@ -9,6 +9,7 @@ from dkmpc.control.encoder import FastEncoder
 from dkmpc.data.windows import make_windows
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.config import KoopmanConfig, N_THRUST_FEATURES, ROTATION2_SCALE
+from dkmpc.koopman.io import load_numpy_model, save_model
 from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.numpy_model import thrust_observables
 from dkmpc.koopman.train import ScaledWindows, init_dynamics_lstsq, polish_dynamics, train
@@ -79,7 +80,7 @@ def test_rotation_terms_are_the_derivatives_of_the_thrust_direction():
     np.testing.assert_allclose(d2, r * (p * m[:, 0] + q * m[:, 1]) - (p**2 + q**2) * m[:, 2], atol=1e-5)
 
 
-def test_thrust_features_torch_numpy_fast_encoder_agree():
+def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path):
     m = _model(CFG)
     nk = m.to_numpy()
     assert nk.thrust_w2 == pytest.approx(HOVER_W**2)
@@ -91,6 +92,18 @@ def test_thrust_features_torch_numpy_fast_encoder_agree():
     assert fe._thrust_fast  # the monomial path (sin/cos of the angles are encoder inputs)
     np.testing.assert_allclose(fe.encode(s[:2].copy(), np.empty((2, nk.latent_dim))), z_n[:2], atol=1e-12)
     np.testing.assert_allclose(fe.encode(s[2:3].copy(), np.empty((1, nk.latent_dim))), z_n[2:3], atol=1e-12)
+    # a non-default weight of the second-order terms reaches every path, and the model file keeps it
+    other = _model(CFG.replace(rotation2_scale=0.5))
+    nk5 = other.to_numpy()
+    assert nk5.thrust_k2 == 0.5
+    np.testing.assert_allclose(nk5.encode(s)[:, 16 + 9:16 + 12] + nk5.z_offset[16 + 9:16 + 12],
+                               thrust_observables(s, HOVER_W**2, 0.5)[:, 9:], atol=1e-12)
+    np.testing.assert_allclose(FastEncoder(nk5, 2).encode(s[:2].copy(), np.empty((2, nk5.latent_dim))),
+                               nk5.encode(s[:2]), atol=1e-12)
+    np.testing.assert_allclose(other.encode(torch.as_tensor(s)).detach().numpy(), nk5.encode(s), atol=1e-12)
+    path = tmp_path / "m.safetensors"
+    save_model(path, other.float())
+    assert load_numpy_model(path).thrust_k2 == 0.5
     plain = _model(CFG.replace(trig_inputs=False)).to_numpy()  # the generic path
     fe2 = FastEncoder(plain, max_rows=2)
     assert not fe2._thrust_fast

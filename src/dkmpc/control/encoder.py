@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.koopman.config import N_THRUST_FEATURES, ROTATION2_SCALE
+from dkmpc.koopman.config import N_THRUST_FEATURES
 from dkmpc.koopman.numpy_model import ACTIVATIONS, NumpyKoopman, thrust_observables
 
 _INPLACE = {
@@ -136,7 +136,7 @@ class FastEncoder:
             f *= ((w * w) @ self._quarter_w2)[:, None]  # times T = mean(w_i^2) / w_hover^2
             out[:, ds : ds + N_THRUST_FEATURES] += f
         elif self._thrust_w2:
-            out[:, ds : ds + N_THRUST_FEATURES] += thrust_observables(s, self._thrust_w2)
+            out[:, ds : ds + N_THRUST_FEATURES] += thrust_observables(s, self._thrust_w2, self.model.thrust_k2)
         return out
 
     def _setup_thrust(self, ds: int, di: int) -> None:
@@ -156,7 +156,7 @@ class FastEncoder:
         def times(terms, coef, *extra):
             return [(c * coef, f + extra) for c, f in terms]
 
-        k = ROTATION2_SCALE
+        k = float(self.model.thrust_k2)
         features = ([e3[i] for i in range(3)] + [times(e1[i], 1, q) for i in range(3)]
                     + [times(e2[i], 1, p) for i in range(3)]
                     + [times(e1[i], k, r, p) + times(e2[i], k, r, q) + times(e3[i], -k, p, p)

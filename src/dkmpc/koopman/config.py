@@ -19,6 +19,7 @@ Three presets (:data:`PRESETS`):
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,8 +30,9 @@ from dkmpc.errors import ConfigError
 DEFAULT_PRED_WEIGHTS = (300.0,) * 3 + (1.0,) * 3 + (3.0,) * 3 + (1.0,) * 7
 #: Fixed thrust observables of ``thrust_features`` (see dkmpc.koopman.numpy_model.thrust_observables).
 N_THRUST_FEATURES = 12
-#: Weight of the three second-order rotation observables among them (measured: 1, 0.1 and 0.02 gave
-#: 50-step position errors of 28.90, 29.11 and 28.51 mm, and 1 cost attitude; docs/MODEL.md).
+#: Default weight of the three second-order rotation observables among them (``rotation2_scale``;
+#: measured: 1, 0.1 and 0.02 gave 50-step position errors of 28.90, 29.11 and 28.51 mm, and 1 cost
+#: attitude; docs/MODEL.md).
 ROTATION2_SCALE = 0.02
 ACTIVATIONS = ("tanh", "relu", "elu", "gelu_tanh")
 INITS = ("random", "near_stable", "lstsq")
@@ -60,13 +62,15 @@ class KoopmanConfig:
             collective thrust), the two terms of its rotation, ``q T R e1``
             and ``p T R e2`` (``d(R e3)/dt = q R e1 - p R e2``), and the
             second-order rotation term ``T (r (p R e1 + q R e2) - (p^2 + q^2)
-            R e3)`` weighted by ``ROTATION2_SCALE``. The thrust acceleration is
+            R e3)`` weighted by ``rotation2_scale``. The thrust acceleration is
             ``T R e3`` times a constant, so the velocity rows of ``A`` carry it
             linearly, and its first two derivatives are linear in the
             observables up to the rate and thrust changes. Measured: 1-step
             velocity error 1.5 -> 0.4 mm/s, 50-step position error 34.0 ->
             28.5 mm (docs/MODEL.md). Needs ``rotor_states`` and
             ``state_inclusive``.
+        rotation2_scale: weight of the second-order rotation observables
+            (stored with the model, so a file encodes as it was trained).
         hover_origin: offset the latent so hover maps to ``z = 0`` and centre
             the inputs at the hover rotor speed (hover is then an equilibrium
             of the bias-free ``A, B``).
@@ -121,6 +125,7 @@ class KoopmanConfig:
     rotor_states: bool = True
     trig_inputs: bool = True
     thrust_features: bool = False
+    rotation2_scale: float = ROTATION2_SCALE
     hover_origin: bool = True
     kinematic_rows: bool = False
     hover_input_rad_s: float | None = None
@@ -162,6 +167,8 @@ class KoopmanConfig:
         if self.state_inclusive and self.latent_dim <= ds + self.n_fixed_features:
             raise ConfigError(f"latent_dim is {self.latent_dim}; it needs more than the {ds} model states and "
                               f"{self.n_fixed_features} thrust features")
+        _check(math.isfinite(self.rotation2_scale) and self.rotation2_scale >= 0, "rotation2_scale",
+               "a finite value >= 0", self.rotation2_scale)
         if self.kinematic_rows and not (self.state_inclusive and self.hover_origin):
             raise ConfigError("kinematic_rows needs state_inclusive and hover_origin (position and velocity must be "
                               "latent coordinates that vanish at hover)")

@@ -24,7 +24,7 @@ from torch import nn
 
 from dkmpc.errors import ConfigError
 from dkmpc.data.windows import model_state_names
-from dkmpc.koopman.config import ROTATION2_SCALE, KoopmanConfig
+from dkmpc.koopman.config import KoopmanConfig
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import POS, VEL
 
@@ -154,7 +154,7 @@ class DeepKoopman(nn.Module):
         e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]  # R e3
         e1 = [cy * cp, sy * cp, -sp]  # R e1
         e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]  # R e2
-        k2 = ROTATION2_SCALE * t
+        k2 = self.cfg.rotation2_scale * t
         pq2 = p * p + q * q
         return torch.stack([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
                            + [k2 * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], dim=-1)
@@ -301,4 +301,5 @@ class DeepKoopman(nn.Module):
                 meta=dict(self.meta),
                 trig_inputs=tuple(self.trig_idx),
                 thrust_w2=self.thrust_w2(),
+                thrust_k2=float(self.cfg.rotation2_scale),
             )

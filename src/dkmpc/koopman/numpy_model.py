@@ -42,15 +42,15 @@ ACTIVATIONS = {
 }
 
 
-def thrust_observables(s: np.ndarray, w2: float) -> np.ndarray:
+def thrust_observables(s: np.ndarray, w2: float, k2: float = ROTATION2_SCALE) -> np.ndarray:
     """``(..., 16)`` model states -> ``(..., 12)`` thrust observables.
 
     ``[T R e3, q T R e1, p T R e2, k T (r (p R e1 + q R e2) - (p^2 + q^2) R e3)]``:
     ``R`` the body-to-world rotation of the ZYX Euler angles (:mod:`dkmpc.state`),
     ``R e1, R e2, R e3`` its columns, ``p, q, r`` body rates, ``T = mean(w_i^2) / w2``
     the collective thrust normalised by the hover rotor speed squared ``w2``
-    [rad^2/s^2] (``T R e3 = [0, 0, 1]`` at hover) and ``k`` =
-    :data:`dkmpc.koopman.config.ROTATION2_SCALE`.
+    [rad^2/s^2] (``T R e3 = [0, 0, 1]`` at hover) and ``k = k2`` (the model's
+    ``rotation2_scale``, default :data:`dkmpc.koopman.config.ROTATION2_SCALE`).
     """
     s = np.asarray(s, dtype=float)
     sr, cr = np.sin(s[..., 3]), np.cos(s[..., 3])
@@ -62,9 +62,9 @@ def thrust_observables(s: np.ndarray, w2: float) -> np.ndarray:
     e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]
     e1 = [cy * cp, sy * cp, -sp]
     e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]
-    k2, pq2 = ROTATION2_SCALE * t, p * p + q * q
+    kt, pq2 = k2 * t, p * p + q * q
     return np.stack([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
-                    + [k2 * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], axis=-1)
+                    + [kt * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], axis=-1)
 
 
 def _mlp(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.ndarray:
@@ -96,6 +96,7 @@ class NumpyKoopman:
             (empty: the encoder sees ``s_sc`` only).
         thrust_w2: hover rotor speed squared [rad^2/s^2] normalising the
             thrust observables of the lift, or 0 when the lift has none.
+        thrust_k2: weight of the second-order rotation observables.
     """
 
     A: np.ndarray
@@ -114,6 +115,7 @@ class NumpyKoopman:
     meta: dict[str, Any] = field(default_factory=dict)
     trig_inputs: tuple[int, ...] = ()
     thrust_w2: float = 0.0
+    thrust_k2: float = ROTATION2_SCALE
 
     @property
     def latent_dim(self) -> int:
@@ -139,7 +141,7 @@ class NumpyKoopman:
             h = np.concatenate([s_sc, np.sin(ang), np.cos(ang)], axis=-1)
         feat = _mlp(h, self.encoder_layers, ACTIVATIONS[self.activation])
         if self.state_inclusive:
-            fixed = [thrust_observables(s, self.thrust_w2)] if self.thrust_w2 > 0 else []
+            fixed = [thrust_observables(s, self.thrust_w2, self.thrust_k2)] if self.thrust_w2 > 0 else []
             feat = np.concatenate([s_sc, *fixed, feat], axis=-1)
         return feat - self.z_offset
 
