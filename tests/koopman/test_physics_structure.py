@@ -45,7 +45,6 @@ def test_thrust_observables_known_answers():
     s[0, 12:] = HOVER_W
     np.testing.assert_allclose(thrust_observables(s, HOVER_W**2)[0], [0, 0, 1] + [0] * 9, atol=1e-15)
     # random attitude, rates and rotor speeds: the columns of the rotation matrix of state.py's ZYX angles
-    rng = np.random.default_rng(3)
     s = _states(20)
     t = np.mean(s[:, 12:] ** 2, axis=1) / HOVER_W**2
     r = Rotation.from_euler("ZYX", s[:, [5, 4, 3]]).as_matrix()  # yaw, pitch, roll (intrinsic)
@@ -58,7 +57,6 @@ def test_thrust_observables_known_answers():
     s2 = s.copy()
     s2[:, 12:] *= 2
     np.testing.assert_allclose(thrust_observables(s2, HOVER_W**2), 4 * thrust_observables(s, HOVER_W**2))
-    assert rng is not None
 
 
 def test_rotation_terms_are_the_derivatives_of_the_thrust_direction():
