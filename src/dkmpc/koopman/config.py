@@ -157,16 +157,13 @@ class KoopmanConfig:
             object.__setattr__(self, "pred_weights", tuple(float(w) for w in self.pred_weights))
         ds = self.state_dim
         _check(isinstance(self.latent_dim, int) and self.latent_dim >= 1, "latent_dim", "an int >= 1", self.latent_dim)
-        if self.state_inclusive and self.latent_dim <= ds:
-            raise ConfigError(
-                f"latent_dim is {self.latent_dim}; a state-inclusive latent needs more than the {ds} model states"
-            )
         if self.thrust_features and not (self.rotor_states and self.state_inclusive):
             raise ConfigError("thrust_features needs rotor_states and state_inclusive (they are observables of the "
                               "16-state placed in a state-inclusive latent)")
-        if self.state_inclusive and self.latent_dim <= ds + self.n_fixed_features:
-            raise ConfigError(f"latent_dim is {self.latent_dim}; it needs more than the {ds} model states and "
-                              f"{self.n_fixed_features} thrust features")
+        nf = self.n_fixed_features
+        if self.state_inclusive and self.latent_dim <= ds + nf:
+            raise ConfigError(f"latent_dim is {self.latent_dim}; a state-inclusive latent needs more than the {ds} "
+                              f"model states" + (f" and {nf} thrust features" if nf else ""))
         _check(math.isfinite(self.rotation2_scale) and self.rotation2_scale >= 0, "rotation2_scale",
                "a finite value >= 0", self.rotation2_scale)
         if self.kinematic_rows and not (self.state_inclusive and self.hover_origin):

@@ -25,7 +25,7 @@ from torch import nn
 from dkmpc.errors import ConfigError
 from dkmpc.data.windows import model_state_names
 from dkmpc.koopman.config import KoopmanConfig
-from dkmpc.koopman.numpy_model import NumpyKoopman
+from dkmpc.koopman.numpy_model import NumpyKoopman, thrust_terms
 from dkmpc.state import POS, VEL
 
 _ACT = {
@@ -145,19 +145,9 @@ class DeepKoopman(nn.Module):
     def _thrust(self, s_sc: torch.Tensor) -> torch.Tensor:
         """Torch twin of :func:`dkmpc.koopman.numpy_model.thrust_observables` on scaled states."""
         s = s_sc[..., 3:16] * self.s_half[3:16] + self.s_center[3:16]  # roll .. rotor speeds
-        sr, cr = torch.sin(s[..., 0]), torch.cos(s[..., 0])
-        sp, cp = torch.sin(s[..., 1]), torch.cos(s[..., 1])
-        sy, cy = torch.sin(s[..., 2]), torch.cos(s[..., 2])
         t = torch.mean(s[..., 9:13] ** 2, dim=-1) / self.thrust_w2()
-        p, q, r = s[..., 6], s[..., 7], s[..., 8]
-        tp, tq = t * p, t * q
-        e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]  # R e3
-        e1 = [cy * cp, sy * cp, -sp]  # R e1
-        e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]  # R e2
-        k2 = self.cfg.rotation2_scale * t
-        pq2 = p * p + q * q
-        return torch.stack([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
-                           + [k2 * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], dim=-1)
+        terms = thrust_terms(torch.sin(s[..., :3]), torch.cos(s[..., :3]), s[..., 6:9], t, self.cfg.rotation2_scale)
+        return torch.stack(terms, dim=-1)
 
     def z_offset(self) -> torch.Tensor:
         """``(n,)`` latent offset: the lift of hover, or zeros."""

@@ -53,18 +53,24 @@ def thrust_observables(s: np.ndarray, w2: float, k2: float = ROTATION2_SCALE) ->
     ``rotation2_scale``, default :data:`dkmpc.koopman.config.ROTATION2_SCALE`).
     """
     s = np.asarray(s, dtype=float)
-    sr, cr = np.sin(s[..., 3]), np.cos(s[..., 3])
-    sp, cp = np.sin(s[..., 4]), np.cos(s[..., 4])
-    sy, cy = np.sin(s[..., 5]), np.cos(s[..., 5])
     t = np.mean(s[..., 12:16] ** 2, axis=-1) / w2
-    p, q, r = s[..., 9], s[..., 10], s[..., 11]
+    return np.stack(thrust_terms(np.sin(s[..., 3:6]), np.cos(s[..., 3:6]), s[..., 9:12], t, k2), axis=-1)
+
+
+def thrust_terms(sin, cos, rates, t, k2) -> list:
+    """The 12 thrust observables as a list of arrays, from ``sin, cos (..., 3)`` of roll, pitch,
+    yaw, body ``rates (..., 3)`` and the normalised thrust ``t (...)``: the one formula behind
+    :func:`thrust_observables` and the torch model (plain arithmetic, NumPy or torch alike)."""
+    sr, sp, sy = sin[..., 0], sin[..., 1], sin[..., 2]
+    cr, cp, cy = cos[..., 0], cos[..., 1], cos[..., 2]
+    p, q, r = rates[..., 0], rates[..., 1], rates[..., 2]
     tp, tq = t * p, t * q
-    e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]
-    e1 = [cy * cp, sy * cp, -sp]
-    e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]
+    e3 = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]  # R e3
+    e1 = [cy * cp, sy * cp, -sp]  # R e1
+    e2 = [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr]  # R e2
     kt, pq2 = k2 * t, p * p + q * q
-    return np.stack([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
-                    + [kt * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)], axis=-1)
+    return ([a * t for a in e3] + [a * tq for a in e1] + [a * tp for a in e2]
+            + [kt * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)])
 
 
 def _mlp(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.ndarray:

@@ -10,6 +10,7 @@ uninterrupted one. Checkpoints are written atomically (temporary file, then
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -229,8 +230,7 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
         start_epoch = int(st["epoch"])
     elif cfg.init == "lstsq":
         init_dynamics_lstsq(model, tr, cfg.ridge)
-        if model.cfg.kinematic_rows:
-            model.sync_dynamics()
+        model.sync_dynamics()
 
     bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, disable=not progress,
                desc="train", unit="batch", dynamic_ncols=True)
@@ -282,8 +282,7 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
     result.epochs_run = cfg.epochs
     if best_state is not None:
         model.load_state_dict(best_state)
-    if model.cfg.kinematic_rows:
-        model.sync_dynamics()
+    model.sync_dynamics()
     model.eval()
     if cfg.polish_iters > 0:
         result.polish = polish_dynamics(model, tr, val, cfg)
@@ -310,10 +309,7 @@ def polish_dynamics(model: DeepKoopman, tr: ScaledWindows, val: ScaledWindows | 
     which = torch.arange(len(tr))
     if len(tr) > POLISH_MAX_WINDOWS:
         which = torch.linspace(0, len(tr) - 1, POLISH_MAX_WINDOWS).long()
-    m64 = DeepKoopman(model.cfg, s_center=model.s_center.double().numpy(), s_half=model.s_half.double().numpy(),
-                      u_center=model.u_center.double().numpy(), u_half=model.u_half.double().numpy(),
-                      hover_state=model.hover_state.double().numpy(), dt_s=model.dt_s).double()
-    m64.load_state_dict({k: v.double() for k, v in model.state_dict().items()})
+    m64 = copy.deepcopy(model).double()
     with torch.no_grad():
         s_sc, u_sc = tr.batch(which)
         s_sc, u_sc = s_sc.double(), u_sc.double()
