@@ -16,6 +16,12 @@ or 0; ``u_bar`` the hover input ('hover') or 0 ('paper', the paper's u'Ru);
 weights and is factored once; each step only the linear term and the
 constraint bounds change (and the obstacle rows, which are re-linearised about
 the previous predicted trajectory).
+
+With a heading-frame model (``NumpyKoopman.heading_frame``) each step first maps
+the state, the references and the obstacles into the frame of the current
+state (horizontal position relative to it, turned by its yaw; one small affine
+map) and the predicted plan back; the rotor commands are body-frame quantities
+and need no mapping.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from dkmpc.control.latent_constraints import (build_box, deflect_reference, gove
 from dkmpc.control.lqr import dare, prediction_matrices
 from dkmpc.control.qp import INF, FixedHessianQP
 from dkmpc.errors import ConfigError
-from dkmpc.koopman.numpy_model import NumpyKoopman
+from dkmpc.koopman.numpy_model import NumpyKoopman, heading_positions
 
 NU = 4
 
@@ -151,6 +157,11 @@ class LatentMPC:
         self._box = build_box(self)
         self._gov = governor_limits(cfg, H, self.dt_s)
         self._obstacles = None  # (centers (H+1, M, 3), radii (M,))
+        self._obstacles_world = None
+        # heading-frame model: s -> s M + b into and out of the frame of the current state (the
+        # 12-state maps are views of the model-state ones, filled together)
+        self._frame_maps = ((np.eye(ds), np.zeros(ds)), (np.eye(ds), np.zeros(ds)))
+        self._frame_maps12 = tuple((m[:12, :12], b[:12]) for m, b in self._frame_maps)
         self._qps: dict[int, FixedHessianQP] = {}
         self.reset()
 
@@ -302,6 +313,60 @@ class LatentMPC:
         if self._obstacles is not None and self.config.deflect_reference and ref.ndim == 2 \
                 and ref.shape[0] == self.H + 1:
             ref = deflect_reference(ref, self._obstacles[0], self._obstacles[1], self.config.obstacle_margin_m)
+        if self.model.heading_frame and x.shape == (12,) and ref.ndim == 2 and ref.shape[1] in (12, 16):
+            self._enter_frame(x)
+            (mf, bf), (mi, bi) = self._frame_maps12
+            if ref.shape[1] == 12:
+                ref_f = ref @ mf
+                ref_f += bf
+            else:  # a 16-column reference (rotor speeds unchanged); a 12-state model takes its 12 states
+                m, b = self._frame_maps[0]
+                ref_f = ref[:, :self.ds] @ m[:self.ds, :self.ds] + b[:self.ds]
+            x_f = x @ mf
+            x_f += bf
+            try:
+                res = self._compute_model_frame(x_f, ref_f, t0)
+            finally:
+                self._leave_frame(x)
+            if res.predicted_x is not None:
+                p = res.predicted_x @ mi
+                p += bi
+                res.predicted_x = p
+        else:
+            res = self._compute_model_frame(x, ref, t0)
+        res.solve_time_s = time.perf_counter() - t0
+        return res
+
+    def _enter_frame(self, s0: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """Heading-frame model: the affine maps ``s -> s M + b`` into and out of the frame of
+        ``s0`` (:func:`~dkmpc.koopman.numpy_model.to_heading_frame` as one small matrix product;
+        the buffers are reused) and the obstacles and last predicted path (kept in the world
+        frame between steps) put into the frame."""
+        x0, y0, yaw0 = float(s0[0]), float(s0[1]), float(s0[5])
+        c, si = math.cos(yaw0), math.sin(yaw0)
+        (mf, bf), (mi, bi) = self._frame_maps
+        for m, sg in ((mf, 1.0), (mi, -1.0)):
+            for i in (0, 6):
+                m[i, i] = m[i + 1, i + 1] = c
+                m[i + 1, i], m[i, i + 1] = sg * si, -sg * si
+        bf[0], bf[1], bf[5] = -(c * x0 + si * y0), si * x0 - c * y0, -yaw0
+        bi[0], bi[1], bi[5] = x0, y0, yaw0
+        self._obstacles_world = self._obstacles
+        if self._obstacles is not None:
+            self._obstacles = (heading_positions(self._obstacles[0], s0), self._obstacles[1])
+            if self._pred_pos is not None:
+                self._pred_pos = heading_positions(self._pred_pos, s0)
+        return self._frame_maps
+
+    def _leave_frame(self, s0: np.ndarray) -> None:
+        if self._obstacles_world is None:
+            self._pred_pos = None  # only the obstacle rows use it; not worth turning every step
+        elif self._pred_pos is not None:
+            self._pred_pos = heading_positions(self._pred_pos, s0, inverse=True)
+        self._obstacles = self._obstacles_world
+
+    def _compute_model_frame(self, x: np.ndarray, ref: np.ndarray, t0: float) -> ControlResult:
+        """``compute`` after the reference shaping, on states in the model's frame."""
         if self._fold_rotors and ref.shape == (self.H + 1, 12) and x.shape == (12,):
             n, s2, v = self.n, self._s2, self._v12
             s2[0, :12], s2[0, 12:], s2[1, :12] = x, self._rotor_hat, ref[-1]  # s2[1, 12:] stays hover
@@ -312,10 +377,10 @@ class LatentMPC:
             res = self._solve_and_apply(x, z2[0], self._Mf12 @ v, t0, physical_only=True)
         else:
             s0, sr = self._model_states(x, ref)
-            res = self.compute_model_state(s0, sr)
+            z0, f = self._encode_and_linear_term(s0, sr)
+            res = self._solve_and_apply(s0, z0, f, t0)
         if res.predicted_x is not None:
             res.predicted_x = res.predicted_x[:, :12]
-        res.solve_time_s = time.perf_counter() - t0
         return res
 
     def compute_model_state(self, s0: np.ndarray, sref: np.ndarray) -> ControlResult:
@@ -329,6 +394,18 @@ class LatentMPC:
             A :class:`ControlResult` whose ``predicted_x`` is ``(H+1, state_dim)``.
         """
         t0 = time.perf_counter()
+        if self.model.heading_frame:
+            s0 = np.asarray(s0, float)
+            (mf, bf), (mi, bi) = self._enter_frame(s0)
+            try:
+                f0 = s0 @ mf + bf
+                z0, f = self._encode_and_linear_term(f0, np.asarray(sref, float) @ mf + bf)
+                res = self._solve_and_apply(f0, z0, f, t0)
+            finally:
+                self._leave_frame(s0)
+            if res.predicted_x is not None:
+                res.predicted_x = res.predicted_x @ mi + bi
+            return res
         z0, f = self._encode_and_linear_term(s0, sref)
         return self._solve_and_apply(s0, z0, f, t0)
 

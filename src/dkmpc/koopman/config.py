@@ -7,13 +7,16 @@ Three presets (:data:`PRESETS`):
   The paper does not state hidden sizes; we use 128-128 tanh.
 * ``fast``: a small state-inclusive model with the physics structure of
   ``default`` (latent 36 = 16 states + 12 thrust observables + 8 MLP
-  features) that trains in seconds on the demo's data (demo and tests).
+  features, heading frame with a +-0.5 rad jitter) that trains in seconds
+  on the demo's data (demo and tests).
 * ``default``: the most accurate configuration we measured on held-out
   simulated flights (see ``docs/MODEL.md`` for the numbers that chose it):
   state-inclusive latent of 48 (16 scaled states incl. rotor speeds, 12 thrust
   observables, 20 MLP features), linear read-out, kinematic position rows,
-  A and B started from a least-squares fit, hover as latent origin, 25-step
-  prediction loss weighted towards position, 10 epochs.
+  predictions in the heading frame of their initial state (training frames
+  jittered by +-1 rad and +-1 m), A and B started from a least-squares fit,
+  hover as latent origin, 25-step prediction loss weighted towards position,
+  10 epochs.
 """
 
 from __future__ import annotations
@@ -81,6 +84,27 @@ class KoopmanConfig:
             velocity. Needs ``state_inclusive`` and ``hover_origin``. Learned
             position rows were limited by optimiser noise (0.4 mm 1-step error
             against 0.01 mm with these rows; docs/MODEL.md).
+        heading_frame: the model works in the heading frame of the state each
+            prediction starts from (horizontal position relative to it, turned
+            by its yaw; :func:`dkmpc.koopman.numpy_model.to_heading_frame`):
+            training windows are turned into the frame of their first state,
+            ``rollout`` and the controller go into the frame and back, and the
+            encoder MLP does not see the horizontal position and the
+            horizontal-position columns of ``A`` are zero outside the position
+            rows (translation invariance: in the frame the training positions
+            stay near 0, and a learned dependence on them misled the controller
+            about references metres away; docs/MODEL.md). In the world
+            frame the effect of a rotor command on the horizontal motion turns
+            with the yaw, which no constant ``B`` follows: the best linear
+            50-step predictor from the same latent had 35 mm position error in
+            the world frame and 15 mm in the heading frame (docs/MODEL.md).
+        frame_jitter_rad, frame_jitter_m: with ``heading_frame``, each training
+            window's frame is the heading frame of its first state turned by a
+            random yaw in ``+-frame_jitter_rad`` and moved by a random offset in
+            ``+-frame_jitter_m`` per horizontal axis (the dynamics do not care
+            which frame; the jitter shows the model initial states with a
+            non-zero frame yaw and position, as the controller's reference
+            states have).
         hover_input_rad_s: hover rotor speed [rad/s]; ``None`` estimates it as
             the median commanded rotor speed of the training flights.
         lr: Adam learning rate.
@@ -128,6 +152,9 @@ class KoopmanConfig:
     rotation2_scale: float = ROTATION2_SCALE
     hover_origin: bool = True
     kinematic_rows: bool = False
+    heading_frame: bool = False
+    frame_jitter_rad: float = 0.0
+    frame_jitter_m: float = 0.0
     hover_input_rad_s: float | None = None
     lr: float = 1e-3
     dynamics_lr_scale: float = 1.0
@@ -166,6 +193,11 @@ class KoopmanConfig:
                               f"model states" + (f" and {nf} thrust features" if nf else ""))
         _check(math.isfinite(self.rotation2_scale) and self.rotation2_scale >= 0, "rotation2_scale",
                "a finite value >= 0", self.rotation2_scale)
+        for name in ("frame_jitter_rad", "frame_jitter_m"):
+            _check(math.isfinite(getattr(self, name)) and getattr(self, name) >= 0, name, "a finite value >= 0",
+                   getattr(self, name))
+        if (self.frame_jitter_rad > 0 or self.frame_jitter_m > 0) and not self.heading_frame:
+            raise ConfigError("frame_jitter_rad/frame_jitter_m need heading_frame")
         if self.kinematic_rows and not (self.state_inclusive and self.hover_origin):
             raise ConfigError("kinematic_rows needs state_inclusive and hover_origin (position and velocity must be "
                               "latent coordinates that vanish at hover)")
@@ -264,10 +296,13 @@ FAST = KoopmanConfig(
     l1_recon=1.0, l2_linear=1.0, l3_stab=1.0, l4_weights=1e-6,
     multistep_len=25, multistep_weight=1.0, linear_loss_steps=1, window_stride=4, init="lstsq", grad_clip=1.0,
     thrust_features=True, kinematic_rows=True, pred_weights=DEFAULT_PRED_WEIGHTS,
+    heading_frame=True, frame_jitter_rad=0.5, frame_jitter_m=1.0,
 )
 
-# the class defaults plus the options that need a 16-state, state-inclusive model
-DEFAULT = KoopmanConfig(thrust_features=True, kinematic_rows=True, pred_weights=DEFAULT_PRED_WEIGHTS)
+# the class defaults plus the options that need a 16-state, state-inclusive model, and the heading
+# frame (docs/MODEL.md, "The heading frame")
+DEFAULT = KoopmanConfig(thrust_features=True, kinematic_rows=True, pred_weights=DEFAULT_PRED_WEIGHTS,
+                        heading_frame=True, frame_jitter_rad=1.0, frame_jitter_m=1.0)
 
 #: Named configurations.
 PRESETS: dict[str, KoopmanConfig] = {"paper": PAPER, "fast": FAST, "default": DEFAULT}

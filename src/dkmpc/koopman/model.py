@@ -25,7 +25,7 @@ from torch import nn
 from dkmpc.errors import ConfigError
 from dkmpc.data.windows import model_state_names
 from dkmpc.koopman.config import KoopmanConfig
-from dkmpc.koopman.numpy_model import NumpyKoopman, thrust_terms
+from dkmpc.koopman.numpy_model import NumpyKoopman, heading_columns, thrust_terms
 from dkmpc.state import POS, VEL
 
 _ACT = {
@@ -97,6 +97,10 @@ class DeepKoopman(nn.Module):
             self.encoder = _mlp((n_in, *cfg.hidden, cfg.feature_dim), cfg.activation)
             self.decoder = None if cfg.state_inclusive else _mlp((n, *reversed(cfg.hidden), ds), cfg.activation)
             self.A = nn.Linear(n, n, bias=False)
+            mask = torch.ones(n, n)
+            if cfg.heading_frame and cfg.state_inclusive:  # latent coordinates 0, 1: px, py
+                mask[2:, :2] = 0.0
+            self.register_buffer("_position_mask", mask, persistent=False)
             self.B = nn.Linear(4, n, bias=False)
             if cfg.init == "near_stable":
                 with torch.no_grad():
@@ -122,10 +126,12 @@ class DeepKoopman(nn.Module):
 
     def _lift(self, s_sc: torch.Tensor) -> torch.Tensor:
         h = s_sc
+        if self.cfg.heading_frame:  # the MLP does not see the horizontal position
+            h = torch.cat([torch.zeros_like(s_sc[..., :2]), s_sc[..., 2:]], dim=-1)
         if self.trig_idx:
             idx = list(self.trig_idx)
             ang = s_sc[..., idx] * self.s_half[idx] + self.s_center[idx]
-            h = torch.cat([s_sc, torch.sin(ang), torch.cos(ang)], dim=-1)
+            h = torch.cat([h, torch.sin(ang), torch.cos(ang)], dim=-1)
         feat = self.encoder(h)
         if not self.cfg.state_inclusive:
             return feat
@@ -148,6 +154,21 @@ class DeepKoopman(nn.Module):
         t = torch.mean(s[..., 9:13] ** 2, dim=-1) / self.thrust_w2()
         terms = thrust_terms(torch.sin(s[..., :3]), torch.cos(s[..., :3]), s[..., 6:9], t, self.cfg.rotation2_scale)
         return torch.stack(terms, dim=-1)
+
+    def heading_frame_scaled(self, s_sc: torch.Tensor, origin_sc: torch.Tensor | None = None,
+                             inverse: bool = False) -> torch.Tensor:
+        """Scaled states ``(N, L, ds)`` in (``inverse``: out of) the heading frame of
+        ``origin_sc (N, ds)`` (default: each row's first state), in scaled coordinates
+        (torch twin of :func:`dkmpc.koopman.numpy_model.to_heading_frame`)."""
+        o = (s_sc[:, 0] if origin_sc is None else origin_sc)[:, None]
+        ch, cc = self.s_half, self.s_center
+        phys = [s_sc[..., i] * ch[i] + cc[i] for i in (0, 1, 5, 6, 7)]
+        x0, y0, yaw0 = (o[..., i] * ch[i] + cc[i] for i in (0, 1, 5))
+        cols = heading_columns(*phys, x0, y0, yaw0, torch.cos(yaw0), torch.sin(yaw0), inverse)
+        out = s_sc.clone()
+        for i, col in zip((0, 1, 5, 6, 7), cols):
+            out[..., i] = (col - cc[i]) / ch[i]
+        return out
 
     def z_offset(self) -> torch.Tensor:
         """``(n,)`` latent offset: the lift of hover, or zeros."""
@@ -186,9 +207,15 @@ class DeepKoopman(nn.Module):
         ``B_p = c B_v`` with ``c = dt / 2 * s_half_v / s_half_p`` per axis
         (in these latent coordinates position and velocity are scaled and
         vanish at hover, where the velocity is zero), and the stored position
-        rows of ``A.weight`` are ignored (see :meth:`sync_dynamics`).
+        rows of ``A.weight`` are ignored (see :meth:`sync_dynamics`). With
+        ``cfg.heading_frame`` the horizontal-position columns of ``A`` are zero
+        outside the position rows (the dynamics do not depend on where the vehicle
+        is; in the heading frame the training positions stay near 0, so nothing
+        else would keep those entries at 0).
         """
         a, b = self.A.weight, self.B.weight
+        if self.cfg.heading_frame:  # translation invariance: nothing but position depends on it
+            a = a * self._position_mask
         if not self.cfg.kinematic_rows:
             return a, b
         c = (0.5 * self.dt_s * self.s_half[VEL] / self.s_half[POS]).to(a.dtype)[:, None]  # (3, 1)
@@ -199,8 +226,8 @@ class DeepKoopman(nn.Module):
 
     @torch.no_grad()
     def sync_dynamics(self) -> None:
-        """Write :meth:`dynamics` into ``A.weight, B.weight`` (a no-op without kinematic rows),
-        so the stored weights are the matrices the model steps with."""
+        """Write :meth:`dynamics` into ``A.weight, B.weight`` (a no-op without kinematic rows
+        and heading frame), so the stored weights are the matrices the model steps with."""
         a, b = self.dynamics()
         a, b = a.clone(), b.clone()
         self.A.weight.copy_(a)
@@ -208,7 +235,7 @@ class DeepKoopman(nn.Module):
 
     def step(self, z: torch.Tensor, u_sc: torch.Tensor) -> torch.Tensor:
         """One latent step ``A z + B u_sc``: ``(..., n), (..., 4) -> (..., n)``."""
-        if not self.cfg.kinematic_rows:
+        if not (self.cfg.kinematic_rows or self.cfg.heading_frame):
             return self.A(z) + self.B(u_sc)
         a, b = self.dynamics()
         return z @ a.T + u_sc @ b.T
@@ -217,7 +244,7 @@ class DeepKoopman(nn.Module):
         """``(N, n)`` and ``(N, L, 4)`` scaled inputs -> ``(N, L+1, n)`` latents."""
         zs = [z0]
         z = z0
-        if not self.cfg.kinematic_rows:
+        if not (self.cfg.kinematic_rows or self.cfg.heading_frame):
             for k in range(u_sc.shape[1]):
                 z = self.step(z, u_sc[:, k])
                 zs.append(z)
@@ -255,8 +282,15 @@ class DeepKoopman(nn.Module):
         s0 = torch.as_tensor(np.asarray(s0), dtype=dtype)
         u = torch.as_tensor(np.asarray(u), dtype=dtype)
         off = self.z_offset()
-        zz = self.rollout_latent(self.encode_scaled(self.scale_s(s0), off), self.scale_u(u))
-        return self.unscale_s(self.decode_scaled(zz, off)).double().numpy()
+        s0_sc = self.scale_s(s0)
+        if self.cfg.heading_frame:
+            s0_f = self.heading_frame_scaled(s0_sc[:, None])[:, 0]
+            zz = self.rollout_latent(self.encode_scaled(s0_f, off), self.scale_u(u))
+            out = self.heading_frame_scaled(self.decode_scaled(zz, off), s0_sc, inverse=True)
+        else:
+            zz = self.rollout_latent(self.encode_scaled(s0_sc, off), self.scale_u(u))
+            out = self.decode_scaled(zz, off)
+        return self.unscale_s(out).double().numpy()
 
     @torch.no_grad()
     def eigenvalues(self) -> np.ndarray:
@@ -274,10 +308,13 @@ class DeepKoopman(nn.Module):
 
         with torch.no_grad():
             a, b = self.dynamics()
+            enc = layers(self.encoder)
+            if self.cfg.heading_frame:  # the MLP ignores the horizontal position: say so in its weights
+                enc[0][0][:, :2] = 0.0
             return NumpyKoopman(
                 A=a.detach().double().numpy().copy(),
                 B=b.detach().double().numpy().copy(),
-                encoder_layers=layers(self.encoder),
+                encoder_layers=enc,
                 decoder_layers=layers(self.decoder),
                 activation=self.cfg.activation,
                 state_inclusive=self.cfg.state_inclusive,
@@ -292,4 +329,5 @@ class DeepKoopman(nn.Module):
                 trig_inputs=tuple(self.trig_idx),
                 thrust_w2=self.thrust_w2(),
                 thrust_k2=float(self.cfg.rotation2_scale),
+                heading_frame=bool(self.cfg.heading_frame),
             )

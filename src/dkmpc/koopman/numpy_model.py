@@ -23,10 +23,21 @@ Conventions:
     * Decoder: with ``decoder_layers`` an MLP on ``z + z_offset`` giving
       ``s_sc``; with ``state_inclusive`` and no decoder layers, the linear read-out
       ``s_sc = C z + c0`` (``C = [I 0]``, ``c0 = z_offset[:state_dim]``).
+    * Heading frame (``heading_frame`` true): the model works in the frame of
+      the state a prediction starts from, ``s0``: world frame translated to
+      ``s0``'s horizontal position and turned about the vertical by its yaw
+      (:func:`to_heading_frame`; height, roll, pitch, body rates and rotor
+      speeds are unchanged). ``encode`` and ``decode`` then take and give
+      states in that frame; ``rollout`` goes into it and back. The dynamics
+      do not depend on where the vehicle is or which way it faces, so one
+      linear model serves every heading (in the world frame the effect of a
+      rotor command on the horizontal motion turns with the yaw, which no
+      constant ``B`` can follow; docs/MODEL.md).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +84,57 @@ def thrust_terms(sin, cos, rates, t, k2) -> list:
             + [kt * (r * (p * a1 + q * a2) - pq2 * a3) for a1, a2, a3 in zip(e1, e2, e3)])
 
 
+def heading_columns(px, py, yaw, vx, vy, x0, y0, yaw0, c, s, inverse: bool = False):
+    """The five state columns the heading frame changes (plain arithmetic, NumPy or torch alike).
+
+    Forward: ``p_xy' = Rz(-yaw0) (p_xy - [x0, y0])``, ``v_xy' = Rz(-yaw0) v_xy``,
+    ``yaw' = yaw - yaw0``; ``inverse`` undoes it. ``c, s`` are ``cos(yaw0), sin(yaw0)``.
+    Returns ``(px', py', yaw', vx', vy')``.
+    """
+    if inverse:
+        return (c * px - s * py + x0, s * px + c * py + y0, yaw + yaw0, c * vx - s * vy, s * vx + c * vy)
+    dx, dy = px - x0, py - y0
+    return (c * dx + s * dy, c * dy - s * dx, yaw - yaw0, c * vx + s * vy, c * vy - s * vx)
+
+
+def to_heading_frame(s: np.ndarray, origin: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """States in (or, ``inverse``, out of) the heading frame of ``origin``.
+
+    Args:
+        s: ``(..., ds)`` model states (12 or 16; order of :mod:`dkmpc.state`).
+        origin: ``(ds,)`` or ``(N, ds)`` states whose horizontal position and
+            yaw define the frame; with ``(N, ds)``, ``s`` is ``(N, ds)`` or
+            ``(N, L, ds)`` (one frame per row).
+
+    Returns:
+        A new array like ``s``: horizontal position relative to ``origin`` and
+        turned by ``-yaw0``, horizontal velocity turned by ``-yaw0``, yaw
+        minus ``yaw0``; the other entries copied.
+    """
+    s = np.array(s, dtype=float)
+    o = np.asarray(origin, dtype=float)
+    if o.ndim == 2 and s.ndim == 3:
+        o = o[:, None, :]
+    yaw0 = o[..., 5]
+    cols = heading_columns(s[..., 0], s[..., 1], s[..., 5], s[..., 6], s[..., 7], o[..., 0], o[..., 1], yaw0,
+                           np.cos(yaw0), np.sin(yaw0), inverse)
+    for i, col in zip((0, 1, 5, 6, 7), cols):
+        s[..., i] = col
+    return s
+
+
+def heading_positions(p: np.ndarray, origin: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """``(..., 3)`` world positions in (``inverse``: out of) the heading frame of the
+    model state ``origin`` (one frame for all; see :func:`to_heading_frame`)."""
+    p = np.array(p, dtype=float)
+    o = np.asarray(origin, dtype=float)
+    yaw0 = float(o[5])
+    cols = heading_columns(p[..., 0], p[..., 1], 0.0, 0.0, 0.0, o[0], o[1], yaw0, math.cos(yaw0), math.sin(yaw0),
+                           inverse)
+    p[..., 0], p[..., 1] = cols[0], cols[1]
+    return p
+
+
 def _mlp(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.ndarray:
     for i, (w, b) in enumerate(layers):
         h = h @ w.T + b
@@ -103,6 +165,8 @@ class NumpyKoopman:
         thrust_w2: hover rotor speed squared [rad^2/s^2] normalising the
             thrust observables of the lift, or 0 when the lift has none.
         thrust_k2: weight of the second-order rotation observables.
+        heading_frame: the model works in the heading frame of the initial
+            state (module docstring): ``encode``/``decode`` see frame states.
     """
 
     A: np.ndarray
@@ -122,6 +186,7 @@ class NumpyKoopman:
     trig_inputs: tuple[int, ...] = ()
     thrust_w2: float = 0.0
     thrust_k2: float = ROTATION2_SCALE
+    heading_frame: bool = False
 
     @property
     def latent_dim(self) -> int:
@@ -177,8 +242,11 @@ class NumpyKoopman:
 
         Returns:
             ``(N, L+1, state_dim)`` predicted model states, the first being the
-            reconstruction of ``s0``.
+            reconstruction of ``s0`` (world frame also for a heading-frame model).
         """
+        origin = np.asarray(s0, dtype=float)
+        if self.heading_frame:
+            s0 = to_heading_frame(origin, origin)
         z = self.encode(s0)
         u_sc = self.scale_u(u)
         zs = [z]
@@ -186,4 +254,5 @@ class NumpyKoopman:
             z = z @ self.A.T + u_sc[:, k] @ self.B.T
             zs.append(z)
         zz = np.stack(zs, axis=1)
-        return self.decode(zz.reshape(-1, zz.shape[-1])).reshape(zz.shape[0], zz.shape[1], -1)
+        out = self.decode(zz.reshape(-1, zz.shape[-1])).reshape(zz.shape[0], zz.shape[1], -1)
+        return to_heading_frame(out, origin, inverse=True) if self.heading_frame else out

@@ -83,16 +83,35 @@ class ScaledWindows:
             self.states = model.scale_s(torch.as_tensor(states, dtype=dtype)).contiguous()
             self.inputs = model.scale_u(torch.as_tensor(np.asarray(windows.inputs, float), dtype=dtype)).contiguous()
         self.index = torch.as_tensor(np.asarray(windows.index, dtype=np.int64))
+        self._frame = model.heading_frame_scaled if model.cfg.heading_frame else None
+        self._half = model.s_half.to(dtype)
         self.length = int(windows.length)
         self._steps = torch.arange(self.length + 1)
 
     def __len__(self) -> int:
         return int(self.index.shape[0])
 
-    def batch(self, which: torch.Tensor | slice) -> tuple[torch.Tensor, torch.Tensor]:
-        """``s_sc (B, L+1, ds)``, ``u_sc (B, L, 4)`` for windows ``which``."""
+    def batch(self, which: torch.Tensor | slice, gen: torch.Generator | None = None,
+              jitter: tuple[float, float] = (0.0, 0.0)) -> tuple[torch.Tensor, torch.Tensor]:
+        """``s_sc (B, L+1, ds)``, ``u_sc (B, L, 4)`` for windows ``which``.
+
+        For a heading-frame model each window is in the heading frame of its first
+        state, moved (with ``gen``) by a random yaw in ``+-jitter[0]`` rad and a
+        random horizontal offset in ``+-jitter[1]`` m per axis.
+        """
         rows = self.index[which][:, None] + self._steps
-        return self.states[rows], self.inputs[rows[:, :-1]]
+        s = self.states[rows]
+        if self._frame is None:
+            return s, self.inputs[rows[:, :-1]]
+        origin = s[:, 0]
+        if gen is not None and (jitter[0] > 0 or jitter[1] > 0):
+            r = 2 * torch.rand(s.shape[0], 3, generator=gen, dtype=s.dtype) - 1
+            sh = self._half
+            origin = origin.clone()
+            origin[:, 0] += r[:, 0] * jitter[1] / sh[0]
+            origin[:, 1] += r[:, 1] * jitter[1] / sh[1]
+            origin[:, 5] += r[:, 2] * jitter[0] / sh[5]
+        return self._frame(s, origin), self.inputs[rows[:, :-1]]
 
 
 @torch.no_grad()
@@ -106,8 +125,11 @@ def init_dynamics_lstsq(model: DeepKoopman, data: ScaledWindows, ridge: float = 
         which = torch.linspace(0, len(data) - 1, max_pairs).long()
     rows = data.index[which]
     off = model.z_offset()
-    z0 = model.encode_scaled(data.states[rows], off).double()
-    z1 = model.encode_scaled(data.states[rows + 1], off).double()
+    s01 = data.states[rows[:, None] + torch.arange(2)]
+    if model.cfg.heading_frame:
+        s01 = model.heading_frame_scaled(s01)
+    z0 = model.encode_scaled(s01[:, 0], off).double()
+    z1 = model.encode_scaled(s01[:, 1], off).double()
     uu = data.inputs[rows].double()
     x = torch.cat([z0, uu], dim=1)
     g = x.T @ x / x.shape[0]
@@ -244,7 +266,7 @@ def _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
             idx = perm[b * cfg.batch_size:(b + 1) * cfg.batch_size]
             for g in opt.param_groups:
                 g["lr"] = g["scale"] * _lr_at(cfg, epoch * steps_per_epoch + b, total_steps)
-            terms = loss_terms(model, *tr.batch(idx), cfg)
+            terms = loss_terms(model, *tr.batch(idx, gen, (cfg.frame_jitter_rad, cfg.frame_jitter_m)), cfg)
             opt.zero_grad(set_to_none=True)
             terms["total"].backward()
             if cfg.grad_clip is not None:
@@ -362,6 +384,19 @@ def polish_dynamics(model: DeepKoopman, tr: ScaledWindows, val: ScaledWindows | 
     return record
 
 
+def heading_frame_scaling(center: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(center, half)`` of a heading-frame model's state scaler from the world-frame
+    min-max ones: horizontal position centred at 0 with the larger of the two
+    half-ranges, horizontal velocity centred at 0 with the largest speed either axis
+    reaches (a turn mixes the axes), yaw centred at 0 with half-range pi."""
+    c, h = np.array(center, float), np.array(half, float)
+    h[0:2] = max(h[0], h[1])
+    h[6:8] = max(abs(c[6]) + h[6], abs(c[7]) + h[7])
+    c[[0, 1, 6, 7]] = 0.0
+    c[5], h[5] = 0.0, math.pi
+    return c, h
+
+
 def build_model(cfg: KoopmanConfig, train_fs: FlightSet, *, dt_s: float | None = None,
                 meta: dict[str, Any] | None = None) -> DeepKoopman:
     """A fresh :class:`DeepKoopman` whose scaler is fitted on ``train_fs`` only.
@@ -371,9 +406,14 @@ def build_model(cfg: KoopmanConfig, train_fs: FlightSet, *, dt_s: float | None =
     (``cfg.hover_input_rad_s``, else the median command of ``train_fs``) with
     the half-range the largest deviation from it, and the hover state is: the
     centre of the training positions, level, yaw 0, at rest, rotors at hover.
-    Otherwise the inputs are min-max scaled too.
+    Otherwise the inputs are min-max scaled too. With ``cfg.heading_frame`` the
+    state scaler is :func:`heading_frame_scaling` of the min-max one (and the
+    hover state's horizontal position 0).
     """
     s_scaler, u_scaler = fit_flights(train_fs, cfg.rotor_states)
+    s_center, s_half = s_scaler.center, s_scaler.half
+    if cfg.heading_frame:  # frame states: horizontal position and yaw start at 0, velocity turns
+        s_center, s_half = heading_frame_scaling(s_center, s_half)
     u_center, u_half = u_scaler.center, u_scaler.half
     hover_state = np.zeros(cfg.state_dim)
     hover = float(cfg.hover_input_rad_s or np.median(np.concatenate([f.u for f in train_fs])))
@@ -381,12 +421,12 @@ def build_model(cfg: KoopmanConfig, train_fs: FlightSet, *, dt_s: float | None =
         u_all = np.concatenate([f.u for f in train_fs])
         u_center = np.full(4, hover)
         u_half = np.maximum(np.abs(u_all - hover).max(axis=0), 1.0)
-        hover_state[:3] = s_scaler.center[:3]
+        hover_state[:3] = s_center[:3]
         if cfg.rotor_states:
             hover_state[12:] = hover
     m = dict(meta or {})
     m.setdefault("hover_input_rad_s", hover)
-    return DeepKoopman(cfg, s_center=s_scaler.center, s_half=s_scaler.half, u_center=u_center, u_half=u_half,
+    return DeepKoopman(cfg, s_center=s_center, s_half=s_half, u_center=u_center, u_half=u_half,
                        hover_state=hover_state, dt_s=round(dt_s or train_fs.dt_s, 9), meta=m)
 
 
