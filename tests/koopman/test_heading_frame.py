@@ -173,6 +173,8 @@ def test_config_prerequisites():
         KoopmanConfig(frame_jitter_rad=0.5)
     with pytest.raises(ConfigError, match="frame_jitter_m"):
         KoopmanConfig(heading_frame=True, frame_jitter_m=-1.0)
+    with pytest.raises(ConfigError, match="state_inclusive"):
+        KoopmanConfig(heading_frame=True, state_inclusive=False)
     assert KoopmanConfig(heading_frame=True, frame_jitter_rad=0.5, frame_jitter_m=1.0).heading_frame
 
 

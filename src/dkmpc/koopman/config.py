@@ -98,6 +98,7 @@ class KoopmanConfig:
             with the yaw, which no constant ``B`` follows: the best linear
             50-step predictor from the same latent had 35 mm position error in
             the world frame and 15 mm in the heading frame (docs/MODEL.md).
+            Needs ``state_inclusive``.
         frame_jitter_rad, frame_jitter_m: with ``heading_frame``, each training
             window's frame is the heading frame of its first state turned by a
             random yaw in ``+-frame_jitter_rad`` and moved by a random offset in
@@ -196,6 +197,9 @@ class KoopmanConfig:
         for name in ("frame_jitter_rad", "frame_jitter_m"):
             _check(math.isfinite(getattr(self, name)) and getattr(self, name) >= 0, name, "a finite value >= 0",
                    getattr(self, name))
+        if self.heading_frame and not self.state_inclusive:
+            raise ConfigError("heading_frame needs state_inclusive (the horizontal position must be a latent "
+                              "coordinate for the dynamics to leave it out)")
         if (self.frame_jitter_rad > 0 or self.frame_jitter_m > 0) and not self.heading_frame:
             raise ConfigError("frame_jitter_rad/frame_jitter_m need heading_frame")
         if self.kinematic_rows and not (self.state_inclusive and self.hover_origin):

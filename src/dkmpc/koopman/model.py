@@ -98,7 +98,7 @@ class DeepKoopman(nn.Module):
             self.decoder = None if cfg.state_inclusive else _mlp((n, *reversed(cfg.hidden), ds), cfg.activation)
             self.A = nn.Linear(n, n, bias=False)
             mask = torch.ones(n, n)
-            if cfg.heading_frame and cfg.state_inclusive:  # latent coordinates 0, 1: px, py
+            if cfg.heading_frame:  # state-inclusive: latent coordinates 0, 1 are px, py
                 mask[2:, :2] = 0.0
             self.register_buffer("_position_mask", mask, persistent=False)
             self.B = nn.Linear(4, n, bias=False)
