@@ -105,7 +105,8 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     print(f"  latent {info['latent_dim']}, state {info['state_dim']} ({', '.join(info['state_names'])})")
     print(f"  state_inclusive={c['state_inclusive']} hover_origin={c['hover_origin']} "
           f"trig_inputs={c.get('trig_inputs')} thrust_features={c.get('thrust_features', False)} "
-          f"kinematic_rows={c.get('kinematic_rows', False)} hidden={c['hidden']} "
+          f"kinematic_rows={c.get('kinematic_rows', False)} heading_frame={c.get('heading_frame', False)} "
+          f"hidden={c['hidden']} "
           f"activation={c['activation']}, {info['parameters']} parameters")
     print(f"  dt {info['dt_s']} s, spectral radius of A {info['spectral_radius']:.6f}")
     meta = info["meta"]
