@@ -158,10 +158,10 @@ class LatentMPC:
         self._gov = governor_limits(cfg, H, self.dt_s)
         self._obstacles = None  # (centers (H+1, M, 3), radii (M,))
         self._obstacles_world = None
-        # heading-frame model: s -> s M + b into and out of the frame of the current state (the
-        # 12-state maps are views of the model-state ones, filled together)
+        # heading-frame model: s -> s M + b into and out of the frame of the current state; the
+        # maps for 12-column states are views of the model-state ones, filled together
         self._frame_maps = ((np.eye(ds), np.zeros(ds)), (np.eye(ds), np.zeros(ds)))
-        self._frame_maps12 = tuple((m[:12, :12], b[:12]) for m, b in self._frame_maps)
+        self._frame_views = {w: tuple((m[:w, :w], b[:w]) for m, b in self._frame_maps) for w in {12, ds}}
         self._qps: dict[int, FixedHessianQP] = {}
         self.reset()
 
@@ -314,34 +314,37 @@ class LatentMPC:
                 and ref.shape[0] == self.H + 1:
             ref = deflect_reference(ref, self._obstacles[0], self._obstacles[1], self.config.obstacle_margin_m)
         if self.model.heading_frame and x.shape == (12,) and ref.ndim == 2 and ref.shape[1] in (12, 16):
-            self._enter_frame(x)
-            (mf, bf), (mi, bi) = self._frame_maps12
-            if ref.shape[1] == 12:
-                ref_f = ref @ mf
-                ref_f += bf
-            else:  # a 16-column reference (rotor speeds unchanged); a 12-state model takes its 12 states
-                m, b = self._frame_maps[0]
-                ref_f = ref[:, :self.ds] @ m[:self.ds, :self.ds] + b[:self.ds]
-            x_f = x @ mf
-            x_f += bf
-            try:
-                res = self._compute_model_frame(x_f, ref_f, t0)
-            finally:
-                self._leave_frame(x)
-            if res.predicted_x is not None:
-                p = res.predicted_x @ mi
-                p += bi
-                res.predicted_x = p
+            ref = ref[:, :self.ds]  # a 12-state model takes the 12 states of a 16-column reference
+            res = self._in_frame(x, lambda: self._compute_model_frame(self._frame_map(x), self._frame_map(ref), t0))
         else:
             res = self._compute_model_frame(x, ref, t0)
         res.solve_time_s = time.perf_counter() - t0
         return res
 
-    def _enter_frame(self, s0: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        """Heading-frame model: the affine maps ``s -> s M + b`` into and out of the frame of
-        ``s0`` (:func:`~dkmpc.koopman.numpy_model.to_heading_frame` as one small matrix product;
-        the buffers are reused) and the obstacles and last predicted path (kept in the world
-        frame between steps) put into the frame."""
+    def _in_frame(self, s0: np.ndarray, step) -> ControlResult:
+        """Run ``step()`` (a step on frame states, built with :meth:`_frame_map`) in the heading
+        frame of ``s0``, and map its predicted states back to the world frame."""
+        self._enter_frame(s0)
+        try:
+            res = step()
+        finally:
+            self._leave_frame(s0)
+        if res.predicted_x is not None:
+            res.predicted_x = self._frame_map(res.predicted_x, inverse=True)
+        return res
+
+    def _frame_map(self, a: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """States ``(..., 12 or state_dim)`` into (``inverse``: out of) the current frame."""
+        m, b = self._frame_views[a.shape[-1]][int(inverse)]
+        out = a @ m
+        out += b
+        return out
+
+    def _enter_frame(self, s0: np.ndarray) -> None:
+        """Heading-frame model: fill the affine maps ``s -> s M + b`` into and out of the frame
+        of ``s0`` (:func:`~dkmpc.koopman.numpy_model.to_heading_frame` as one small matrix
+        product; the buffers are reused) and put the obstacles and the last predicted path
+        (kept in the world frame between steps) into the frame."""
         x0, y0, yaw0 = float(s0[0]), float(s0[1]), float(s0[5])
         c, si = math.cos(yaw0), math.sin(yaw0)
         (mf, bf), (mi, bi) = self._frame_maps
@@ -356,7 +359,6 @@ class LatentMPC:
             self._obstacles = (heading_positions(self._obstacles[0], s0), self._obstacles[1])
             if self._pred_pos is not None:
                 self._pred_pos = heading_positions(self._pred_pos, s0)
-        return self._frame_maps
 
     def _leave_frame(self, s0: np.ndarray) -> None:
         if self._obstacles_world is None:
@@ -396,16 +398,13 @@ class LatentMPC:
         t0 = time.perf_counter()
         if self.model.heading_frame:
             s0 = np.asarray(s0, float)
-            (mf, bf), (mi, bi) = self._enter_frame(s0)
-            try:
-                f0 = s0 @ mf + bf
-                z0, f = self._encode_and_linear_term(f0, np.asarray(sref, float) @ mf + bf)
-                res = self._solve_and_apply(f0, z0, f, t0)
-            finally:
-                self._leave_frame(s0)
-            if res.predicted_x is not None:
-                res.predicted_x = res.predicted_x @ mi + bi
-            return res
+
+            def step() -> ControlResult:
+                f0 = self._frame_map(s0)
+                z0, f = self._encode_and_linear_term(f0, self._frame_map(np.asarray(sref, float)))
+                return self._solve_and_apply(f0, z0, f, t0)
+
+            return self._in_frame(s0, step)
         z0, f = self._encode_and_linear_term(s0, sref)
         return self._solve_and_apply(s0, z0, f, t0)
 
