@@ -19,6 +19,15 @@ def test_show_config_prints_resolved_config(capsys):
     assert out["model"]["latent_dim"] == preset("fast").model.latent_dim and out["train"]["optimizer"] == "adam"
 
 
+def test_split_flags_set_the_split_fields(capsys):
+    assert main(["train", "--preset", "default", "--split", "speed", "--test-fraction", "0.3", "--show-config"]) == 0
+    train = json.loads(capsys.readouterr().out)["train"]
+    assert (train["split_rule"], train["test_fraction"]) == ("speed", 0.3)
+    assert train["val_fraction"] == preset("default").train.val_fraction
+    assert main(["train", "--split", "fastest", "--show-config"]) == 2
+    assert "--split" in capsys.readouterr().err
+
+
 def test_config_file_with_unknown_key_exits_2(tmp_path, capsys):
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"epochs": 3, "dropout": 0.5}))

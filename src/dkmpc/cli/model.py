@@ -10,6 +10,7 @@ from pathlib import Path
 from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
+from dkmpc.data.windows import SPLIT_RULES
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.config import PRESETS, KoopmanConfig, preset
 
@@ -23,6 +24,8 @@ OVERRIDES = {
     "multistep_len": a.positive_int,
     "window_stride": a.positive_int,
     "polish_iters": a.int_at_least(0),
+    "val_fraction": a.float_above(0.0, inclusive=True, hi=1.0),
+    "test_fraction": a.float_above(0.0, inclusive=True, hi=1.0),
 }
 #: What ``evaluate`` writes into its output folder.
 EVALUATE_PATTERNS = ("metrics.json", "*.png")
@@ -44,6 +47,8 @@ def resolve_config(args: argparse.Namespace) -> KoopmanConfig:
     changes = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
     if args.hidden is not None:
         changes["hidden"] = tuple(args.hidden)
+    if args.split is not None:
+        changes["split_rule"] = args.split
     return cfg.replace(**changes) if changes else cfg
 
 
@@ -191,6 +196,13 @@ def add_commands(subparsers) -> None:
         p.add_argument("--" + name.replace("_", "-"), dest=name, type=typ, default=None, help=f"override {name}")
     p.add_argument(
         "--hidden", type=a.number_list(a.positive_int), default=None, help="override hidden sizes, e.g. 128,128"
+    )
+    p.add_argument(
+        "--split",
+        choices=SPLIT_RULES,
+        default=None,
+        help="how whole logs are held out: random (seeded) or speed (the fastest logs are the test split: "
+        "train slow, judge fast); override split_rule",
     )
     p.add_argument("--vehicle", default=None, help="the vehicle that flew the data, where the file does not say")
     p.add_argument("--out", help="model file to write")
