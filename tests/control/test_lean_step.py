@@ -50,14 +50,16 @@ def test_lean_step_equals_the_general_path_on_a_recorded_flight(model, scenario,
 
 def test_lean_step_is_not_used_where_it_does_not_apply(model):
     H = 5
-    ctrl = dkmpc_pilot(model, dkmpc_config(model, H, "default"), PELICAN.motor_tau_s).controller
-    assert ctrl._lean is not None
+    q = {**dkmpc_config(model, H, "default").q_state, "rotor1": 1e-5}  # a stage cost on a rotor state
+    cfg = dkmpc_config(model, H, "default", overrides={"q_state": q})
+    ctrl = dkmpc_pilot(model, cfg, PELICAN.motor_tau_s).controller
+    assert ctrl._lean is not None and ctrl._lean.widths == (12,)
     x = np.r_[np.zeros(12), ctrl.u_hover]
     ref16 = np.hstack([np.zeros((H + 1, 12)), np.tile(ctrl.u_hover, (H + 1, 1))])
     calls = []
     orig = ctrl._lean.compute
     ctrl._lean.compute = lambda *a: calls.append(1) or orig(*a)  # type: ignore[method-assign]
-    ctrl.compute(x, ref16)  # 16-column references: the general path
+    ctrl.compute(x, ref16)  # 16-column references whose rotor columns the stage weighs: the general path
     assert not calls
     ctrl.compute(x, ref16[:, :12])
     assert calls

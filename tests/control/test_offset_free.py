@@ -89,7 +89,7 @@ def test_presets_derive_the_envelope_from_the_vehicle_and_the_model(km):
     assert env.tilt_rad == pytest.approx(tilt_limit_rad(CRAZYFLIE))
     pilot = preset_pilot(m, 10, "default", PELICAN)
     assert isinstance(pilot.controller, IntegralAction) and pilot.estimator.state_dim == 16
-    inner = pilot.controller.inner
+    inner = pilot.controller.inner.inner  # integral action -> rotor feed-forward -> DK-MPC
     assert inner.governor is not None and inner.governor.speed_m_s == pytest.approx(env.speed_xy_m_s)
     assert not isinstance(preset_pilot(m, 10, "plain").controller, IntegralAction)
     with pytest.raises(ConfigError, match="thrust-to-weight"):

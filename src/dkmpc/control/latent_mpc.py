@@ -251,7 +251,7 @@ class LatentMPC:
             raise ConfigError(
                 f"obstacles over {obstacles.steps} steps for a horizon of {H}; expected {H + 1} (and a quadrotor model)"
             )
-        if self._lean is not None and obstacles is None and ref.shape[1] == NX:
+        if self._lean is not None and obstacles is None and ref.shape[1] in self._lean.widths:
             res = self._lean.compute(x, ref)
             res.solve_time_s = time.perf_counter() - t0
             return res

@@ -1,7 +1,10 @@
 """DK-MPC's fused step: the same numbers as the general path, in few NumPy calls.
 
 It serves the common case, a step without obstacles on 12-column references
-with the stage cost on the model states (a state-inclusive model); anything
+with the stage cost on the model states (a state-inclusive model), or on
+16-column references of a rotor-state model whose stage cost leaves the rotor
+states out (then only the last row's rotor speeds count, through the terminal
+cost: the rotor feed-forward, :mod:`dkmpc.control.feedforward`); anything
 else takes the general path of :class:`~dkmpc.control.latent_mpc.LatentMPC`,
 which stays the reference implementation (``LatentMPCConfig.lean_step=False``
 selects it always; the tests replay flights through both).
@@ -76,6 +79,10 @@ class LeanStep:
                 self._box_idx, self._box_hi, self._box_lo = idx, hi, lo
                 self._box_vals = np.empty(idx.size)
         self.usable = box is None or self._box_idx is not None
+        wsc = pb.stage.Wsc
+        rotor_free = ds == NX + NU and wsc is not None and not (np.any(wsc[NX:]) or np.any(wsc[:, NX:]))
+        #: reference widths the fused step takes (16: the stage ignores the rotor columns, the terminal reads them)
+        self.widths = (NX, NX + NU) if rotor_free else (NX,)
 
     def _set_frame(self, x: np.ndarray) -> tuple[float, float, float]:
         """The rotation of the frame of ``x`` into the buffers; returns its translation ``(tx, ty, tyaw)``."""
@@ -88,7 +95,7 @@ class LeanStep:
         return -(c * x0 + s * y0), s * x0 - c * y0, -yaw0
 
     def compute(self, x: np.ndarray, ref: np.ndarray):
-        """One step on the model state ``x (ds,)`` and a ``(H+1, 12)`` reference window; a ControlResult."""
+        """One step on the model state ``x (ds,)`` and a ``(H+1, w)`` reference window (``w`` in :attr:`widths`)."""
         mpc = self.mpc
         if mpc._gov_limits is not None:
             ref = govern_reference(x, ref, mpc._gov_limits)
@@ -98,21 +105,21 @@ class LeanStep:
             t = self._set_frame(x)
             rows = self._rows2
             rows[0] = x[:NX]
-            rows[1] = ref[-1]
+            rows[1] = ref[-1, :NX]
             rows = rows @ self._rot
             rows[:, _PX] += t[0]
             rows[:, _PY] += t[1]
             rows[:, _YAW] += t[2]
             inp[:, :NX] = rows
-            np.dot(ref[1:-1], self._rot, out=self._vst)
+            np.dot(ref[1:-1, :NX], self._rot, out=self._vst)
             v[self._up.stop + 1 :] = t
         else:
             inp[0, :NX] = x[:NX]
-            inp[1, :NX] = ref[-1]
-            self._vst[:] = ref[1:-1]
+            inp[1, :NX] = ref[-1, :NX]
+            self._vst[:] = ref[1:-1, :NX]
         if self.ds > NX:
             inp[0, NX:] = x[NX:]
-            inp[1, NX:] = mpc.u_hover
+            inp[1, NX:] = ref[-1, NX:] if ref.shape[1] > NX else mpc.u_hover
         enc.encode_inputs(2, self._z2)
         v[self._up] = mpc._u_prev
         U = self.K @ v

@@ -17,10 +17,15 @@ funnel at the speed limit, so it acts only where a reference asks for more than
 that (a raw step), never on a path the vehicle can fly.
 
 * ``default``: the vehicle's rotor-speed bounds (not the training data's
-  range), input weight :data:`R_INPUT`, the envelope's soft tilt and speed
-  limits, the DARE terminal cost, the reference governor, and integral action
-  on the position error (:class:`~dkmpc.control.offset_free.IntegralAction`,
-  :data:`INTEGRAL`) for offset-free tracking;
+  range), the tracking weights :data:`Q_STATE`, the input weight of the
+  horizon (:func:`input_weight`), the envelope's soft tilt and speed limits,
+  the DARE terminal cost, the reference governor; as flown
+  (:func:`preset_pilot`) also the flat path's rotor feed-forward in the
+  reference rows of a rotor-state model
+  (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`, tilt capped at the
+  envelope's) and integral action on the position error
+  (:class:`~dkmpc.control.offset_free.IntegralAction`, :data:`INTEGRAL`) for
+  offset-free tracking;
 * ``obstacles``: ``default`` with :data:`OBSTACLE_ENVELOPE_SHARE` of the
   envelope, plus a soft yaw-rate limit and a soft altitude floor
   (:data:`OBSTACLE_YAW_RATE`, :data:`OBSTACLE_FLOOR`), for flights with
@@ -45,13 +50,15 @@ import numpy as np
 
 from dkmpc.control.base import Pilot
 from dkmpc.control.estimators import estimator_for
-from dkmpc.control.latent_config import LatentMPCConfig
+from dkmpc.control.feedforward import ReferenceFeedForward
+from dkmpc.control.latent_config import DEFAULT_Q_STATE, LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle
+from dkmpc.state import NU, NX
 
 #: Share of the collective thrust kept for altitude at the tilt limit (1.2: 20 % above the weight).
 THRUST_MARGIN = 1.2
@@ -65,8 +72,18 @@ OBSTACLE_YAW_RATE = 0.5
 OBSTACLE_ENVELOPE_SHARE = 0.4
 #: Soft altitude floor with obstacles [m] (with obstacles a short horizon dodged downwards into the ground).
 OBSTACLE_FLOOR = {"pz": 0.5}
-#: Input weight of the ``default`` and ``obstacles`` presets (docs/CONTROL.md).
+#: Input weight of the ``default`` and ``obstacles`` presets at long horizons (docs/CONTROL.md).
 R_INPUT = 3.0
+#: ... and at short ones: up to :data:`SHORT_HORIZON` steps the terminal cost dominates the plan and a lighter
+#: input weight lets it follow a fast turn; from :data:`LONG_HORIZON` on :data:`R_INPUT`, linear between
+#: (docs/CONTROL.md, "Fast paths").
+R_INPUT_SHORT = 2.0
+SHORT_HORIZON, LONG_HORIZON = 10, 20
+#: Tracking weights of the ``default`` and ``obstacles`` presets: :data:`DEFAULT_Q_STATE` without the
+#: roll and pitch references and with a fifth of its roll- and pitch-rate weight (a flat reference's
+#: attitude and rates leave out the aerodynamics the model has learned; weighing them pulled fast
+#: turns inwards; docs/CONTROL.md, "Fast paths").
+Q_STATE: dict[str, float] = {**DEFAULT_Q_STATE, "roll": 0.0, "pitch": 0.0, "p": 0.01, "q": 0.01}
 #: Integral action of the ``default`` and ``obstacles`` presets.
 INTEGRAL = IntegralGains(k_i_per_s=1.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5)
 #: Bounded step time (docs/CONTROL.md): soft limits and keep-out at 8 spread steps, DAQP capped at 40
@@ -129,10 +146,24 @@ def envelope(model: NumpyKoopman, vehicle: Vehicle) -> Envelope:
     )
 
 
+def input_weight(horizon: int | None) -> float:
+    """The presets' input weight at ``horizon`` steps (:data:`R_INPUT_SHORT` .. :data:`R_INPUT`; ``None``: the
+    long-horizon one)."""
+    if horizon is None:
+        return R_INPUT
+    u = min(1.0, max(0.0, (int(horizon) - SHORT_HORIZON) / (LONG_HORIZON - SHORT_HORIZON)))
+    return R_INPUT_SHORT + u * (R_INPUT - R_INPUT_SHORT)
+
+
 def dkmpc_settings(
-    model: NumpyKoopman, preset: str = "default", vehicle: Vehicle = PELICAN, overrides: Mapping[str, Any] | None = None
+    model: NumpyKoopman,
+    preset: str = "default",
+    vehicle: Vehicle = PELICAN,
+    overrides: Mapping[str, Any] | None = None,
+    horizon: int | None = None,
 ) -> dict[str, Any]:
-    """The :class:`LatentMPCConfig` fields of ``preset`` on ``model`` flying ``vehicle`` (all but the horizon).
+    """The :class:`LatentMPCConfig` fields of ``preset`` on ``model`` flying ``vehicle`` (all but the horizon;
+    the input weight is the one for ``horizon``, :func:`input_weight`).
 
     Raises:
         ConfigError: an unknown preset.
@@ -163,7 +194,8 @@ def dkmpc_settings(
     return {
         "u_min_rad_s": float(vehicle.rotor_speed_min_rad_s),
         "u_max_rad_s": float(vehicle.rotor_speed_max_rad_s),
-        "r_input": R_INPUT,
+        "q_state": {k: v for k, v in Q_STATE.items() if k in model.state_names},
+        "r_input": input_weight(horizon),
         "state_abs_max": {k: v for k, v in limits.items() if k in model.state_names},
         "state_min": dict(OBSTACLE_FLOOR) if preset == "obstacles" else {},
         "governor_speed_m_s": env.speed_xy_m_s,
@@ -181,19 +213,30 @@ def dkmpc_config(
     overrides: Mapping[str, Any] | None = None,
 ) -> LatentMPCConfig:
     """``preset`` on ``model`` at ``horizon`` as a checked :class:`LatentMPCConfig`."""
-    return LatentMPCConfig.from_dict({**dkmpc_settings(model, preset, vehicle, overrides), "horizon": int(horizon)})
+    settings = dkmpc_settings(model, preset, vehicle, overrides, horizon)
+    return LatentMPCConfig.from_dict({**settings, "horizon": int(horizon)})
 
 
 def dkmpc_pilot(
-    model: NumpyKoopman, config: LatentMPCConfig, motor_tau_s: float, integral: IntegralGains | None = None
+    model: NumpyKoopman,
+    config: LatentMPCConfig,
+    motor_tau_s: float,
+    integral: IntegralGains | None = None,
+    feedforward_tilt_rad: float | None = None,
+    g_m_s2: float = PELICAN.g_m_s2,
 ) -> Pilot:
     """DK-MPC on ``model`` with the estimator its model state needs (a rotor observer for a rotor-state
-    model), wrapped in integral action when ``integral`` is given."""
-    ctrl = LatentMPC(model, config)
-    est = estimator_for(model.state_dim, ctrl.dt_s, motor_tau_s, ctrl.u_hover)
+    model); with ``feedforward_tilt_rad`` (the largest reference tilt) a rotor-state model gets the flat
+    path's rotor feed-forward (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`), and the whole
+    is wrapped in integral action when ``integral`` is given."""
+    mpc = LatentMPC(model, config)
+    est = estimator_for(model.state_dim, mpc.dt_s, motor_tau_s, mpc.u_hover)
+    ctrl: LatentMPC | ReferenceFeedForward = mpc
+    if feedforward_tilt_rad is not None and mpc.state_dim == NX + NU:
+        ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2)
     if integral is None:
         return Pilot(ctrl, est)
-    return Pilot(IntegralAction(ctrl, integral, ctrl.u_min, ctrl.u_max), est)
+    return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max), est)
 
 
 def preset_pilot(
@@ -206,10 +249,13 @@ def preset_pilot(
     *,
     integral: bool = True,
 ) -> Pilot:
-    """DK-MPC as the experiments fly it: ``preset``'s config at ``horizon``, the estimator, and the preset's
-    integral action (none for ``plain`` and ``paper``, or with ``integral=False``). ``motor_tau_s`` defaults
-    to the model's vehicle facts, else the vehicle's."""
+    """DK-MPC as the experiments fly it: ``preset``'s config at ``horizon``, the estimator, the rotor
+    feed-forward and the integral action (neither for ``plain`` and ``paper``; no integral action with
+    ``integral=False``). ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's."""
     if motor_tau_s is None:
         motor_tau_s = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
     cfg = dkmpc_config(model, horizon, preset, vehicle, overrides)
-    return dkmpc_pilot(model, cfg, motor_tau_s, INTEGRAL if integral and preset not in ("plain", "paper") else None)
+    if preset in ("plain", "paper"):
+        return dkmpc_pilot(model, cfg, motor_tau_s)
+    tilt = float(cfg.state_abs_max.get("roll", tilt_limit_rad(vehicle)))
+    return dkmpc_pilot(model, cfg, motor_tau_s, INTEGRAL if integral else None, tilt, vehicle.g_m_s2)

@@ -1,7 +1,10 @@
-"""Reference shaping before a plan: the reference governor and the obstacle deflection.
+"""Reference shaping before a plan: the reference governor, the obstacle deflection, the feed-forward.
 
-Both take the state, the reference window and the obstacles as arguments and
-return a (possibly) changed window; neither keeps state between steps.
+Each takes the state, the reference window and the obstacles as arguments and
+returns a (possibly) changed window; none keeps state between steps. The
+feed-forward helpers (:func:`cap_tilt`, :func:`collective_feedforward`) are
+what :class:`~dkmpc.control.feedforward.ReferenceFeedForward` applies before
+DK-MPC sees a window (docs/CONTROL.md, "Fast paths").
 """
 
 from __future__ import annotations
@@ -92,3 +95,64 @@ def deflect_reference(ref: np.ndarray, centers: np.ndarray, radii: np.ndarray, k
         safe = np.where(n[inside, None] > 1e-9, d[inside] / np.maximum(n[inside, None], 1e-12), [0.0, 0.0, 1.0])
         r[inside, :3] = centers[inside, m] + reach * safe
     return r
+
+
+def cap_tilt(ref: np.ndarray, tilt_rad: float) -> np.ndarray:
+    """The reference window with every row's tilt capped at ``tilt_rad``.
+
+    A row whose thrust direction (from its roll and pitch, ZYX) leans more than
+    ``tilt_rad`` from vertical is leant back to ``tilt_rad`` in the same
+    direction (its vertical thrust component kept); rows within are untouched.
+
+    Args:
+        ref: ``(H+1, >=12)`` reference window.
+        tilt_rad: the largest tilt [rad], in (0, pi/2).
+
+    Returns:
+        ``ref`` itself when no row leans further, else a capped copy.
+    """
+    roll, pitch = ref[:, 3], ref[:, 4]
+    wz = np.cos(pitch) * np.cos(roll)
+    over = wz < np.cos(tilt_rad)
+    if not over.any():
+        return ref
+    r = ref.copy()
+    cr, sr, sp = np.cos(roll[over]), np.sin(roll[over]), np.sin(pitch[over])
+    wx, wy, wzo = sp * cr, -sr, wz[over]
+    h = np.maximum(np.hypot(wx, wy), 1e-12)
+    k = np.tan(tilt_rad) * np.maximum(wzo, 1e-12) / h  # horizontal part scaled to tan(tilt) of the vertical
+    wx, wy = wx * k, wy * k
+    n = np.sqrt(wx * wx + wy * wy + wzo * wzo)
+    r[over, 3] = np.arcsin(np.clip(-wy / n, -1.0, 1.0))
+    r[over, 4] = np.arctan2(wx / n, wzo / n)
+    return r
+
+
+def collective_feedforward(
+    ref: np.ndarray,
+    dt_s: float,
+    hover_rad_s: np.ndarray,
+    u_min_rad_s: np.ndarray,
+    u_max_rad_s: np.ndarray,
+    g_m_s2: float,
+) -> np.ndarray:
+    """``(H+1, 4)`` rotor speeds that carry each reference row's collective thrust [rad/s].
+
+    A row's thrust over weight is ``(1 + a_z / g) / (cos(roll) cos(pitch))`` (the
+    thrust direction of a flat reference state is its attitude's body z axis, and
+    its vertical component carries gravity and the vertical acceleration ``a_z``,
+    taken from the window's ``vz`` by central differences, one-sided at its ends);
+    thrust grows with the square of the rotor speed, so each rotor turns at
+    ``hover sqrt(thrust / weight)``, clipped to the bounds. A level row at rest
+    gives the hover speeds.
+
+    Args:
+        ref: ``(H+1, >=12)`` reference window, sampled every ``dt_s`` [s].
+        hover_rad_s, u_min_rad_s, u_max_rad_s: ``(4,)`` hover speeds and bounds [rad/s].
+        g_m_s2: gravity [m/s^2].
+    """
+    vz = ref[:, 8]
+    az = np.gradient(vz, dt_s) if len(vz) > 1 else np.zeros(1)
+    ratio = (1.0 + az / g_m_s2) / np.maximum(np.cos(ref[:, 3]) * np.cos(ref[:, 4]), 1e-6)
+    w = np.asarray(hover_rad_s, float)[None, :] * np.sqrt(np.maximum(ratio, 0.0))[:, None]
+    return np.clip(w, u_min_rad_s, u_max_rad_s)
