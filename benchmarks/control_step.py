@@ -8,7 +8,9 @@ constrained steps. DK-MPC flies the shipped model with the experiments' preset
 (``default``, ``obstacles`` with obstacles), its step-time settings included
 (``limit_steps``, ``qp_iter_limit``, ``max_obstacles``: docs/CONTROL.md);
 ``baseline`` is the same preset with them off (:data:`BASELINE`), replayed on the
-same states right after it, and the table gives preset/baseline ratios. A Python time is the pilot's step
+same states right after it, and the table gives preset/baseline ratios; ``dkmpc_flown``
+is the whole pilot the experiments fly on the circle (:func:`~dkmpc.control.presets.preset_pilot`:
+the rotor feed-forward and the integral action around the same step). A Python time is the pilot's step
 (estimator + compute + observer update) with one BLAS thread, a C time the
 exported step (``dkmpc export``, built with its Makefile) timed in C by its
 replay driver, and "C via ctypes" the same step called from Python as a pilot
@@ -37,7 +39,7 @@ from threadpoolctl import threadpool_limits
 
 from dkmpc.control.base import Measurement, Pilot
 from dkmpc.control.nmpc import NMPC, NMPCConfig
-from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
+from dkmpc.control.presets import dkmpc_config, dkmpc_pilot, preset_pilot
 from dkmpc.errors import DkmpcError
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export.c_controller import load as load_c
@@ -144,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
                     counts = pilot.controller.solve_counts  # type: ignore[attr-defined]
                     n_qp, n_all = counts["qp"], counts["qp"] + counts["unconstrained"]
                     add(label, s, H, t, qp_share=n_qp / max(1, n_all))
+                if s == "circle":  # as flown: the rotor feed-forward and the integral action around it
+                    flown = preset_pilot(model, H, "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
+                    add("dkmpc_flown", s, H, time_pilot(flown, flights[s], H, args.steps))
                 if lib is not None and c_pilot is not None and SCENARIO_PRESET[s] == "default":
                     add("dkmpc_c", s, H, time_c(lib, flights[s], H, args.steps))
                     if s == "circle":
@@ -179,6 +184,11 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
             f"{cell('nmpc_rti'):>19} | {cell('nmpc_ipopt'):>21} | {p / c:5.1f} | {rti / c:6.0f} | {rti / ct:6.0f} | "
             f"{rti / p:6.1f} | {ip / c:7.0f} | {ip / p:8.0f}"
         )
+    print("\nDK-MPC as the experiments fly it (rotor feed-forward and integral action around the Python step):")
+    for H in HORIZONS:
+        f, p = by.get(("dkmpc_flown", "circle", H)), by.get(("dkmpc", "circle", H))
+        extra = "" if f is None or p is None else f"  (+{f['median_us'] - p['median_us']:.0f} us median)"
+        print(f"{H:>3} | {fmt(f):>15}{extra}")
     cpu = lambda r: "n/a" if r is None else f"{r['cpu_median_us']:.0f} / {r['cpu_p99_us']:.0f} / {r['cpu_max_us']:.0f}"
     least = lambda r: (
         ""

@@ -80,19 +80,22 @@ def test_factories_and_worlds_pickle():
     assert back[1]().vehicle.mass_kg == pytest.approx(1.1 * PELICAN.mass_kg)
 
 
-def test_dkmpc_and_nmpc_fly_with_the_same_integral_action_unless_told_not_to():
+def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to():
+    from dkmpc.control.feedforward import ReferenceFeedForward
     from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.control.nmpc import NMPC
     from dkmpc.control.offset_free import IntegralAction
-    from dkmpc.control.presets import INTEGRAL
+    from dkmpc.control.presets import INTEGRAL, NMPC_INTEGRAL
 
     on = ControllerSpec(names=("dkmpc", "nmpc_fast")).factories()
     off = ControllerSpec(names=("dkmpc", "nmpc_fast"), integral=False).factories()
-    for name, inner in (("dkmpc", LatentMPC), ("nmpc_fast", NMPC)):
+    # the shipped model has rotor states: DK-MPC flies the rotor feed-forward inside the integral action
+    for name, inner, gains in (("dkmpc", ReferenceFeedForward, INTEGRAL), ("nmpc_fast", NMPC, NMPC_INTEGRAL)):
         wrapped = on[name](5).controller
         assert isinstance(wrapped, IntegralAction) and isinstance(wrapped.inner, inner)
-        assert wrapped.gains == INTEGRAL
+        assert wrapped.gains == gains
         assert isinstance(off[name](5).controller, inner)
+    assert isinstance(off["dkmpc"](5).controller.inner, LatentMPC)
     nmpc = on["nmpc_fast"](5).controller
     np.testing.assert_array_equal(nmpc._hi, nmpc.inner.u_max)  # saturation pauses it at NMPC's own bounds
 

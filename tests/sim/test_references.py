@@ -141,3 +141,19 @@ def test_linear_move_reaches_goal():
     np.testing.assert_allclose(s[:101, 0:3], np.tile([0, 0, 1], (101, 1)), atol=1e-12)
     np.testing.assert_allclose(s[500:, 0:3], np.tile([4, 0, 1], (101, 1)), atol=1e-12)
     assert s[300, 6] == pytest.approx(35 / 16, rel=1e-9)
+
+
+def test_demand_of_a_circle_is_its_speed_centripetal_acceleration_and_bank_angle():
+    r, v, g = 1.5, 3.0, 9.81
+    d = circle(r, v, duration_s=8.0, ramp_s=0.0).demand()  # no ramp: at speed throughout
+    a = v**2 / r
+    assert d["peak_speed_m_s"] == pytest.approx(v, rel=1e-3)
+    assert d["peak_accel_m_s2"] == pytest.approx(a, rel=2e-3)
+    assert d["peak_tilt_rad"] == pytest.approx(np.arctan(a / g), rel=2e-3)
+    slow = circle(r, 1.0, duration_s=8.0, ramp_s=0.0).demand()  # a third of the speed: a ninth of the acceleration
+    assert slow["peak_accel_m_s2"] == pytest.approx(a / 9, rel=2e-3)
+    assert slow["peak_tilt_rad"] < d["peak_tilt_rad"]
+    ramped = circle(r, v, duration_s=8.0).demand()  # the ramp's tangential acceleration adds to the turn's
+    assert ramped["peak_accel_m_s2"] > d["peak_accel_m_s2"]
+    hover = step_sequence([(0.0, 0.0, 1.0, 0.0)], hold_s=1.0).demand()
+    assert hover == {"peak_speed_m_s": 0.0, "peak_accel_m_s2": 0.0, "peak_tilt_rad": 0.0}

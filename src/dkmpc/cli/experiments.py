@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -127,6 +128,21 @@ def _track(args: argparse.Namespace, ctrl, plant, out, dur: dict, common: dict) 
     return track.track(ctrl, plant, out, horizon=args.horizon, references=refs, **named, **dur, **common)
 
 
+def _warn_beyond_envelope(demand: dict, vehicle) -> None:
+    """One line on stderr per path that asks for more tilt than DK-MPC's soft tilt limit allows."""
+    from dkmpc.control.presets import tilt_limit_rad
+
+    limit = tilt_limit_rad(vehicle)
+    for name, d in demand.items():
+        if d["peak_tilt_rad"] > limit:
+            print(
+                f"warning: {name} asks for {math.degrees(d['peak_tilt_rad']):.0f} deg of tilt (peak speed "
+                f"{d['peak_speed_m_s']:.2f} m/s, acceleration {d['peak_accel_m_s2']:.1f} m/s^2); DK-MPC's soft tilt "
+                f"limit for {vehicle.name} is {math.degrees(limit):.0f} deg, so it will cut the turns",
+                file=sys.stderr,
+            )
+
+
 def cmd_task(args: argparse.Namespace) -> int:
     from dkmpc.experiments import avoid, moving_target, stabilize, sweep
 
@@ -147,6 +163,8 @@ def cmd_task(args: argparse.Namespace) -> int:
         m = stabilize.stabilize(ctrl, plant, out, horizon=args.horizon, **hold, **common)
     elif args.command == "track":
         m = _track(args, ctrl, plant, out, dur, common)
+        if "dkmpc" in ctrl:
+            _warn_beyond_envelope(m["demand"], vehicle)
         if args.json and len(ctrl) == 1 and len(m["paths"]) == 1:
             # one controller on one path: print that run's metrics object
             (only,) = m["paths"].values()

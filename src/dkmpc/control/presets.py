@@ -17,8 +17,8 @@ funnel at the speed limit, so it acts only where a reference asks for more than
 that (a raw step), never on a path the vehicle can fly.
 
 * ``default``: the vehicle's rotor-speed bounds (not the training data's
-  range), the tracking weights :data:`Q_STATE`, the input weight of the
-  horizon (:func:`input_weight`), the envelope's soft tilt and speed limits,
+  range), the tracking weights :data:`Q_STATE`, the input weight
+  :data:`R_INPUT`, the envelope's soft tilt and speed limits,
   the DARE terminal cost, the reference governor; as flown
   (:func:`preset_pilot`) also the flat path's rotor feed-forward in the
   reference rows of a rotor-state model
@@ -72,20 +72,19 @@ OBSTACLE_YAW_RATE = 0.5
 OBSTACLE_ENVELOPE_SHARE = 0.4
 #: Soft altitude floor with obstacles [m] (with obstacles a short horizon dodged downwards into the ground).
 OBSTACLE_FLOOR = {"pz": 0.5}
-#: Input weight of the ``default`` and ``obstacles`` presets at long horizons (docs/CONTROL.md).
+#: Input weight of the ``default`` and ``obstacles`` presets (docs/CONTROL.md; a lighter one at short horizons
+#: tracked fast turns closer but crashed raw steps with two steps of delay at H = 5: "Fast paths").
 R_INPUT = 3.0
-#: ... and at short ones: up to :data:`SHORT_HORIZON` steps the terminal cost dominates the plan and a lighter
-#: input weight lets it follow a fast turn; from :data:`LONG_HORIZON` on :data:`R_INPUT`, linear between
-#: (docs/CONTROL.md, "Fast paths").
-R_INPUT_SHORT = 2.0
-SHORT_HORIZON, LONG_HORIZON = 10, 20
 #: Tracking weights of the ``default`` and ``obstacles`` presets: :data:`DEFAULT_Q_STATE` without the
 #: roll and pitch references and with a fifth of its roll- and pitch-rate weight (a flat reference's
 #: attitude and rates leave out the aerodynamics the model has learned; weighing them pulled fast
 #: turns inwards; docs/CONTROL.md, "Fast paths").
 Q_STATE: dict[str, float] = {**DEFAULT_Q_STATE, "roll": 0.0, "pitch": 0.0, "p": 0.01, "q": 0.01}
 #: Integral action of the ``default`` and ``obstacles`` presets.
-INTEGRAL = IntegralGains(k_i_per_s=1.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5)
+INTEGRAL = IntegralGains(k_i_per_s=3.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5)
+#: The same integral action around NMPC in the experiments (a gain of 3 / s, DK-MPC's, left NMPC a larger
+#: periodic offset on a figure-eight in wind than 1 / s did; docs/CONTROL.md).
+NMPC_INTEGRAL = IntegralGains(k_i_per_s=1.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5)
 #: Bounded step time (docs/CONTROL.md): soft limits and keep-out at 8 spread steps, DAQP capped at 40
 #: iterations (a capped step flies the shifted plan), the QP for up to 3 spheres set up beforehand.
 STEP_TIME = {"limit_steps": 8, "qp_iter_limit": 40}
@@ -146,24 +145,13 @@ def envelope(model: NumpyKoopman, vehicle: Vehicle) -> Envelope:
     )
 
 
-def input_weight(horizon: int | None) -> float:
-    """The presets' input weight at ``horizon`` steps (:data:`R_INPUT_SHORT` .. :data:`R_INPUT`; ``None``: the
-    long-horizon one)."""
-    if horizon is None:
-        return R_INPUT
-    u = min(1.0, max(0.0, (int(horizon) - SHORT_HORIZON) / (LONG_HORIZON - SHORT_HORIZON)))
-    return R_INPUT_SHORT + u * (R_INPUT - R_INPUT_SHORT)
-
-
 def dkmpc_settings(
     model: NumpyKoopman,
     preset: str = "default",
     vehicle: Vehicle = PELICAN,
     overrides: Mapping[str, Any] | None = None,
-    horizon: int | None = None,
 ) -> dict[str, Any]:
-    """The :class:`LatentMPCConfig` fields of ``preset`` on ``model`` flying ``vehicle`` (all but the horizon;
-    the input weight is the one for ``horizon``, :func:`input_weight`).
+    """The :class:`LatentMPCConfig` fields of ``preset`` on ``model`` flying ``vehicle`` (all but the horizon).
 
     Raises:
         ConfigError: an unknown preset.
@@ -195,7 +183,7 @@ def dkmpc_settings(
         "u_min_rad_s": float(vehicle.rotor_speed_min_rad_s),
         "u_max_rad_s": float(vehicle.rotor_speed_max_rad_s),
         "q_state": {k: v for k, v in Q_STATE.items() if k in model.state_names},
-        "r_input": input_weight(horizon),
+        "r_input": R_INPUT,
         "state_abs_max": {k: v for k, v in limits.items() if k in model.state_names},
         "state_min": dict(OBSTACLE_FLOOR) if preset == "obstacles" else {},
         "governor_speed_m_s": env.speed_xy_m_s,
@@ -213,7 +201,7 @@ def dkmpc_config(
     overrides: Mapping[str, Any] | None = None,
 ) -> LatentMPCConfig:
     """``preset`` on ``model`` at ``horizon`` as a checked :class:`LatentMPCConfig`."""
-    settings = dkmpc_settings(model, preset, vehicle, overrides, horizon)
+    settings = dkmpc_settings(model, preset, vehicle, overrides)
     return LatentMPCConfig.from_dict({**settings, "horizon": int(horizon)})
 
 

@@ -164,7 +164,7 @@ class ControllerSpec:
         nmpc: overrides of :class:`~dkmpc.control.nmpc.NMPCConfig` (except
             ``horizon`` and ``solver``).
         integral: DK-MPC and NMPC both fly with integral action on the position error
-            (:class:`~dkmpc.control.offset_free.IntegralAction`, :data:`~dkmpc.control.presets.INTEGRAL`),
+            (:class:`~dkmpc.control.offset_free.IntegralAction`, :data:`~dkmpc.control.presets.NMPC_INTEGRAL`),
             so neither has an advantage against steady disturbances; ``False`` flies both without.
         vehicle: the vehicle every controller flies by (bounds, nominal model, the envelope): the
             plant's nominal vehicle. A DK-MPC model of another vehicle is refused.
@@ -292,13 +292,13 @@ class NmpcFactory:
     def __call__(self, horizon: int) -> Pilot:
         from dkmpc.control.nmpc import NMPC, NMPCConfig
         from dkmpc.control.offset_free import IntegralAction
-        from dkmpc.control.presets import INTEGRAL
+        from dkmpc.control.presets import NMPC_INTEGRAL
 
         cfg = NMPCConfig(**{**self.overrides, "horizon": int(horizon), "solver": self.solver})
         nmpc = NMPC(self.vehicle, config=cfg)
         if not self.integral:
             return Pilot(nmpc)
-        return Pilot(IntegralAction(nmpc, INTEGRAL, nmpc.u_min, nmpc.u_max))
+        return Pilot(IntegralAction(nmpc, NMPC_INTEGRAL, nmpc.u_min, nmpc.u_max))
 
 
 class Se3Factory:

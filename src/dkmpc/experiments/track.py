@@ -110,7 +110,7 @@ def track(
         seed: plant seed.
 
     Returns:
-        ``{"task", "horizon", "paths": {path: {name: metrics}}, "figures"}``.
+        ``{"task", "horizon", "paths": {path: {name: metrics}}, "demand": {path: Reference.demand()}, "figures"}``.
     """
     out = prepare_out(out_dir)
     dt_s = plant_factory().dt_s
@@ -131,4 +131,8 @@ def track(
         figures.append(save_figure(plot_tracking(results, f"Trajectory tracking: {pname}"), out, f"track_{pname}"))
         figures.append(save_figure(plot_path_3d(results, f"Trajectory tracking: {pname}"), out, f"track_{pname}_3d"))
     named = {} if references is not None else {"speed_m_s": speed_m_s, "size_m": size_m}
-    return write_metrics(out, {"task": "track", "horizon": horizon, **named, "paths": per_path, "figures": figures})
+    demand = {pname: ref.demand() for pname, ref in refs.items()}
+    return write_metrics(
+        out,
+        {"task": "track", "horizon": horizon, **named, "paths": per_path, "demand": demand, "figures": figures},
+    )

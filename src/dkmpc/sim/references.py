@@ -87,6 +87,19 @@ class Reference:
         """``(n, 12)`` reference states for steps ``0 .. n-1`` (held at the end)."""
         return self._rows(np.arange(n)).copy()
 
+    def demand(self) -> dict[str, float]:
+        """What flying the reference asks of a vehicle: its peak speed [m/s], acceleration [m/s^2]
+        (central differences of the velocity) and tilt [rad] (the angle of its attitudes' body z axis
+        from vertical)."""
+        s = self._states
+        acc = np.gradient(s[:, 6:9], self.dt_s, axis=0) if self.n_samples > 1 else np.zeros((1, 3))
+        tilt = np.arccos(np.clip(np.cos(s[:, 3]) * np.cos(s[:, 4]), -1.0, 1.0))
+        return {
+            "peak_speed_m_s": float(np.max(np.linalg.norm(s[:, 6:9], axis=1))),
+            "peak_accel_m_s2": float(np.max(np.linalg.norm(acc, axis=1))),
+            "peak_tilt_rad": float(np.max(tilt)),
+        }
+
 
 class MovingTarget(Reference):
     """A target on a path the controller does not know in advance.
