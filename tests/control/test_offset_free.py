@@ -111,3 +111,33 @@ def test_paper_preset_is_the_papers_cost_and_nothing_else(km):
     # the latent weight is the identity, not the state weight mapped through the read-out
     np.testing.assert_allclose(pilot.controller.W, np.eye(m.latent_dim))
     np.testing.assert_allclose(pilot.controller.P, pilot.controller.W)  # terminal "q": the stage weight
+
+
+def test_turn_rate_fade_halves_the_increment_at_its_turn_rate(km):
+    w0, r, n = 2.0, 1.0, 50
+    window = lambda w: np.array(
+        [[0, 0, 0, 0, 0, 0, np.cos(w * k * DT), np.sin(w * k * DT), 0, 0, 0, 0] for k in (0, 1)]
+    )
+    gains = IntegralGains(k_i_per_s=1.0, error_band_m=0.5, speed_band_m_s=5.0, max_shift_m=1.0, turn_rate_rad_s=w0)
+    *_, ctrl = _setup(km, gains)
+    assert ctrl.turn_fade(np.zeros((11, 12))) == 1.0  # a hover integrates fully
+    straight = np.zeros((11, 12))
+    straight[:, 6] = 3.0
+    assert ctrl.turn_fade(straight) == 1.0
+    # a unit-speed turn at w rad/s (r = 1 m): 1 / (1 + (w / w0)^2); at w0 one half
+    assert ctrl.turn_fade(window(w0 / r)) == pytest.approx(0.5, rel=1e-4)
+    assert ctrl.turn_fade(window(3 * w0)) == pytest.approx(0.1, rel=2e-3)  # finite differences
+    # the integral of a constant error of 0.1 m on the turn at w0 moves at half speed
+    ref = np.zeros((11, 12))
+    ref[:2] = window(w0)
+    x = np.zeros(12)
+    x[0] = 0.1
+    for _ in range(n):
+        ctrl.compute(x, ref)
+    np.testing.assert_allclose(ctrl.shift_m[0], -1.0 * 0.5 * n * DT * 0.1, rtol=1e-4)
+    *_, plain = _setup(km, IntegralGains(k_i_per_s=1.0, error_band_m=0.5, speed_band_m_s=5.0, max_shift_m=1.0))
+    for _ in range(n):
+        plain.compute(x, ref)
+    np.testing.assert_allclose(plain.shift_m[0], -1.0 * n * DT * 0.1, rtol=1e-9)  # no fade: the full increment
+    with pytest.raises(ConfigError, match="turn_rate_rad_s"):
+        IntegralGains(turn_rate_rad_s=0.0)

@@ -15,6 +15,13 @@ neither a raw step's transient nor the approach to a new set-point winds it up, 
 a path or in hover does), while the last command was inside the rotor bounds (saturation would wind
 it up), and while the controller reports a normal solve; ``|k_i I|`` is clamped to ``max_shift_m``
 per axis.
+
+Turn-rate fade: on a path that turns at ``w`` rad/s the controller's own tracking error turns with
+it, and an integrator of a rotating error shifts the references by a vector ``k_i / w`` times the
+error, a quarter turn behind: on fast turns (``w`` of the order of ``k_i``) it adds error instead of
+removing offset. With ``turn_rate_rad_s = w0`` the integral moves by ``1 / (1 + (w / w0)^2)`` of its
+increment, ``w`` the reference's horizontal turn rate now (``|v x a| / |v|^2`` from its first two
+rows): a hover or a straight line integrates fully, a 3 m/s turn of 1 m radius at a tenth of it.
 """
 
 from __future__ import annotations
@@ -40,6 +47,8 @@ class IntegralGains:
         speed_band_m_s: ... and every axis' velocity error below this [m/s].
         max_shift_m: largest reference shift per axis [m].
         axes: the position axes integrated (``(0, 1, 2)``: x, y, z).
+        turn_rate_rad_s: the reference turn rate at which the integral moves at half speed [rad/s]
+            (module docstring); ``None``: always at full speed.
     """
 
     k_i_per_s: float = 1.0
@@ -47,9 +56,11 @@ class IntegralGains:
     speed_band_m_s: float = 0.2
     max_shift_m: float = 0.5
     axes: tuple[int, ...] = (0, 1, 2)
+    turn_rate_rad_s: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("k_i_per_s", "error_band_m", "speed_band_m_s", "max_shift_m"):
+        names = ("k_i_per_s", "error_band_m", "speed_band_m_s", "max_shift_m")
+        for name in names + (("turn_rate_rad_s",) if self.turn_rate_rad_s is not None else ()):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"IntegralGains.{name} = {v!r}; expected a finite value > 0")
@@ -94,6 +105,18 @@ class IntegralAction:
         """``(3,)`` the reference shift applied now [m] (``-k_i I``)."""
         return -self.gains.k_i_per_s * self._integral
 
+    def turn_fade(self, ref: np.ndarray) -> float:
+        """The share of its increment the integral moves by on the ``(H+1, 12)`` window ``ref`` (module
+        docstring; 1 without ``turn_rate_rad_s`` or on a window of one row)."""
+        w0 = self.gains.turn_rate_rad_s
+        if w0 is None or len(ref) < 2:
+            return 1.0
+        v = ref[0, 6:8]
+        a = (ref[1, 6:8] - v) / self.dt_s
+        vv = float(v @ v)
+        w = abs(float(v[0] * a[1] - v[1] * a[0])) / vv if vv > 1e-6 else 0.0
+        return 1.0 / (1.0 + (w / w0) ** 2)
+
     def reset(self) -> None:
         """Forget the integral and reset the inner controller."""
         self._integral[:] = 0.0
@@ -107,7 +130,7 @@ class IntegralAction:
         ev = (np.asarray(x[6:9], dtype=float) - ref[0, 6:9])[self._axes]
         near = bool(np.all(np.abs(e) < g.error_band_m)) and bool(np.all(np.abs(ev) < g.speed_band_m_s))
         if not self._paused and near and bool(np.all(np.isfinite(e))):
-            self._integral[self._axes] += self.dt_s * e
+            self._integral[self._axes] += self.dt_s * self.turn_fade(ref) * e
             limit = g.max_shift_m / g.k_i_per_s
             np.clip(self._integral, -limit, limit, out=self._integral)
         shifted = np.array(ref, dtype=float)
