@@ -102,7 +102,8 @@ class ClosedLoopResult:
         rotor_speeds: ``(N+1, 4)`` the plant's actual rotor speeds [rad/s].
         ref: ``(N+1, 12)`` reference states the run is scored against.
         status: ``N`` controller statuses.
-        solve_time_s: ``(N,)`` controller time per step [s].
+        solve_time_s: ``(N,)`` time per step [s]: wall clock of the estimator and controller call.
+        cpu_time_s: ``(N,)`` the same calls' CPU time of the thread [s], where the fleet measured it.
         exit: how the run ended. crash_reason: a description of the crash, or ``None``.
         reference_kind: the reference's ``kind``.
         segments: step segments of a step-sequence reference.
@@ -142,6 +143,7 @@ class ClosedLoopResult:
     vehicle_radius_m: float = 0.0
     bugs: list[str] = field(default_factory=list)
     commands: np.ndarray | None = None
+    cpu_time_s: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -262,6 +264,7 @@ def run_fleet(
     us = np.empty((n, B, NU))
     sent = np.empty((n, B, NU))
     times = np.empty((n, B))
+    cpu = np.full((n, B), np.nan)
     status: list[list[Status]] = [[] for _ in range(B)]
     preds: list[list[np.ndarray | None]] | None = [[] for _ in range(B)] if record_predictions else None
     bugs: list[list[str]] = [[] for _ in range(B)]
@@ -308,6 +311,8 @@ def run_fleet(
         controller.commit(u)
         applied = chain.actuate(u)
         us[k], sent[k], times[k] = applied, u, out.solve_time_s
+        if out.cpu_time_s is not None:
+            cpu[k] = out.cpu_time_s
         with np.errstate(all="ignore"):  # a crashed vehicle may go non-finite; it is not recorded
             xs[k + 1] = plant.step(applied)
         ws[k + 1] = plant.rotor_speeds
@@ -342,6 +347,7 @@ def run_fleet(
                 ref=ref.states(m + 1),
                 status=status[i],
                 solve_time_s=times[:m, i].copy(),
+                cpu_time_s=None if np.isnan(cpu[:m, i]).any() else cpu[:m, i].copy(),
                 exit=ExitStatus.COMPLETED if end is None else end[0],
                 crash_reason=None if end is None else end[1],
                 reference_kind=ref.kind,

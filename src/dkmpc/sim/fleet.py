@@ -55,13 +55,16 @@ class FleetPlant(Protocol):
 
 @dataclass
 class FleetStep:
-    """What a fleet controller returns each step: ``u (B, 4)``, ``B`` statuses, ``(B,)`` solve times [s]
-    and, per vehicle, the predicted states or ``None``."""
+    """What a fleet controller returns each step: ``u (B, 4)``, ``B`` statuses, ``(B,)`` step times [s]
+    (wall clock of each vehicle's estimator and controller call), per vehicle the predicted states or
+    ``None``, and optionally ``(B,)`` the same calls' CPU time of the thread [s] (the controller's own cost,
+    without the time other processes took)."""
 
     u: np.ndarray
     status: list[Status]
     solve_time_s: np.ndarray
     predicted_x: list[np.ndarray | None]
+    cpu_time_s: np.ndarray | None = None
 
 
 class FleetController(Protocol):
@@ -152,18 +155,18 @@ class PilotFleet:
         self, measurements: Sequence[Measurement], refs: np.ndarray, obstacles: ObstacleWindow | None
     ) -> FleetStep:
         u = np.empty((self.n, NU))
-        times = np.empty(self.n)
+        times, cpu = np.empty(self.n), np.empty(self.n)
         status, preds = [], []
         for i, (c, e) in enumerate(zip(self.controllers, self.estimators)):
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             res = c.compute(e.estimate(measurements[i]), refs[i], obstacles)
-            wall = time.perf_counter() - t0
+            times[i] = time.perf_counter() - t0
+            cpu[i] = time.thread_time() - c0
             u[i] = np.asarray(res.u, dtype=float).reshape(-1) if np.size(res.u) == NU else np.nan
-            solve = float(res.solve_time_s)
-            times[i] = solve if np.isfinite(solve) and solve > 0 else wall
             status.append(Status(res.status))
             preds.append(res.predicted_x)
-        return FleetStep(u, status, times, preds)
+        return FleetStep(u, status, times, preds, cpu)
 
     def commit(self, u: np.ndarray) -> None:
         for e, ui in zip(self.estimators, u):

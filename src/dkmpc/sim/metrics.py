@@ -181,6 +181,7 @@ def metrics_dict(result: ClosedLoopResult) -> dict:
         "steady_offset_m": float(np.linalg.norm(offset)),
         "steady_offset_xyz_m": [float(v) for v in offset],
         "step_time_us": step_time_us(result.solve_time_s),
+        "step_cpu_time_us": step_time_us(result.cpu_time_s if result.cpu_time_s is not None else np.empty(0)),
         "solver_failures": int(failures),
         "statuses": {str(s): result.status.count(s) for s in sorted(set(result.status))},
         "controller_bugs": len(result.bugs),
