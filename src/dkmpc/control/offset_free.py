@@ -84,6 +84,8 @@ class IntegralAction:
         self.gains = gains
         self._lo = np.asarray(u_min_rad_s, dtype=float)
         self._hi = np.asarray(u_max_rad_s, dtype=float)
+        tol = 1e-6 * (self._hi - self._lo)
+        self._lo_tol, self._hi_tol = self._lo + tol, self._hi - tol
         self._axes = list(gains.axes)
         self._integral = np.zeros(3)
         self._paused = False
@@ -111,10 +113,10 @@ class IntegralAction:
         w0 = self.gains.turn_rate_rad_s
         if w0 is None or len(ref) < 2:
             return 1.0
-        v = ref[0, 6:8]
-        a = (ref[1, 6:8] - v) / self.dt_s
-        vv = float(v @ v)
-        w = abs(float(v[0] * a[1] - v[1] * a[0])) / vv if vv > 1e-6 else 0.0
+        vx, vy = float(ref[0, 6]), float(ref[0, 7])
+        ax, ay = (float(ref[1, 6]) - vx) / self.dt_s, (float(ref[1, 7]) - vy) / self.dt_s
+        vv = vx * vx + vy * vy
+        w = abs(vx * ay - vy * ax) / vv if vv > 1e-6 else 0.0
         return 1.0 / (1.0 + (w / w0) ** 2)
 
     def reset(self) -> None:
@@ -126,17 +128,19 @@ class IntegralAction:
     def compute(self, x: np.ndarray, ref: np.ndarray, obstacles: ObstacleWindow | None = None) -> ControlResult:
         """Integrate the error of ``x`` against ``ref[0]``, then fly the shifted references."""
         g = self.gains
-        e = (np.asarray(x[:3], dtype=float) - ref[0, :3])[self._axes]
-        ev = (np.asarray(x[6:9], dtype=float) - ref[0, 6:9])[self._axes]
-        near = bool(np.all(np.abs(e) < g.error_band_m)) and bool(np.all(np.abs(ev) < g.speed_band_m_s))
-        if not self._paused and near and bool(np.all(np.isfinite(e))):
-            self._integral[self._axes] += self.dt_s * self.turn_fade(ref) * e
+        # scalar arithmetic on the three axes: a step's bookkeeping in few NumPy calls
+        e = [float(x[a]) - float(ref[0, a]) for a in self._axes]
+        ev = [float(x[6 + a]) - float(ref[0, 6 + a]) for a in self._axes]
+        # a NaN error fails the comparisons: nothing integrates
+        near = all(abs(v) < g.error_band_m for v in e) and all(abs(v) < g.speed_band_m_s for v in ev)
+        if not self._paused and near:
+            k = self.dt_s * self.turn_fade(ref)
             limit = g.max_shift_m / g.k_i_per_s
-            np.clip(self._integral, -limit, limit, out=self._integral)
+            for a, ea in zip(self._axes, e):
+                self._integral[a] = min(limit, max(-limit, self._integral[a] + k * ea))
         shifted = np.array(ref, dtype=float)
-        shifted[:, :3] += self.shift_m
+        shifted[:, :3] -= g.k_i_per_s * self._integral
         res = self.inner.compute(x, shifted, obstacles)
         u = np.asarray(res.u, dtype=float)
-        tol = 1e-6 * (self._hi - self._lo)
-        self._paused = res.status != Status.OK or bool(np.any(u <= self._lo + tol) or np.any(u >= self._hi - tol))
+        self._paused = res.status != Status.OK or bool(np.any(u <= self._lo_tol) or np.any(u >= self._hi_tol))
         return res

@@ -152,7 +152,13 @@ def collective_feedforward(
         g_m_s2: gravity [m/s^2].
     """
     vz = ref[:, 8]
-    az = np.gradient(vz, dt_s) if len(vz) > 1 else np.zeros(1)
-    ratio = (1.0 + az / g_m_s2) / np.maximum(np.cos(ref[:, 3]) * np.cos(ref[:, 4]), 1e-6)
-    w = np.asarray(hover_rad_s, float)[None, :] * np.sqrt(np.maximum(ratio, 0.0))[:, None]
-    return np.clip(w, u_min_rad_s, u_max_rad_s)
+    ratio = np.zeros(len(vz))  # a_z: np.gradient's differences (central inside, one-sided at the ends)
+    if len(vz) > 1:
+        ratio[1:-1] = (vz[2:] - vz[:-2]) * (0.5 / dt_s)
+        ratio[0], ratio[-1] = (vz[1] - vz[0]) / dt_s, (vz[-1] - vz[-2]) / dt_s
+    ratio *= 1.0 / g_m_s2
+    ratio += 1.0
+    ratio /= np.maximum(np.cos(ref[:, 3]) * np.cos(ref[:, 4]), 1e-6)
+    np.sqrt(np.maximum(ratio, 0.0, out=ratio), out=ratio)
+    w = np.multiply.outer(ratio, np.asarray(hover_rad_s, dtype=float))
+    return np.minimum(np.maximum(w, u_min_rad_s, out=w), u_max_rad_s, out=w)
