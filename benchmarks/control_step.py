@@ -12,7 +12,8 @@ same states right after it, and the table gives preset/baseline ratios; ``dkmpc_
 is the whole pilot the experiments fly on the circle (:func:`~dkmpc.control.presets.preset_pilot`:
 the rotor feed-forward and the integral action around the same step). A Python time is the pilot's step
 (estimator + compute + observer update) with one BLAS thread, a C time the
-exported step (``dkmpc export``, built with its Makefile) timed in C by its
+exported step (``dkmpc export``, built with its Makefile and the host's flags,
+:data:`~dkmpc.export.verify.HOST_CFLAGS`) timed in C by its
 replay driver, and "C via ctypes" the same step called from Python as a pilot
 (:class:`~dkmpc.export.c_controller.CController`, timed like the Python one); the
 first steps of each run (warm-up) are dropped. Beside the wall clock the table
@@ -96,7 +97,7 @@ def c_library(model, horizon: int, work: Path) -> tuple[Path, Pilot]:
     Python pilot through ctypes (:class:`~dkmpc.export.c_controller.CController`)."""
     out = work / f"h{horizon}"
     export_c(model, dkmpc_config(model, horizon, "default"), PELICAN.motor_tau_s, out, daqp_sources())
-    return build(out, "replay"), Pilot(load_c(out, model.dt_s))
+    return build(out, "replay", host_tuned=True), Pilot(load_c(out, model.dt_s, host_tuned=True))
 
 
 def time_c(lib: Path, flight: RecordedFlight, horizon: int, steps: int) -> np.ndarray:

@@ -187,3 +187,14 @@ def test_unreachable_pypi_is_one_clear_line(tmp_path, monkeypatch, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("dkmpc: error: could not fetch")
+
+
+def test_host_flags_come_from_cflags_where_it_is_set(monkeypatch):
+    from dkmpc.export.verify import HOST_CFLAGS, compiler, host_cflags
+
+    monkeypatch.setenv("CFLAGS", "-std=c99 -O1")
+    assert host_cflags() == "-std=c99 -O1"
+    monkeypatch.delenv("CFLAGS")
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    assert host_cflags() in (HOST_CFLAGS, None)  # None only where the compiler refuses -march=native

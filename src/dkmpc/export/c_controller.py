@@ -89,6 +89,7 @@ class CController:
             lib.dkmpc_free(ctypes.c_void_p(self._ptr))
 
 
-def load(export_dir: str | Path, dt_s: float) -> CController:
-    """Build an export's ``libdkmpc.so`` (if needed) and load it as a :class:`CController`."""
-    return CController(build(export_dir, "libdkmpc.so"), dt_s)
+def load(export_dir: str | Path, dt_s: float, host_tuned: bool = False) -> CController:
+    """Build an export's ``libdkmpc.so`` (if needed; ``host_tuned``: :func:`~dkmpc.export.verify.build`'s)
+    and load it as a :class:`CController`."""
+    return CController(build(export_dir, "libdkmpc.so", host_tuned=host_tuned), dt_s)

@@ -12,7 +12,7 @@ from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
 from dkmpc.export.c_export import COVERS, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, daqp_sources
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import VERIFY_SCENARIOS, _stack, build, compare, compiler, replay_c, replay_python
+from dkmpc.export.verify import VERIFY_SCENARIOS, _stack, build, compare, compiler, host_cflags, replay_c, replay_python
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -54,7 +54,7 @@ def run_export(
     }
     if not verify:
         return report
-    lib = build(out_dir, "replay")
+    lib = build(out_dir, "replay", host_tuned=True)
     recorder = dkmpc_pilot(model, cfg, tau)
     with threadpool_limits(limits=1):  # one BLAS thread: what the control hot path runs with
         flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]
@@ -63,6 +63,6 @@ def run_export(
         py = replay_python(dkmpc_pilot(model, cfg, tau), xs, refs)
     ctrl = recorder.controller
     assert isinstance(ctrl, LatentMPC)
-    report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler()}
+    report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler(), "cflags": host_cflags()}
     report["verify"].update(compare(c, py, ctrl.u_min, ctrl.u_max))
     return report

@@ -42,8 +42,30 @@ def compiler() -> str | None:
     return shutil.which("cc") or shutil.which("gcc")
 
 
-def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0) -> Path:
+#: The flags of a build tuned for the machine it runs on (``build(host_tuned=True)``): the exported
+#: Makefile's own flags stay portable, for the target.
+HOST_CFLAGS = "-std=c99 -O3 -march=native -Wall"
+
+
+def host_cflags() -> str | None:
+    """:data:`HOST_CFLAGS` where the compiler takes them, else ``None``; ``$CFLAGS`` wins where it is set."""
+    if os.environ.get("CFLAGS"):
+        return os.environ["CFLAGS"]
+    cc = compiler()
+    if cc is None:
+        return None
+    try:
+        probe = subprocess.run([cc, *HOST_CFLAGS.split(), "-E", "-x", "c", os.devnull], capture_output=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return HOST_CFLAGS if probe.returncode == 0 else None
+
+
+def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0, host_tuned: bool = False) -> Path:
     """``make <target>`` in an export folder (``replay``: ``libdkmpc_replay.so``); returns what it built.
+
+    With ``host_tuned`` the controller is compiled with :func:`host_cflags` (for timing it on this machine,
+    as ``dkmpc export --verify`` and the benchmark do); otherwise with the Makefile's portable flags.
 
     Raises:
         ExportError: no compiler or make, or the build failed (its last lines in the message).
@@ -53,8 +75,13 @@ def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0)
         raise ExportError(f"building the export needs a C compiler and make; found cc={cc}, make={make}")
     out = Path(out_dir)
     jobs = str(max(1, min(4, os.cpu_count() or 1)))
+    flags = host_cflags() if host_tuned else None
+    extra = [f"CFLAGS={flags}"] if flags else []
     run = subprocess.run(
-        [make, "-C", str(out), "-j", jobs, f"CC={cc}", target], capture_output=True, text=True, timeout=timeout_s
+        [make, "-C", str(out), "-j", jobs, f"CC={cc}", *extra, target],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
     )
     if run.returncode != 0:
         tail = " | ".join((run.stderr or run.stdout).strip().splitlines()[-3:])
