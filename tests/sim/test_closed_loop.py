@@ -159,3 +159,24 @@ def test_fleet_of_one_equals_the_single_run_and_records_rotor_speeds(fakes):
     assert not np.allclose(two[1].x, one.x)
     np.testing.assert_array_equal(one.rotor_speeds[1:], one.u)  # the fake plant's rotors follow at once
     assert one.rotor_speeds.shape == (one.n_steps + 1, 4) and one.exit is ExitStatus.COMPLETED
+
+
+def test_the_collector_is_held_off_inside_the_loop_and_restored_after():
+    import gc
+
+    from dkmpc.sim.closed_loop import collector_held
+
+    assert gc.isenabled()
+    with collector_held():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with collector_held():
+            pass
+        assert not gc.isenabled()  # a caller that had it off keeps it off
+    finally:
+        gc.enable()
+    with pytest.raises(RuntimeError), collector_held():
+        raise RuntimeError("a failing step")
+    assert gc.isenabled()

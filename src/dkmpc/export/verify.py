@@ -44,7 +44,7 @@ def compiler() -> str | None:
 
 #: The flags of a build tuned for the machine it runs on (``build(host_tuned=True)``): the exported
 #: Makefile's own flags stay portable, for the target.
-HOST_CFLAGS = "-std=c99 -O3 -march=native -Wall"
+HOST_CFLAGS = "-std=c99 -O3 -march=native -ffp-contract=fast -Wall"
 
 
 def host_cflags() -> str | None:

@@ -21,11 +21,18 @@ A command that is NaN or outside the input bounds breaks the controller
 contract: it is recorded as a bug (:attr:`Status.BUG_NONFINITE` /
 :attr:`Status.BUG_OUT_OF_BOUNDS`) and replaced by the previous command /
 clipped.
+
+While the loop flies, Python's cyclic garbage collector is held off (:func:`collector_held`; it
+runs again afterwards, and reference counting frees everything else as usual): with torch and
+CasADi loaded a full collection takes tens of milliseconds, and one that fell inside a step was the
+step time's worst case (docs/CONTROL.md).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import gc
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -156,6 +163,18 @@ class ClosedLoopResult:
         return self.exit is not ExitStatus.COMPLETED
 
 
+@contextmanager
+def collector_held() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block, back to what it was after it."""
+    was_on = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_on:
+            gc.enable()
+
+
 def run_closed_loop(
     plant: Plant,
     controller: Controller,
@@ -280,49 +299,52 @@ def run_fleet(
     radii = None if obstacles is None else obstacles.radii + vehicle_radius_m
     desc = (names or ["fleet"])[0] if B == 1 else f"{B} vehicles"
     bar = progress_bar(n, desc, unit="step", enabled=progress, leave=False)
-    k = 0
-    while k < n and any(e is None for e in ended):
-        for i, r in enumerate(references):
-            refs[i] = r.window(k, rows - 1)
-        window = None if obstacles is None or radii is None else ObstacleWindow(obstacles.centers(k, rows - 1), radii)
-        if signals.ideal:
-            meas = [Measurement(xs[k, i], ws[k, i]) for i in range(B)]
-        else:
-            meas = chain.measurements(xs[k], ws[k])
-        out = controller.compute(meas, refs, window)
-        u = out.u
-        for i in range(B):
-            if ended[i] is not None:
-                u[i] = hover
-                continue
-            st = out.status[i]
-            if not np.all(np.isfinite(u[i])):
-                bugs[i].append(f"step {k}: non-finite command {u[i].tolist()!r}")
-                u[i], st = u_prev[i], Status.BUG_NONFINITE
-            elif np.any(u[i] < lo - 1e-6) or np.any(u[i] > hi + 1e-6):
-                bugs[i].append(
-                    f"step {k}: command {np.round(u[i], 2).tolist()} outside [{lo[0]:.1f}, {hi[0]:.1f}] rad/s"
-                )
-                u[i], st = np.clip(u[i], lo, hi), Status.BUG_OUT_OF_BOUNDS
-            status[i].append(st)
-            if preds is not None:
-                p = out.predicted_x[i]
-                preds[i].append(None if p is None else np.array(p, dtype=float))
-        controller.commit(u)
-        applied = chain.actuate(u)
-        us[k], sent[k], times[k] = applied, u, out.solve_time_s
-        if out.cpu_time_s is not None:
-            cpu[k] = out.cpu_time_s
-        with np.errstate(all="ignore"):  # a crashed vehicle may go non-finite; it is not recorded
-            xs[k + 1] = plant.step(applied)
-        ws[k + 1] = plant.rotor_speeds
-        u_prev = u.copy()
-        k += 1
-        for i in range(B):
-            if ended[i] is None:
-                steps[i] = k
-                ended[i] = arena.check(xs[k, i])
-        bar.update(1)
+    with collector_held():  # no cyclic garbage collection inside a timed step (module docstring)
+        k = 0
+        while k < n and any(e is None for e in ended):
+            for i, r in enumerate(references):
+                refs[i] = r.window(k, rows - 1)
+            window = (
+                None if obstacles is None or radii is None else ObstacleWindow(obstacles.centers(k, rows - 1), radii)
+            )
+            if signals.ideal:
+                meas = [Measurement(xs[k, i], ws[k, i]) for i in range(B)]
+            else:
+                meas = chain.measurements(xs[k], ws[k])
+            out = controller.compute(meas, refs, window)
+            u = out.u
+            for i in range(B):
+                if ended[i] is not None:
+                    u[i] = hover
+                    continue
+                st = out.status[i]
+                if not np.all(np.isfinite(u[i])):
+                    bugs[i].append(f"step {k}: non-finite command {u[i].tolist()!r}")
+                    u[i], st = u_prev[i], Status.BUG_NONFINITE
+                elif np.any(u[i] < lo - 1e-6) or np.any(u[i] > hi + 1e-6):
+                    bugs[i].append(
+                        f"step {k}: command {np.round(u[i], 2).tolist()} outside [{lo[0]:.1f}, {hi[0]:.1f}] rad/s"
+                    )
+                    u[i], st = np.clip(u[i], lo, hi), Status.BUG_OUT_OF_BOUNDS
+                status[i].append(st)
+                if preds is not None:
+                    p = out.predicted_x[i]
+                    preds[i].append(None if p is None else np.array(p, dtype=float))
+            controller.commit(u)
+            applied = chain.actuate(u)
+            us[k], sent[k], times[k] = applied, u, out.solve_time_s
+            if out.cpu_time_s is not None:
+                cpu[k] = out.cpu_time_s
+            with np.errstate(all="ignore"):  # a crashed vehicle may go non-finite; it is not recorded
+                xs[k + 1] = plant.step(applied)
+            ws[k + 1] = plant.rotor_speeds
+            u_prev = u.copy()
+            k += 1
+            for i in range(B):
+                if ended[i] is None:
+                    steps[i] = k
+                    ended[i] = arena.check(xs[k, i])
+            bar.update(1)
     bar.close()
 
     results = []
