@@ -62,11 +62,11 @@ def test_info_json_on_npz(tmp_path, capsys):
     x[:, 2] = np.linspace(1, 2, 11)
     u = np.full((11, 4), 500.0)
     u[3, 1] = 650.0
-    fs = FlightSet([Flight(np.arange(11) * 0.02, x, u), Flight(np.arange(5) * 0.02, x[:5], u[:5])])
+    fs = FlightSet([Flight(np.arange(11) * 0.01, x, u), Flight(np.arange(5) * 0.01, x[:5], u[:5])])
     fs.save(tmp_path / "s.npz")
     info = run_json(capsys, "data", "info", str(tmp_path / "s.npz"), "--json")
     assert info["format"] == "npz" and info["flights"] == 2 and info["samples"] == 16
-    assert info["dt_s"] == pytest.approx(0.02) and info["duration_s"] == pytest.approx(0.28)
+    assert info["dt_s"] == pytest.approx(0.01) and info["duration_s"] == pytest.approx(0.14)
     assert info["angle_unit_detected"] is None and info["has_rotor_speeds"] is False
     assert info["state_min"][2] == 1.0 and info["state_max"][2] == 2.0
     assert info["input_min"] == [500.0] * 4 and info["input_max"] == [500.0, 650.0, 500.0, 500.0]

@@ -79,6 +79,16 @@ def test_gap_bound_follows_a_slow_streams_own_spacing():
     assert "position" in res.report["upsampled"]
 
 
+def test_a_stream_slower_than_the_minimum_rate_is_refused_not_interpolated():
+    with pytest.raises(DataFormatError, match=r"position channel updates at 5 Hz \(0.2 s between updates\)"):
+        clean_log(make_raw(6.0, rate_hz=5.0), CRAZYFLIE)
+    assert len(clean_log(make_raw(6.0, rate_hz=10.0), CRAZYFLIE).flights) == 1  # 10 Hz (PX4's local position)
+    slow = CleanupOptions(min_rate_hz=4.0)
+    assert len(clean_log(make_raw(6.0, rate_hz=5.0), CRAZYFLIE, slow).flights) == 1
+    with pytest.raises(ConfigError, match="min_rate_hz"):
+        CleanupOptions(min_rate_hz=0.0)
+
+
 def test_ground_is_cut_only_with_idle_rotors():
     up = lambda s: np.clip((s - 2.0) / 0.25, 0, 1) * np.clip((8.0 - s) / 0.25, 0, 1)
     z = lambda s: 0.02 + 0.5 * up(s)

@@ -68,7 +68,9 @@ def test_a_5_hz_file_names_the_rate_found_and_needed(tmp_path):
     want = r"slow.csv: sampled at 5 Hz \(dt 0.2 s\); this needs 100 Hz \(dt 0.01 s\)"
     with pytest.raises(DataFormatError, match=want):
         load_flights(tmp_path / "slow.csv", expected_dt_s=0.01)
-    load_flights(tmp_path / "slow.csv")  # no rate asked for: it loads
+    with pytest.raises(DataFormatError, match=want):  # the project's 100 Hz is the default
+        load_flights(tmp_path / "slow.csv")
+    load_flights(tmp_path / "slow.csv", expected_dt_s=None)  # any rate asked for: it loads
     with pytest.raises(DataFormatError, match="sampled at 5 Hz"):
         check_rate(FlightSet([flight(dt=0.2)]), 0.01)
     check_rate(0.01, 0.01)

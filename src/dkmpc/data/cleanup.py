@@ -155,6 +155,12 @@ def clean_log(raw: RawLog, vehicle: Vehicle | None, options: CleanupOptions | No
     bounds: dict[str, float] = {}
     for name, (t, _, rep) in upd.items():
         med = float(np.median(np.diff(t))) if t.size > 1 else float("inf")
+        if name in REQUIRED_STREAMS and not med * o.min_rate_hz <= 1.0:
+            found = f"{1 / med:.3g} Hz ({med:.3g} s between updates)" if t.size > 1 else "a single update"
+            raise DataFormatError(
+                f"{src}: the {name} channel updates at {found}; resampling to {1 / o.dt_s:.4g} Hz needs at "
+                f"least {o.min_rate_hz:.3g} Hz"
+            )
         bounds[name] = max(o.max_gap_s, o.gap_factor * med)
         stream_info[name] = {
             "samples": int(raw.streams[name].t_s.size),

@@ -15,7 +15,7 @@ from dkmpc.data.crazyflie_usd import DEFAULT_VEHICLE, is_usd_log, read_crazyflie
 from dkmpc.data.csv import read_flight_csv, read_flight_csv_dir, write_flight_csv, write_flight_csv_dir
 from dkmpc.data.flight import FlightSet
 from dkmpc.data.pelican import read_pelican_mat
-from dkmpc.data.plausibility import check_set
+from dkmpc.data.plausibility import SAMPLE_TIME_S, check_set
 from dkmpc.data.rawlog import CleanupOptions
 from dkmpc.data.ulog import is_ulog, read_ulog
 from dkmpc.errors import ConfigError, DataFormatError
@@ -84,7 +84,7 @@ def load_flights(
     path: str | os.PathLike,
     *,
     vehicle: str | Path | Vehicle | None = None,
-    expected_dt_s: float | None = None,
+    expected_dt_s: float | None = SAMPLE_TIME_S,
     cleanup: CleanupOptions | None = None,
     allow_empty: bool = False,
     **reader_options: Any,
@@ -101,7 +101,8 @@ def load_flights(
             Crazyflie log defaults to ``"crazyflie"``; for the other formats it is only recorded in
             the set's meta (``"vehicle"``) when the file has none.
         expected_dt_s: the sample time the caller needs [s]; another one is refused
-            (:func:`~dkmpc.data.plausibility.check_rate`).
+            (:func:`~dkmpc.data.plausibility.check_rate`). Default: the project's 100 Hz
+            (:data:`~dkmpc.data.plausibility.SAMPLE_TIME_S`); ``None``: any steady rate.
         cleanup: clean-up settings for ULog and Crazyflie logs (:class:`CleanupOptions`).
         allow_empty: a ULog or Crazyflie log with no clean airborne segment gives an empty set whose
             meta says why (``empty_reason``), instead of an error.

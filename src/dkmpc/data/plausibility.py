@@ -3,8 +3,8 @@
 A value outside a generous physical range (:data:`BOUNDS`) is almost always a unit or parsing
 mistake (degrees read as radians, a sentinel like 1e30, rpm read as rad/s): the load is refused
 with a message naming the file, the flight, the sample and the channel. The sample time must be
-the same in every flight of a set and steady within each flight (:func:`check_set`), and a caller
-that needs a particular one (training, at the model's ``dt_s``) checks it with :func:`check_rate`.
+the same in every flight of a set and steady within each flight (:func:`check_set`), and it must be
+the project's 100 Hz (:data:`SAMPLE_TIME_S`; :func:`check_rate`) unless a caller asks for another.
 """
 
 from __future__ import annotations
@@ -17,6 +17,9 @@ from dkmpc.data.flight import Flight, FlightSet
 from dkmpc.errors import DataFormatError
 from dkmpc.state import INPUT_NAMES, STATE_NAMES
 
+#: The project's sample time [s]: every reader delivers 100 Hz, and a load refuses another rate unless told
+#: otherwise (:func:`dkmpc.data.loaders.load_flights`).
+SAMPLE_TIME_S = 0.01
 #: Allowed ``[lo, hi]`` per channel, inclusive (SI units; yaw is unwrapped, so it may exceed pi).
 BOUNDS: dict[str, tuple[float, float]] = {
     **dict.fromkeys(("px", "py", "pz"), (-1000.0, 1000.0)),  # [m]: within 1 km of the origin

@@ -77,6 +77,9 @@ class CleanupOptions:
         dropout_margin_s: samples cut on each side of a dropout with ``"split"`` [s].
         max_pose_gap_s: longest external-pose gap kept [s].
         max_jump_m: largest position change between updates beyond what the velocity explains [m].
+        min_rate_hz: slowest median update rate of a required stream [Hz]: a slower one is refused,
+            not interpolated to ``dt_s`` (8 Hz, 125 ms between updates, keeps PX4's 10 Hz local
+            position and refuses a 5 Hz log).
     """
 
     dt_s: float = 0.01
@@ -91,10 +94,11 @@ class CleanupOptions:
     dropout_margin_s: float = 0.02
     max_pose_gap_s: float = 0.3
     max_jump_m: float = 0.05
+    min_rate_hz: float = 8.0
 
     def __post_init__(self) -> None:
         positive = ("dt_s", "max_gap_s", "gap_factor", "min_segment_s", "ground_height_m", "idle_fraction",
-                    "dropout_ratio", "max_pose_gap_s", "max_jump_m")  # fmt: skip
+                    "dropout_ratio", "max_pose_gap_s", "max_jump_m", "min_rate_hz")  # fmt: skip
         for name in positive:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
