@@ -20,13 +20,25 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         preset: a DK-MPC preset (:mod:`dkmpc.control.presets`): what the experiments fly by default.
         overrides: config fields on top of the preset.
     """
+    from dkmpc.control.feedforward import ReferenceFeedForward
     from dkmpc.control.latent_mpc import LatentMPC
-    from dkmpc.control.presets import dkmpc_config
+    from dkmpc.control.offset_free import IntegralAction
+    from dkmpc.control.presets import dkmpc_config, preset_pilot
     from dkmpc.plant.profiles import PELICAN
 
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
     ctrl = LatentMPC(model, dkmpc_config(model, horizon, preset, vehicle, overrides))
     info = ctrl.qp_info()
+    # what the experiments wrap around it (preset_pilot): integral action, rotor feed-forward
+    flown = preset_pilot(model, horizon, preset, vehicle, overrides).controller
+    gains = flown.gains if isinstance(flown, IntegralAction) else None
+    inner = flown.inner if isinstance(flown, IntegralAction) else flown
+    info.update(
+        integral=None
+        if gains is None
+        else {"k_i_per_s": gains.k_i_per_s, "turn_rate_rad_s": gains.turn_rate_rad_s, "max_shift_m": gains.max_shift_m},
+        feedforward_tilt_rad=inner.tilt_rad if isinstance(inner, ReferenceFeedForward) else None,
+    )
     info.update(
         preset=preset,
         vehicle=vehicle.name,
@@ -84,6 +96,18 @@ def _info(args: argparse.Namespace) -> int:
     print(
         f"  rotor speeds       {info['u_min_rad_s'][0]:.1f}..{info['u_max_rad_s'][0]:.1f} rad/s "
         f"(vehicle {info['vehicle']}), soft limits {info['state_limits'] or 'none'}"
+    )
+    ig, ff = info["integral"], info["feedforward_tilt_rad"]
+    print(
+        "  around it          "
+        + (f"rotor feed-forward (reference tilt capped at {ff:.3f} rad), " if ff is not None else "")
+        + (
+            f"integral action ({ig['k_i_per_s']:g} / s"
+            + (f", faded on turns of {ig['turn_rate_rad_s']:g} rad/s" if ig["turn_rate_rad_s"] else "")
+            + ")"
+            if ig is not None
+            else "no integral action"
+        )
     )
     return 0
 
