@@ -57,8 +57,8 @@ class FleetPlant(Protocol):
 class FleetStep:
     """What a fleet controller returns each step: ``u (B, 4)``, ``B`` statuses, ``(B,)`` step times [s]
     (wall clock of each vehicle's estimator and controller call), per vehicle the predicted states or
-    ``None``, and optionally ``(B,)`` the same calls' CPU time of the thread [s] (the controller's own cost,
-    without the time other processes took)."""
+    ``None``, and optionally ``(B,)`` the same calls' CPU time of the thread [s] (without the time other
+    processes on the machine took; a virtual machine's own pauses may still show in it)."""
 
     u: np.ndarray
     status: list[Status]
