@@ -27,13 +27,10 @@ from dkmpc.errors import ConfigError
 from dkmpc.experiments.common import (
     ControllerFactory,
     PlantFactory,
-    fly_all,
-    hover_at,
-    per_controller_metrics,
     prepare_out,
-    save_figure,
     write_metrics,
 )
+from dkmpc.experiments.track import fly_references
 from dkmpc.plant.profiles import vehicle_profile
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.sim.closed_loop import Arena
@@ -121,7 +118,6 @@ def fly_real_model(
         {path: {controller: metrics}}, "figures"}`` (as written).
     """
     from dkmpc.koopman.io import model_info
-    from dkmpc.plots.closed_loop_plots import plot_path_3d, plot_tracking
 
     unknown = [p for p in paths if p not in PATHS]
     if unknown:
@@ -135,24 +131,19 @@ def fly_real_model(
     plant_factory = crazyflie_plant_factory(aero, vehicle)
     controllers = crazyflie_controllers(model_path, overrides, se3=se3, vehicle=vehicle)
     dt_s = plant_factory().dt_s
-    per_path, figures = {}, []
-    for name in paths:
-        ref = PATHS[name](duration_s, dt_s)
-        results = fly_all(
-            controllers,
-            plant_factory,
-            ref,
-            hover_at(ref),
-            horizon=horizon,
-            duration_s=ref.duration_s,
-            seed=seed,
-            arena=ARENA,
-            progress=progress,
-        )
-        per_path[name] = per_controller_metrics(results)
-        title = f"RotorPy Crazyflie, model from real logs: {name}"
-        figures.append(save_figure(plot_tracking(results, title), out, f"realflight_{name}"))
-        figures.append(save_figure(plot_path_3d(results, title), out, f"realflight_{name}_3d"))
+    refs = {name: PATHS[name](duration_s, dt_s) for name in paths}
+    per_path, figures = fly_references(
+        controllers,
+        plant_factory,
+        refs,
+        out,
+        horizon=horizon,
+        seed=seed,
+        progress=progress,
+        title="RotorPy Crazyflie, model from real logs",
+        prefix="realflight",
+        arena=ARENA,
+    )
     return write_metrics(
         out,
         {

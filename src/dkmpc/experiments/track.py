@@ -18,6 +18,7 @@ from dkmpc.experiments.common import (
     write_metrics,
 )
 from dkmpc.plots.closed_loop_plots import plot_path_3d, plot_tracking
+from dkmpc.sim.closed_loop import Arena
 from dkmpc.sim.references import Reference, circle, figure_eight, helix, lissajous
 
 #: The built-in paths and their default size [m]: the circle's and the helix's radius, the
@@ -78,6 +79,43 @@ def build_paths(
     return {n: build_path(n, duration_s, dt_s, speed_m_s, size_m) for n in names}
 
 
+def fly_references(
+    controllers: Mapping[str, ControllerFactory],
+    plant_factory: PlantFactory,
+    references: Mapping[str, Reference],
+    out: Path,
+    *,
+    horizon: int,
+    seed: int,
+    progress: bool = False,
+    title: str = "Trajectory tracking",
+    prefix: str = "track",
+    arena: Arena | None = None,
+) -> tuple[dict[str, dict], list[str]]:
+    """Fly every controller along each reference from hover at its start, for its whole duration.
+
+    Writes ``{prefix}_<name>.png`` (x, y, z, roll vs time) and ``{prefix}_<name>_3d.png`` per reference
+    into ``out``; returns ``({name: {controller: metrics}}, figure files)``.
+    """
+    per_path, figures = {}, []
+    for name, ref in references.items():
+        results = fly_all(
+            controllers,
+            plant_factory,
+            ref,
+            hover_at(ref),
+            horizon=horizon,
+            duration_s=ref.duration_s,
+            seed=seed,
+            arena=arena,
+            progress=progress,
+        )
+        per_path[name] = per_controller_metrics(results)
+        figures.append(save_figure(plot_tracking(results, f"{title}: {name}"), out, f"{prefix}_{name}"))
+        figures.append(save_figure(plot_path_3d(results, f"{title}: {name}"), out, f"{prefix}_{name}_3d"))
+    return per_path, figures
+
+
 def track(
     controllers: Mapping[str, ControllerFactory],
     plant_factory: PlantFactory,
@@ -115,21 +153,9 @@ def track(
     out = prepare_out(out_dir)
     dt_s = plant_factory().dt_s
     refs = dict(references) if references is not None else build_paths(paths, duration_s, dt_s, speed_m_s, size_m)
-    per_path, figures = {}, []
-    for pname, ref in refs.items():
-        results = fly_all(
-            controllers,
-            plant_factory,
-            ref,
-            hover_at(ref),
-            horizon=horizon,
-            duration_s=ref.duration_s,
-            seed=seed,
-            progress=progress,
-        )
-        per_path[pname] = per_controller_metrics(results)
-        figures.append(save_figure(plot_tracking(results, f"Trajectory tracking: {pname}"), out, f"track_{pname}"))
-        figures.append(save_figure(plot_path_3d(results, f"Trajectory tracking: {pname}"), out, f"track_{pname}_3d"))
+    per_path, figures = fly_references(
+        controllers, plant_factory, refs, out, horizon=horizon, seed=seed, progress=progress
+    )
     named = {} if references is not None else {"speed_m_s": speed_m_s, "size_m": size_m}
     demand = {pname: ref.demand() for pname, ref in refs.items()}
     return write_metrics(
