@@ -100,3 +100,43 @@ def tiny_cfg():
         window_stride=3,
         lr=1e-3,
     )
+
+
+def random_hover_koopman(cfg, hover_w: float, seed: int = 0):
+    """A randomly initialised float64 ``DeepKoopman`` of ``cfg`` around a hover with every rotor at ``hover_w``."""
+    from dkmpc.koopman.model import DeepKoopman
+
+    rng = np.random.default_rng(seed)
+    hover = np.zeros(16)
+    hover[:3] = rng.normal(size=3)
+    hover[12:] = hover_w
+    return DeepKoopman(
+        cfg.model,
+        seed=cfg.train.seed,
+        s_center=hover + rng.normal(size=16) * 0.1 * np.r_[np.ones(12), np.zeros(4)],
+        s_half=1.0 + rng.random(16) * np.r_[np.ones(12), 100 * np.ones(4)],
+        u_center=np.full(4, hover_w),
+        u_half=np.full(4, 200.0),
+        hover_state=hover,
+        dt_s=0.01,
+    ).double()
+
+
+def random_hover_states(n: int, hover_w: float, seed: int = 1) -> np.ndarray:
+    """``(n, 16)`` random states about hover, the rotors at ``hover_w`` +- 60 rad/s."""
+    rng = np.random.default_rng(seed)
+    s = rng.normal(size=(n, 16)) * 0.5
+    s[:, 12:] = hover_w + rng.normal(size=(n, 4)) * 60
+    return s
+
+
+@pytest.fixture(scope="session")
+def random_model():
+    """:func:`random_hover_koopman`, for tests of the model's physics structure."""
+    return random_hover_koopman
+
+
+@pytest.fixture(scope="session")
+def random_states():
+    """:func:`random_hover_states`."""
+    return random_hover_states

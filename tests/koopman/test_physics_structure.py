@@ -11,49 +11,22 @@ from dkmpc.errors import ConfigError
 from dkmpc.koopman.batches import ScaledWindows, init_dynamics_lstsq
 from dkmpc.koopman.config import N_THRUST_FEATURES, ROTATION2_SCALE, preset
 from dkmpc.koopman.io import load_numpy_model, save_model
-from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.numpy_model import thrust_observables
 from dkmpc.koopman.polish import polish_dynamics
 from dkmpc.state import POS, VEL
 
 HOVER_W = 500.0
-
-
-def _model(cfg, seed=0):
-    rng = np.random.default_rng(seed)
-    hover = np.zeros(16)
-    hover[:3] = rng.normal(size=3)
-    hover[12:] = HOVER_W
-    return DeepKoopman(
-        cfg.model,
-        seed=cfg.train.seed,
-        s_center=hover + rng.normal(size=16) * 0.1 * np.r_[np.ones(12), np.zeros(4)],
-        s_half=1.0 + rng.random(16) * np.r_[np.ones(12), 100 * np.ones(4)],
-        u_center=np.full(4, HOVER_W),
-        u_half=np.full(4, 200.0),
-        hover_state=hover,
-        dt_s=0.01,
-    ).double()
-
-
-def _states(n, seed=1):
-    rng = np.random.default_rng(seed)
-    s = rng.normal(size=(n, 16)) * 0.5
-    s[:, 12:] = HOVER_W + rng.normal(size=(n, 4)) * 60
-    return s
-
-
 CFG = preset("plain").replace(
     latent_dim=30, hidden=(16,), kinematic_rows=True, thrust_features=True, multistep_len=5, init="random"
 )
 
 
-def test_thrust_observables_known_answers():
+def test_thrust_observables_known_answers(random_states):
     s = np.zeros((1, 16))
     s[0, 12:] = HOVER_W
     np.testing.assert_allclose(thrust_observables(s, HOVER_W**2)[0], [0, 0, 1] + [0] * 9, atol=1e-15)
     # random attitude, rates and rotor speeds: the columns of the rotation matrix of state.py's ZYX angles
-    s = _states(20)
+    s = random_states(20, HOVER_W)
     t = np.mean(s[:, 12:] ** 2, axis=1) / HOVER_W**2
     r = Rotation.from_euler("ZYX", s[:, [5, 4, 3]]).as_matrix()  # yaw, pitch, roll (intrinsic)
     p_, q_, r_ = s[:, 9:10], s[:, 10:11], s[:, 11:12]
@@ -93,11 +66,11 @@ def test_rotation_terms_are_the_derivatives_of_the_thrust_direction():
     np.testing.assert_allclose(d2, r * (p * m[:, 0] + q * m[:, 1]) - (p**2 + q**2) * m[:, 2], atol=1e-5)
 
 
-def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path):
-    m = _model(CFG)
+def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path, random_model, random_states):
+    m = random_model(CFG, HOVER_W)
     nk = m.to_numpy()
     assert nk.thrust_w2 == pytest.approx(HOVER_W**2)
-    s = _states(6)
+    s = random_states(6, HOVER_W)
     z_t = m.encode(torch.as_tensor(s)).detach().numpy()
     z_n = nk.encode(s)
     np.testing.assert_allclose(z_t, z_n, atol=1e-12)
@@ -106,7 +79,7 @@ def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path):
     np.testing.assert_allclose(fe.encode(s[:2].copy(), np.empty((2, nk.latent_dim))), z_n[:2], atol=1e-12)
     np.testing.assert_allclose(fe.encode(s[2:3].copy(), np.empty((1, nk.latent_dim))), z_n[2:3], atol=1e-12)
     # a non-default weight of the second-order terms reaches every path, and the model file keeps it
-    other = _model(CFG.replace(rotation2_scale=0.5))
+    other = random_model(CFG.replace(rotation2_scale=0.5), HOVER_W)
     nk5 = other.to_numpy()
     assert nk5.rotation2_scale == 0.5
     np.testing.assert_allclose(
@@ -121,7 +94,7 @@ def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path):
     path = tmp_path / "m.safetensors"
     save_model(path, other.float())
     assert load_numpy_model(path).rotation2_scale == 0.5
-    plain = _model(CFG.replace(trig_inputs=False)).to_numpy()  # the generic path
+    plain = random_model(CFG.replace(trig_inputs=False), HOVER_W).to_numpy()  # the generic path
     fe2 = FastEncoder(plain, max_rows=2)
     assert not fe2._thrust_fast
     np.testing.assert_allclose(
@@ -140,17 +113,17 @@ def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path):
     np.testing.assert_allclose(m.rollout(s, u), nk.rollout(s, u), atol=1e-9)
 
 
-def test_kinematic_rows_integrate_the_predicted_velocity():
-    m = _model(CFG)
+def test_kinematic_rows_integrate_the_predicted_velocity(random_model, random_states):
+    m = random_model(CFG, HOVER_W)
     nk = m.to_numpy()
-    s = _states(8)
+    s = random_states(8, HOVER_W)
     u = np.random.default_rng(4).normal(size=(8, 6, 4)) * 80 + HOVER_W
     pred = nk.rollout(s, u)  # (8, 7, 16)
     dp = pred[:, 1:, POS] - pred[:, :-1, POS]
     trap = 0.5 * m.dt_s * (pred[:, 1:, VEL] + pred[:, :-1, VEL])
     np.testing.assert_allclose(dp, trap, atol=1e-12)
     # without the option the (random) position rows do not
-    free = _model(CFG.replace(kinematic_rows=False)).to_numpy().rollout(s, u)
+    free = random_model(CFG.replace(kinematic_rows=False), HOVER_W).to_numpy().rollout(s, u)
     assert (
         np.abs((free[:, 1:, POS] - free[:, :-1, POS]) - 0.5 * m.dt_s * (free[:, 1:, VEL] + free[:, :-1, VEL])).max()
         > 1e-3

@@ -10,7 +10,6 @@ from dkmpc.errors import ConfigError
 from dkmpc.koopman.batches import ScaledWindows, init_dynamics_lstsq
 from dkmpc.koopman.config import preset
 from dkmpc.koopman.fit import build_model, hover_speeds
-from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.ranges import excess_line, range_excess, range_from_scaler, training_range
 from dkmpc.plant.profiles import CRAZYFLIE
 from dkmpc.state import EULER, RATES
@@ -21,41 +20,16 @@ CFG = preset("plain").replace(
 )
 
 
-def _model(cfg, seed=0):
-    """A random model of ``cfg`` around a hover at ``HOVER_W`` (float64)."""
-    rng = np.random.default_rng(seed)
-    hover = np.zeros(16)
-    hover[:3] = rng.normal(size=3)
-    hover[12:] = HOVER_W
-    return DeepKoopman(
-        cfg.model,
-        seed=cfg.train.seed,
-        s_center=hover + rng.normal(size=16) * 0.1 * np.r_[np.ones(12), np.zeros(4)],
-        s_half=1.0 + rng.random(16) * np.r_[np.ones(12), 100 * np.ones(4)],
-        u_center=np.full(4, HOVER_W),
-        u_half=np.full(4, 200.0),
-        hover_state=hover,
-        dt_s=0.01,
-    ).double()
-
-
-def _states(n, seed=1):
-    rng = np.random.default_rng(seed)
-    s = rng.normal(size=(n, 16)) * 0.5
-    s[:, 12:] = HOVER_W + rng.normal(size=(n, 4)) * 60
-    return s
-
-
-def test_kinematic_attitude_rows_integrate_the_predicted_rates():
-    m = _model(CFG.replace(kinematic_attitude=True))
+def test_kinematic_attitude_rows_integrate_the_predicted_rates(random_model, random_states):
+    m = random_model(CFG.replace(kinematic_attitude=True), HOVER_W)
     nk = m.to_numpy()
-    s = _states(8)
+    s = random_states(8, HOVER_W)
     u = np.random.default_rng(4).normal(size=(8, 6, 4)) * 80 + HOVER_W
     pred = nk.rollout(s, u)
     d_att = pred[:, 1:, EULER] - pred[:, :-1, EULER]
     np.testing.assert_allclose(d_att, 0.5 * m.dt_s * (pred[:, 1:, RATES] + pred[:, :-1, RATES]), atol=1e-12)
     # negative control: without the option the (random) attitude rows do not integrate the rates
-    free = _model(CFG).to_numpy().rollout(s, u)
+    free = random_model(CFG, HOVER_W).to_numpy().rollout(s, u)
     off = (free[:, 1:, EULER] - free[:, :-1, EULER]) - 0.5 * m.dt_s * (free[:, 1:, RATES] + free[:, :-1, RATES])
     assert np.abs(off).max() > 1e-3
     a, b = m.dynamics()
@@ -63,15 +37,15 @@ def test_kinematic_attitude_rows_integrate_the_predicted_rates():
     assert torch.equal(m.A.weight, a) and torch.equal(m.B.weight, b)
 
 
-def test_pose_free_rate_rows_ignore_height_and_attitude():
-    m = _model(CFG.replace(rate_rows="pose_free"))
+def test_pose_free_rate_rows_ignore_height_and_attitude(random_model, random_states):
+    m = random_model(CFG.replace(rate_rows="pose_free"), HOVER_W)
     a = m.to_numpy().A
     assert np.all(a[RATES, 2:6] == 0.0) and np.any(a[RATES, 6:] != 0.0) and np.any(a[3:6, 2:6] != 0.0)
-    assert np.any(_model(CFG).to_numpy().A[RATES, 2:6] != 0.0)  # negative control
+    assert np.any(random_model(CFG, HOVER_W).to_numpy().A[RATES, 2:6] != 0.0)  # negative control
     # the least-squares start fits the rate rows on the columns they may use: it recovers a system built so
-    lin = _model(CFG.replace(rate_rows="pose_free", kinematic_rows=False))
+    lin = random_model(CFG.replace(rate_rows="pose_free", kinematic_rows=False), HOVER_W)
     rng = np.random.default_rng(0)
-    s = _states(600)
+    s = random_states(600, HOVER_W)
     n, ds = lin.latent_dim, 16
     with torch.no_grad():
         z = lin.encode(torch.as_tensor(s)).numpy()
@@ -175,16 +149,16 @@ def test_lagged_commands_are_the_observers_recursion():
     np.testing.assert_allclose(fs[1].rotor_speeds, lagged_commands(fs[1].u, 0.01, 0.072))
 
 
-def test_motor_rows_are_the_first_order_lag():
-    m = _model(CFG.replace(motor_rows=True))
+def test_motor_rows_are_the_first_order_lag(random_model, random_states):
+    m = random_model(CFG.replace(motor_rows=True), HOVER_W)
     nk = m.to_numpy()
-    s = _states(4)
+    s = random_states(4, HOVER_W)
     u = np.random.default_rng(5).normal(size=(4, 8, 4)) * 80 + HOVER_W
     pred = nk.rollout(s, u)
     alpha = 1 - np.exp(-m.dt_s / m.vehicle.motor_tau_s)
     w, hw = pred[:, :, 12:16], m.hover_state[12:16].double().numpy()
     np.testing.assert_allclose(w[:, 1:] - hw, (1 - alpha) * (w[:, :-1] - hw) + alpha * (u - HOVER_W), atol=1e-9)
-    free = _model(CFG).to_numpy().rollout(s, u)[:, :, 12:16]  # negative control: learned (random) rows
+    free = random_model(CFG, HOVER_W).to_numpy().rollout(s, u)[:, :, 12:16]  # negative control: learned (random) rows
     assert np.abs(free[:, 1:] - hw - (1 - alpha) * (free[:, :-1] - hw) - alpha * (u - HOVER_W)).max() > 1.0
 
 
