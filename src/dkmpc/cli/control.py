@@ -23,16 +23,17 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
     from dkmpc.control.feedforward import ReferenceFeedForward
     from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.control.offset_free import IntegralAction
-    from dkmpc.control.presets import dkmpc_config, preset_pilot
+    from dkmpc.control.presets import preset_pilot
     from dkmpc.plant.profiles import PELICAN
 
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
-    ctrl = LatentMPC(model, dkmpc_config(model, horizon, preset, vehicle, overrides))
-    info = ctrl.qp_info()
-    # what the experiments wrap around it (preset_pilot): integral action, rotor feed-forward
+    # DK-MPC as the experiments fly it (preset_pilot): the QP inside the integral action and the feed-forward
     flown = preset_pilot(model, horizon, preset, vehicle, overrides).controller
     gains = flown.gains if isinstance(flown, IntegralAction) else None
     inner = flown.inner if isinstance(flown, IntegralAction) else flown
+    ctrl = inner.inner if isinstance(inner, ReferenceFeedForward) else inner
+    assert isinstance(ctrl, LatentMPC)
+    info = ctrl.qp_info()
     info.update(
         integral=None
         if gains is None
