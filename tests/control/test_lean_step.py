@@ -22,8 +22,9 @@ def model():
     return load_numpy_model(shipped_model_path())
 
 
-def _replay(model, flight, H, overrides):
+def _replay(model, flight, H, overrides, disturbance=None):
     pilot = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides={**TIGHT, **overrides}), PELICAN.motor_tau_s)
+    pilot.controller.set_disturbance(disturbance)  # type: ignore[attr-defined]
     out = []
     for k in range(flight.steps):
         res = pilot.controller.compute(pilot.estimator.estimate(Measurement(flight.x[k])), flight.window(k, H))
@@ -32,13 +33,16 @@ def _replay(model, flight, H, overrides):
     return pilot.controller, out
 
 
-@pytest.mark.parametrize("scenario, steps", [("raw_steps", 420), ("fast_circle", 150)])
-def test_lean_step_equals_the_general_path_on_a_recorded_flight(model, scenario, steps):
+@pytest.mark.parametrize(
+    "scenario, steps, disturbance",
+    [("raw_steps", 420, None), ("fast_circle", 150, None), ("fast_circle", 150, np.array([0.8, -1.1, 0.6]))],
+)
+def test_lean_step_equals_the_general_path_on_a_recorded_flight(model, scenario, steps, disturbance):
     H = 10
     rec = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
     flight = record_flight(scenario, rec, PELICAN, max_steps=steps)
-    lean, a = _replay(model, flight, H, {})
-    ref, b = _replay(model, flight, H, {"lean_step": False})
+    lean, a = _replay(model, flight, H, {}, disturbance)
+    ref, b = _replay(model, flight, H, {"lean_step": False}, disturbance)
     assert lean._lean is not None and ref._lean is None
     for ra, rb in zip(a, b):
         assert ra.status == rb.status

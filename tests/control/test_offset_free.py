@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from dkmpc.control.disturbance import DisturbanceRejection
 from dkmpc.control.latent_config import LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
@@ -89,9 +90,14 @@ def test_presets_derive_the_envelope_from_the_vehicle_and_the_model(km):
     assert env.tilt_rad == pytest.approx(tilt_limit_rad(CRAZYFLIE))
     pilot = preset_pilot(m, 10, "default", PELICAN)
     assert isinstance(pilot.controller, IntegralAction) and pilot.estimator.state_dim == 16
-    inner = pilot.controller.inner.inner  # integral action -> rotor feed-forward -> DK-MPC
+    rej = pilot.controller.inner  # integral action -> disturbance observer -> rotor feed-forward -> DK-MPC
+    assert isinstance(rej, DisturbanceRejection) and rej.prediction is rej.inner.inner
+    inner = rej.inner.inner
     assert inner.governor is not None and inner.governor.speed_m_s == pytest.approx(env.speed_xy_m_s)
     assert not isinstance(preset_pilot(m, 10, "plain").controller, IntegralAction)
+    assert not isinstance(
+        preset_pilot(m, 10, "default", PELICAN, observer=False).controller.inner, DisturbanceRejection
+    )
     with pytest.raises(ConfigError, match="thrust-to-weight"):
         envelope(m, weak)
 

@@ -20,6 +20,7 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         preset: a DK-MPC preset (:mod:`dkmpc.control.presets`): what the experiments fly by default.
         overrides: config fields on top of the preset.
     """
+    from dkmpc.control.disturbance import DisturbanceRejection
     from dkmpc.control.feedforward import ReferenceFeedForward
     from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.control.offset_free import IntegralAction
@@ -29,16 +30,30 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
     # DK-MPC as the experiments fly it (preset_pilot): the QP inside the integral action and the feed-forward
     flown = preset_pilot(model, horizon, preset, vehicle, overrides).controller
-    gains = flown.gains if isinstance(flown, IntegralAction) else None
-    inner = flown.inner if isinstance(flown, IntegralAction) else flown
-    ctrl = inner.inner if isinstance(inner, ReferenceFeedForward) else inner
+    layers = [flown]  # the wrappers from the outside in, DK-MPC last
+    while not isinstance(layers[-1], LatentMPC):
+        layers.append(layers[-1].inner)  # type: ignore[attr-defined]
+    ia = next((c for c in layers if isinstance(c, IntegralAction)), None)
+    rej = next((c for c in layers if isinstance(c, DisturbanceRejection)), None)
+    ff = next((c for c in layers if isinstance(c, ReferenceFeedForward)), None)
+    ctrl = layers[-1]
     assert isinstance(ctrl, LatentMPC)
     info = ctrl.qp_info()
     info.update(
         integral=None
-        if gains is None
-        else {"k_i_per_s": gains.k_i_per_s, "turn_rate_rad_s": gains.turn_rate_rad_s, "max_shift_m": gains.max_shift_m},
-        feedforward_tilt_rad=inner.tilt_rad if isinstance(inner, ReferenceFeedForward) else None,
+        if ia is None
+        else {
+            "k_i_per_s": ia.gains.k_i_per_s,
+            "turn_rate_rad_s": ia.gains.turn_rate_rad_s,
+            "max_shift_m": ia.gains.max_shift_m,
+        },
+        feedforward_tilt_rad=None if ff is None else ff.tilt_rad,
+        observer=None
+        if rej is None
+        else {
+            "time_constant_s": rej.observer.gains.time_constant_s,
+            "max_accel_m_s2": rej.observer.gains.max_accel_m_s2,
+        },
     )
     info.update(
         preset=preset,
@@ -98,10 +113,11 @@ def _info(args: argparse.Namespace) -> int:
         f"  rotor speeds       {info['u_min_rad_s'][0]:.1f}..{info['u_max_rad_s'][0]:.1f} rad/s "
         f"(vehicle {info['vehicle']}), soft limits {info['state_limits'] or 'none'}"
     )
-    ig, ff = info["integral"], info["feedforward_tilt_rad"]
+    ig, ff, ob = info["integral"], info["feedforward_tilt_rad"], info["observer"]
     print(
         "  around it          "
         + (f"rotor feed-forward (reference tilt capped at {ff:.3f} rad), " if ff is not None else "")
+        + (f"disturbance observer (time constant {ob['time_constant_s']:g} s), " if ob is not None else "")
         + (
             f"integral action ({ig['k_i_per_s']:g} / s"
             + (f", faded on turns of {ig['turn_rate_rad_s']:g} rad/s" if ig["turn_rate_rad_s"] else "")

@@ -77,7 +77,11 @@ def _vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:
 
 def _controllers(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> ControllerSpec:
     return ControllerSpec(
-        names=tuple(_names(args)), model_path=args.model, integral=not args.no_integral, vehicle=vehicle
+        names=tuple(_names(args)),
+        model_path=args.model,
+        integral=not args.no_integral,
+        vehicle=vehicle,
+        observer=not getattr(args, "no_observer", False),
     )
 
 
@@ -208,6 +212,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         model_path=args.model,
         base=PlantSpec(aero=not args.no_aero, vehicle=_vehicle(args, list(args.controllers))),
         integral=not args.no_integral,
+        observer=not args.no_observer,
         backend=args.backend,
         workers=args.workers,
         address=args.address,
@@ -304,11 +309,16 @@ def _add_vehicle_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_integral_flag(p: argparse.ArgumentParser) -> None:
+def _add_offset_free_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-integral",
         action="store_true",
         help="fly DK-MPC and NMPC without their integral action on the position error (on by default)",
+    )
+    p.add_argument(
+        "--no-observer",
+        action="store_true",
+        help="fly DK-MPC without its disturbance observer (on by default)",
     )
 
 
@@ -352,7 +362,7 @@ def _add_robustness(subparsers, names) -> None:
     )
     p.add_argument("--model", default=None, help="DK-MPC model file (default: the shipped model)")
     p.add_argument("--no-aero", action="store_true", help="turn RotorPy's aerodynamics off")
-    _add_integral_flag(p)
+    _add_offset_free_flags(p)
     _add_vehicle_flag(p)
     _add_runner(p, "the CPU count")
     p.add_argument("--out", required=True, help="output folder for metrics.json, report.md and figures")
@@ -422,7 +432,7 @@ def add_commands(subparsers) -> None:
         else:
             p.add_argument("--horizon", type=a.horizon, default=10, help="MPC horizon [steps] (1..200, default 10)")
         p.add_argument("--duration-s", type=a.positive_float, default=None, help="run length [s] (task default)")
-        _add_integral_flag(p)
+        _add_offset_free_flags(p)
         _add_vehicle_flag(p)
         _add_world(p)
         p.add_argument("--seed", type=a.seed, default=0, help="seeds the gusts and the sensor noise (default 0)")

@@ -14,6 +14,11 @@ states through the linear read-out ``s_sc = C z + c0``, the scaling folded into
 12-column references the hover rotor references are folded into the constant
 column. The read-out of the predicted states, ``s = S_pred [z_0, U] + s_0``, is
 one matrix too.
+
+A constant disturbance ``d`` entering every step as ``z[k+1] = A z[k] + B u[k] + E d``
+(an acceleration the model does not know, :mod:`dkmpc.control.disturbance`) adds
+``Psi_k d`` to each prediction, ``Psi_k = sum_{m<k} A^m E``: one more term
+``F_d d`` in the linear term and ``S_d d`` in the read-out, both fixed matrices.
 """
 
 from __future__ import annotations
@@ -24,6 +29,18 @@ import numpy as np
 
 from dkmpc.control.lqr import prediction_matrices
 from dkmpc.state import NU, NX
+
+
+def acceleration_input(C: np.ndarray, s_half: np.ndarray, dt_s: float) -> np.ndarray:
+    """``(n, 3)`` ``E`` of a constant acceleration ``a`` [m/s^2] on a quadrotor model (states px, py, pz first,
+    vx, vy, vz at 6..8): one step moves the positions by ``a dt^2 / 2`` and the velocities by ``a dt``, put
+    into the latent through the least-squares inverse of the read-out ``C`` (for a state-inclusive model:
+    into its state coordinates, scaled)."""
+    ds = C.shape[0]
+    J = np.zeros((ds, 3))
+    J[0:3] = 0.5 * dt_s * dt_s * np.eye(3)
+    J[6:9] = dt_s * np.eye(3)
+    return np.linalg.pinv(C) @ (J / np.asarray(s_half, float)[:, None])
 
 
 @dataclass(frozen=True)
@@ -53,6 +70,8 @@ class CondensedProblem:
         stage: the stage cost. P: ``(n, n)`` terminal weight.
         R, S: ``(4, 4)`` input and input-rate weights. u_bar: ``(4,)`` scaled input the input cost pulls to.
         horizon: H.
+        dist_input: ``(n, nd)`` ``E``, how a constant disturbance enters each step (module docstring),
+            or ``None``: no disturbance maps (:attr:`dist_linear` and :attr:`dist_pred` are ``None``).
     """
 
     def __init__(
@@ -69,6 +88,7 @@ class CondensedProblem:
         S: np.ndarray,
         u_bar: np.ndarray,
         horizon: int,
+        dist_input: np.ndarray | None = None,
     ) -> None:
         H, n, ds = horizon, A.shape[0], C.shape[0]
         self.horizon, self.n, self.ds, self.nU = H, n, ds, NU * H
@@ -119,6 +139,22 @@ class CondensedProblem:
             sh[:, None] * np.hstack([self.cphi[:, :keep].reshape(-1, n), self.cgam[:, :keep].reshape(-1, nU)])
         )
         self.pred_offset = sh * np.tile(c0[:keep], H + 1) + np.tile(self.s_center[:keep], H + 1)
+        #: ``(H+1, ds, nd)`` ``C Psi_k``; ``(nU, nd)`` ``F_d``; ``((H+1) keep, nd)`` ``S_d`` (None without ``E``)
+        self.cpsi: np.ndarray | None = None
+        self._psi: np.ndarray | None = None
+        self.dist_linear: np.ndarray | None = None
+        self.dist_pred: np.ndarray | None = None
+        if dist_input is not None:
+            E = np.asarray(dist_input, float)
+            psi = np.zeros((H + 1, n, E.shape[1]))
+            for k in range(1, H + 1):
+                psi[k] = A @ psi[k - 1] + E
+            fd = np.zeros((nU, E.shape[1]))
+            for k in range(1, H + 1):
+                fd += 2.0 * gam[k].T @ (P if k == H else stage.W) @ psi[k]
+            cpsi = np.einsum("sn,knd->ksd", C, psi)
+            self._psi, self.cpsi, self.dist_linear = psi, cpsi, fd
+            self.dist_pred = np.ascontiguousarray(sh[:, None] * cpsi[:, :keep].reshape(-1, E.shape[1]))
 
     def stage_width(self) -> int:
         """Columns of one stage reference in :meth:`linear_map`'s full layout: ds (states) or n (latents)."""
@@ -151,12 +187,18 @@ class CondensedProblem:
         """``U = -Hess^{-1} f`` into ``out`` (4H,)."""
         return np.dot(self.neg_hinv, f, out=out)
 
-    def predict(self, zu: np.ndarray) -> np.ndarray:
-        """``(H+1, min(12, ds))`` predicted physical states from ``zu = [z_0, U]`` (linear read-out)."""
+    def predict(self, zu: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+        """``(H+1, min(12, ds))`` predicted physical states from ``zu = [z_0, U]`` (linear read-out), with the
+        disturbance ``d`` (nd,) when given."""
         s = self.pred_matrix @ zu
         s += self.pred_offset
+        if d is not None and self.dist_pred is not None:
+            s += self.dist_pred @ d
         return s.reshape(self.horizon + 1, -1)
 
-    def latents(self, z0: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """``(H+1, n)`` predicted latents (for a model read out by a decoder)."""
-        return np.einsum("knm,m->kn", self.phi, z0) + np.einsum("knu,u->kn", self.gam, U)
+    def latents(self, z0: np.ndarray, U: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+        """``(H+1, n)`` predicted latents (for a model read out by a decoder), with the disturbance ``d``."""
+        z = np.einsum("knm,m->kn", self.phi, z0) + np.einsum("knu,u->kn", self.gam, U)
+        if d is not None and self._psi is not None:
+            z += self._psi @ d
+        return z

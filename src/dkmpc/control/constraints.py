@@ -31,10 +31,12 @@ UNBOUNDED = 1e6
 
 @dataclass(frozen=True)
 class BoxRows:
-    """The state box's rows: ``G U - s <= b0 - E z0`` (both sides, the chosen steps, the state fastest).
+    """The state box's rows: ``G U - s <= b0 - E z0 - D d`` (both sides, the chosen steps, the state fastest).
 
     Attributes:
         G: ``(2 K nb, 4H)``. E: ``(2 K nb, n)``. b0: ``(2 K nb,)``.
+        D: ``(2 K nb, nd)`` how a constant disturbance ``d`` moves the rows, or ``None`` (a problem without
+            disturbance maps, :class:`~dkmpc.control.condensed.CondensedProblem`).
         n_states: nb, the limited states (one slack each).
         state_index: ``(nb,)`` their model-state indices.
         steps: ``(K,)`` the prediction steps (1..H) the rows are at.
@@ -49,10 +51,14 @@ class BoxRows:
     steps: np.ndarray
     hi: np.ndarray
     lo: np.ndarray
+    D: np.ndarray | None = None
 
-    def bounds(self, z0: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """The right-hand sides at the current latent ``z0`` (n,), into ``out``."""
-        return np.subtract(self.b0, self.E @ z0, out=out)
+    def bounds(self, z0: np.ndarray, out: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+        """The right-hand sides at the current latent ``z0`` (n,) and disturbance ``d`` (nd,), into ``out``."""
+        np.subtract(self.b0, self.E @ z0, out=out)
+        if d is not None and self.D is not None:
+            out -= self.D @ d
+        return out
 
     def flat_index(self, width: int) -> np.ndarray | None:
         """Where the rows' states sit in a flattened ``(H+1, width)`` prediction (upper-side row order),
@@ -135,6 +141,10 @@ class StateBox:
         g = (sh[None, :, None] * cgam).reshape(-1, problem.nU)
         e = (sh[None, :, None] * cphi).reshape(-1, problem.n)
         off = np.tile(sh * problem.c0[idx] + sc, K)
+        D = None
+        if problem.cpsi is not None:
+            dd = (sh[None, :, None] * problem.cpsi[ks][:, idx]).reshape(-1, problem.cpsi.shape[2])
+            D = np.vstack([dd, -dd])
         return BoxRows(
             G=np.vstack([g, -g]),
             E=np.vstack([e, -e]),
@@ -144,6 +154,7 @@ class StateBox:
             steps=ks,
             hi=hi,
             lo=lo,
+            D=D,
         )
 
 
@@ -243,6 +254,17 @@ class ObstacleKeepOut:
             off.append(vh * problem.c0[iv] + problem.s_center[iv])
         return np.ascontiguousarray(np.vstack(rows)), np.concatenate(off)
 
+    def free_dist_rows(self, problem: CondensedProblem, velocity_index: Sequence[int]) -> np.ndarray | None:
+        """``(rows of free_rows, nd)``: how a constant disturbance moves :meth:`free_rows`'s free response
+        (``None`` for a problem without disturbance maps)."""
+        if problem.cpsi is None:
+            return None
+        iv, ks = list(velocity_index), self.step_index
+        rows = [(problem.s_half[:3][None, :, None] * problem.cpsi[ks][:, :3]).reshape(-1, problem.cpsi.shape[2])]
+        if self.tau_s > 0:
+            rows.append(problem.s_half[iv][:, None] * problem.cpsi[problem.horizon][iv])
+        return np.ascontiguousarray(np.vstack(rows))
+
     def normals(
         self,
         problem: CondensedProblem,
@@ -252,6 +274,7 @@ class ObstacleKeepOut:
         path_m: np.ndarray | None,
         position_m: np.ndarray,
         free: tuple[np.ndarray, np.ndarray] | None = None,
+        free_shift: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The keep-out halfspaces: unit normals ``(K, M, 3)`` and right-hand sides ``(K M,)``.
 
@@ -263,6 +286,7 @@ class ObstacleKeepOut:
             path_m: ``(H+1, 3)`` the previous plan's predicted positions [m], or ``None``.
             position_m: ``(3,)`` the current position [m] (the path while there is no plan).
             free: :meth:`free_rows`, if at hand.
+            free_shift: what a disturbance adds to the free response (:meth:`free_dist_rows` times ``d``).
 
         Row ``(k, m)`` reads ``-n_km' (position_rows_k U) - s <= rhs_km``.
         """
@@ -272,6 +296,8 @@ class ObstacleKeepOut:
         P, off = self.free_rows(problem, velocity_index) if free is None else free
         fr = P @ z0
         fr += off
+        if free_shift is not None:
+            fr += free_shift
         p_free, cc, lin = np.empty((K + look, 3)), np.empty((K + look, c.shape[1], 3)), np.empty((K + look, 3))
         p_free[:K] = fr[: 3 * K].reshape(K, 3)  # free-response positions at the rows' steps
         np.take(c, ks, axis=0, out=cc[:K])

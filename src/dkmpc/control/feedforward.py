@@ -17,8 +17,8 @@ A path flown inside the envelope only gains the rotor columns; a raw step's rows
 gain the hover speeds, which a 12-column row already meant. It keeps no state. (Rows the reference
 governor pulls towards the vehicle keep their motion: scaling it down with the pull was tried and
 left a vehicle that started behind a moving reference lagging at the path's speed; docs/CONTROL.md.)
-The C export (:mod:`dkmpc.export`) covers DK-MPC without it, as it covers it without integral
-action.
+The C export (:mod:`dkmpc.export`) covers DK-MPC without it, as it covers it without the
+disturbance observer and the integral action.
 """
 
 from __future__ import annotations

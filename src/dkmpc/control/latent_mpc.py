@@ -41,7 +41,7 @@ import time
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Status
-from dkmpc.control.condensed import CondensedProblem, StageCost
+from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input
 from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.encoder import FastEncoder
 from dkmpc.control.frame import HeadingFrame
@@ -105,8 +105,9 @@ class LatentMPC:
             self.P = np.zeros((n, n))
         u_bar = model.scale_u(self.u_hover) if cfg.input_penalty == "deviation" else np.zeros(NU)
         stage = StageCost(consts.W, consts.Wsc if consts.stage_via_state else None)
+        dist = acceleration_input(consts.C, model.s_half, self.dt_s) if quad else None
         self.problem = CondensedProblem(
-            A, B, consts.C, consts.c0, model.s_center, model.s_half, stage, self.P, R, S, u_bar, H
+            A, B, consts.C, consts.c0, model.s_center, model.s_half, stage, self.P, R, S, u_bar, H, dist
         )
         steps = spread_steps(H, cfg.limit_steps)
         self._box = StateBox(cfg.state_abs_max, cfg.state_min).rows(self.problem, model.state_names, steps)
@@ -120,6 +121,7 @@ class LatentMPC:
         self._vel = [model.state_names.index(v) for v in ("vx", "vy", "vz")] if quad else []
         self._keep_out_rows = self.keep_out.position_rows(self.problem, self._vel) if quad else np.zeros((0, 3, NU * H))
         self._keep_out_free = self.keep_out.free_rows(self.problem, self._vel) if quad else None
+        self._keep_out_dist = self.keep_out.free_dist_rows(self.problem, self._vel) if quad else None
         self.governor = (
             None
             if cfg.governor_distance_m is None
@@ -219,6 +221,31 @@ class LatentMPC:
         self._u_prev = self.model.scale_u(self.u_hover)
         self._ref_prev: np.ndarray | None = None
         self._zr_prev: np.ndarray | None = None
+        self._disturbance: np.ndarray | None = None  # (3,) world frame [m/s^2]
+        self._d: np.ndarray | None = None  # (3,) the same in the model's frame, this step
+
+    @property
+    def disturbance_m_s2(self) -> np.ndarray | None:
+        """``(3,)`` the acceleration disturbance the prediction carries (world frame) [m/s^2], or ``None``."""
+        return self._disturbance
+
+    def set_disturbance(self, accel_m_s2: np.ndarray | None) -> None:
+        """Predict with a constant acceleration ``accel_m_s2`` (3,) (world frame) [m/s^2] added to the model's
+        from the next step on (``None``: none); a disturbance observer sets it
+        (:class:`~dkmpc.control.disturbance.DisturbanceRejection`).
+
+        Raises:
+            ConfigError: a model whose states are not the quadrotor's, or not 3 finite numbers.
+        """
+        if accel_m_s2 is None:
+            self._disturbance = None
+            return
+        a = np.asarray(accel_m_s2, dtype=float)
+        if not self._quad or self.problem.dist_linear is None:
+            raise ConfigError(f"a disturbance needs a model whose states start with {list(STATE_NAMES)}")
+        if a.shape != (3,) or not np.isfinite(a).all():
+            raise ConfigError(f"disturbance {a!r}; expected 3 finite accelerations [m/s^2]")
+        self._disturbance = a.copy()
 
     @property
     def last_command(self) -> np.ndarray:
@@ -251,6 +278,7 @@ class LatentMPC:
             raise ConfigError(
                 f"obstacles over {obstacles.steps} steps for a horizon of {H}; expected {H + 1} (and a quadrotor model)"
             )
+        self._d = self._disturbance_in_frame(x)
         if self._lean is not None and obstacles is None and ref.shape[1] in self._lean.widths:
             res = self._lean.compute(x, ref)
             res.solve_time_s = time.perf_counter() - t0
@@ -275,6 +303,14 @@ class LatentMPC:
             self._path_world = res.predicted_x[:, :3].copy()
         res.solve_time_s = time.perf_counter() - t0
         return res
+
+    def _disturbance_in_frame(self, x: np.ndarray) -> np.ndarray | None:
+        """The disturbance in the model's frame at the state ``x`` (turned by its yaw in the heading frame)."""
+        a = self._disturbance
+        if a is None or self.frame is None:
+            return a
+        c, s = math.cos(float(x[5])), math.sin(float(x[5]))
+        return np.array([c * a[0] + s * a[1], c * a[1] - s * a[0], a[2]])
 
     def _linear_term(self, s0: np.ndarray, sr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``z0`` and the QP's linear term (one encoder call, one matrix-vector product)."""
@@ -302,7 +338,10 @@ class LatentMPC:
             v[2 * n : -NU - 1] = zr[1:-1].reshape(-1)
         v[-NU - 1 : -1] = self._u_prev
         v[-1] = 1.0
-        return z0, m @ v
+        f = m @ v
+        if self._d is not None and pb.dist_linear is not None:
+            f += pb.dist_linear @ self._d
+        return z0, f
 
     def _encode_refs(self, sr: np.ndarray) -> np.ndarray:
         """Latent references, re-using last step's encodings when the window shifted by one."""
@@ -340,10 +379,11 @@ class LatentMPC:
         nrm = None
         if lay.m:
             if self._box is not None:
-                self._box.bounds(z0, lay.ub[: lay.n_box])
+                self._box.bounds(z0, lay.ub[: lay.n_box], self._d)
             if obstacles is not None and n_obs and s0 is not None:
-                ko, free = self.keep_out, self._keep_out_free
-                nrm, lay.ub[lay.n_box :] = ko.normals(self.problem, self._vel, z0, obstacles, path, s0[:3], free)
+                ko, free, kd = self.keep_out, self._keep_out_free, self._keep_out_dist
+                shift = None if self._d is None or kd is None else kd @ self._d
+                nrm, lay.ub[lay.n_box :] = ko.normals(self.problem, self._vel, z0, obstacles, path, s0[:3], free, shift)
         ok = math.isfinite(float(f @ f)) and (lay.m == 0 or bool(np.isfinite(lay.ub).all()))
         U = self._solve(lay, f, shortcut, nrm) if ok else None
         return self._finish(U, z0, ok)
@@ -421,8 +461,8 @@ class LatentMPC:
         if m.state_inclusive or not m.decoder_layers:
             zu = self._zu
             zu[: self.n], zu[self.n :] = z0, U
-            return self.problem.predict(zu)
-        return m.decode(self.problem.latents(z0, U))[:, :NX]
+            return self.problem.predict(zu, self._d)
+        return m.decode(self.problem.latents(z0, U, self._d))[:, :NX]
 
     # ------------------------------------------------------------------ info
     def qp_info(self) -> dict:

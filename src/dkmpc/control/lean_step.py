@@ -20,7 +20,10 @@ What is fused, all exact up to round-off:
   precomputed (no linear term is formed unless the QP has to run);
 * the soft state limits are checked on the predicted states, one product
   that also gives the plan's prediction (the box rows are those predictions
-  at the limited states and steps).
+  at the limited states and steps);
+* a constant disturbance (:meth:`~dkmpc.control.latent_mpc.LatentMPC.set_disturbance`)
+  is three more entries of ``v`` (its columns of the linear term) and one
+  more product in the prediction.
 """
 
 from __future__ import annotations
@@ -59,6 +62,11 @@ class LeanStep:
         if self.frame:  # the frame's translation of the stage references: three more columns
             stage = m[:, self._st].reshape(self.nU, H - 1, NX)
             cols.append(stage[:, :, [_PX, _PY, _YAW]].sum(axis=1))
+        self._dist: slice | None = None
+        if pb.dist_linear is not None:  # a constant disturbance: its columns last
+            start = sum(c.shape[1] for c in cols)
+            self._dist = slice(start, start + pb.dist_linear.shape[1])
+            cols.append(pb.dist_linear)
         self.M = np.ascontiguousarray(np.hstack(cols))  # f = M v
         self.K = np.ascontiguousarray(pb.neg_hinv @ self.M)  # U = K v
         self.v = np.zeros(self.M.shape[1])
@@ -69,7 +77,7 @@ class LeanStep:
         self._inv = np.eye(NX)
         self._rows2 = np.empty((2, NX))
         self._zu = np.empty(n + self.nU)
-        self._pred_m, self._pred_off = pb.pred_matrix, pb.pred_offset
+        self._pred_m, self._pred_off, self._pred_d = pb.pred_matrix, pb.pred_offset, pb.dist_pred
         box = mpc.box
         self._box_idx: np.ndarray | None = None
         if box is not None:
@@ -112,7 +120,7 @@ class LeanStep:
             rows[:, _YAW] += t[2]
             inp[:, :NX] = rows
             np.dot(ref[1:-1, :NX], self._rot, out=self._vst)
-            v[self._up.stop + 1 :] = t
+            v[self._up.stop + 1 : self._up.stop + 4] = t
         else:
             inp[0, :NX] = x[:NX]
             inp[1, :NX] = ref[-1, :NX]
@@ -122,12 +130,17 @@ class LeanStep:
             inp[1, NX:] = ref[-1, NX:] if ref.shape[1] > NX else mpc.u_hover
         enc.encode_inputs(2, self._z2)
         v[self._up] = mpc._u_prev
+        d = mpc._d
+        if self._dist is not None:
+            v[self._dist] = 0.0 if d is None else d
         U = self.K @ v
         zu = self._zu
         zu[:n] = v[:n]
         zu[n:] = U
         pred = self._pred_m @ zu
         pred += self._pred_off
+        if d is not None and self._pred_d is not None:
+            pred += self._pred_d @ d
         feasible = bool((np.abs(U - mpc._u_mid) <= mpc._u_rad).all())
         if feasible and self._box_idx is not None:
             vals = np.take(pred, self._box_idx, out=self._box_vals)

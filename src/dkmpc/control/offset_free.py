@@ -68,6 +68,20 @@ class IntegralGains:
             raise ConfigError(f"IntegralGains.axes = {self.axes!r}; expected distinct axes among 0, 1, 2")
 
 
+def near_reference(
+    x: np.ndarray, ref0: np.ndarray, axes: list[int], error_band_m: float, speed_band_m_s: float
+) -> bool:
+    """Whether the state ``x`` is near the reference row ``ref0``: every axis of ``axes``' position error below
+    ``error_band_m`` and velocity error below ``speed_band_m_s`` (a NaN error is not near)."""
+    for a in axes:
+        if not (
+            abs(float(x[a]) - float(ref0[a])) < error_band_m
+            and abs(float(x[6 + a]) - float(ref0[6 + a])) < speed_band_m_s
+        ):
+            return False
+    return True
+
+
 class IntegralAction:
     """A controller with integral action on its position error (module docstring).
 
@@ -130,10 +144,7 @@ class IntegralAction:
         g = self.gains
         # scalar arithmetic on the three axes: a step's bookkeeping in few NumPy calls
         e = [float(x[a]) - float(ref[0, a]) for a in self._axes]
-        ev = [float(x[6 + a]) - float(ref[0, 6 + a]) for a in self._axes]
-        # a NaN error fails the comparisons: nothing integrates
-        near = all(abs(v) < g.error_band_m for v in e) and all(abs(v) < g.speed_band_m_s for v in ev)
-        if not self._paused and near:
+        if not self._paused and near_reference(x, ref[0], self._axes, g.error_band_m, g.speed_band_m_s):
             k = self.dt_s * self.turn_fade(ref)
             limit = g.max_shift_m / g.k_i_per_s
             for a, ea in zip(self._axes, e):

@@ -48,7 +48,8 @@ from typing import Any
 
 import numpy as np
 
-from dkmpc.control.base import Pilot
+from dkmpc.control.base import Controller, Pilot
+from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection, ObserverGains
 from dkmpc.control.estimators import estimator_for
 from dkmpc.control.feedforward import ReferenceFeedForward
 from dkmpc.control.latent_config import DEFAULT_Q_STATE, LatentMPCConfig
@@ -86,6 +87,9 @@ INTEGRAL = IntegralGains(k_i_per_s=3.0, error_band_m=0.25, speed_band_m_s=0.2, m
 #: The same integral action around NMPC in the experiments (a gain of 3 / s, DK-MPC's, left NMPC a larger
 #: periodic offset on a figure-eight in wind than 1 / s did; docs/CONTROL.md).
 NMPC_INTEGRAL = IntegralGains(k_i_per_s=1.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5)
+#: The disturbance observer of the ``default`` and ``obstacles`` presets as flown (docs/CONTROL.md,
+#: "Disturbance observer").
+OBSERVER = ObserverGains(time_constant_s=0.2, max_accel_m_s2=5.0)
 #: Bounded step time (docs/CONTROL.md): soft limits and keep-out at 8 spread steps, DAQP capped at 40
 #: iterations (a capped step flies the shifted plan), the QP for up to 3 spheres set up beforehand.
 STEP_TIME = {"limit_steps": 8, "qp_iter_limit": 40}
@@ -213,16 +217,21 @@ def dkmpc_pilot(
     integral: IntegralGains | None = None,
     feedforward_tilt_rad: float | None = None,
     g_m_s2: float = PELICAN.g_m_s2,
+    observer: ObserverGains | None = None,
 ) -> Pilot:
     """DK-MPC on ``model`` with the estimator its model state needs (a rotor observer for a rotor-state
     model); with ``feedforward_tilt_rad`` (the largest reference tilt) a rotor-state model gets the flat
-    path's rotor feed-forward (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`), and the whole
-    is wrapped in integral action when ``integral`` is given."""
+    path's rotor feed-forward (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`); with
+    ``observer`` its prediction carries an observed disturbance
+    (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), and the whole is wrapped in integral
+    action when ``integral`` is given."""
     mpc = LatentMPC(model, config)
     est = estimator_for(model.state_dim, mpc.dt_s, motor_tau_s, mpc.u_hover)
-    ctrl: LatentMPC | ReferenceFeedForward = mpc
+    ctrl: Controller = mpc
     if feedforward_tilt_rad is not None and mpc.state_dim == NX + NU:
         ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2)
+    if observer is not None:
+        ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s))
     if integral is None:
         return Pilot(ctrl, est)
     return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max), est)
@@ -237,14 +246,24 @@ def preset_pilot(
     motor_tau_s: float | None = None,
     *,
     integral: bool = True,
+    observer: bool = True,
 ) -> Pilot:
     """DK-MPC as the experiments fly it: ``preset``'s config at ``horizon``, the estimator, the rotor
-    feed-forward and the integral action (neither for ``plain`` and ``paper``; no integral action with
-    ``integral=False``). ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's."""
+    feed-forward, the disturbance observer and the integral action (none of them for ``plain`` and
+    ``paper``; no integral action with ``integral=False``, no observer with ``observer=False``).
+    ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's."""
     if motor_tau_s is None:
         motor_tau_s = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
     cfg = dkmpc_config(model, horizon, preset, vehicle, overrides)
     if preset in ("plain", "paper"):
         return dkmpc_pilot(model, cfg, motor_tau_s)
     tilt = float(cfg.state_abs_max.get("roll", tilt_limit_rad(vehicle)))
-    return dkmpc_pilot(model, cfg, motor_tau_s, INTEGRAL if integral else None, tilt, vehicle.g_m_s2)
+    return dkmpc_pilot(
+        model,
+        cfg,
+        motor_tau_s,
+        INTEGRAL if integral else None,
+        tilt,
+        vehicle.g_m_s2,
+        OBSERVER if observer else None,
+    )

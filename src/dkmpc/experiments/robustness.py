@@ -88,6 +88,7 @@ class RobustnessJob:
         model_path: DK-MPC's model file (``None``: the shipped model).
         base: the world the condition changes.
         integral: DK-MPC and NMPC fly with integral action (:class:`ControllerSpec`).
+        observer: DK-MPC flies with its disturbance observer (:class:`ControllerSpec`).
     """
 
     condition: str
@@ -99,13 +100,18 @@ class RobustnessJob:
     model_path: str | None = None
     base: PlantSpec = field(default_factory=PlantSpec)
     integral: bool = True
+    observer: bool = True
 
 
 def fly_job(job: RobustnessJob) -> dict:
     """Fly one job; returns its row: the job's keys and the run's metrics (:data:`ROW_KEYS`, step time)."""
     world = Condition.parse(job.condition).apply(job.base)
     spec = ControllerSpec(
-        names=(job.controller,), model_path=job.model_path, integral=job.integral, vehicle=job.base.vehicle
+        names=(job.controller,),
+        model_path=job.model_path,
+        integral=job.integral,
+        vehicle=job.base.vehicle,
+        observer=job.observer,
     )
     factory = spec.factories()[job.controller]
     pilot = factory(job.horizon or 1)
@@ -142,6 +148,7 @@ def build_jobs(
     model_path: str | None,
     base: PlantSpec,
     integral: bool = True,
+    observer: bool = True,
 ) -> list[RobustnessJob]:
     """Every job of the sweep, in a fixed order (module docstring for what is flown once)."""
     jobs = []
@@ -154,7 +161,16 @@ def build_jobs(
                     for s in run_seeds:
                         jobs.append(
                             RobustnessJob(
-                                cond.name, scen, ctrl, h, int(s), durations_s[scen], model_path, base, integral
+                                cond.name,
+                                scen,
+                                ctrl,
+                                h,
+                                int(s),
+                                durations_s[scen],
+                                model_path,
+                                base,
+                                integral,
+                                observer,
                             )
                         )
     return jobs
@@ -216,6 +232,7 @@ def robustness(
     model_path: str | None = None,
     base: PlantSpec | None = None,
     integral: bool = True,
+    observer: bool = True,
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
@@ -235,6 +252,7 @@ def robustness(
         model_path: DK-MPC's model file (``None``: the shipped model).
         base: the world every condition starts from (default the nominal :class:`PlantSpec`).
         integral: DK-MPC and NMPC fly with integral action (``False``: both without).
+        observer: DK-MPC flies with its disturbance observer (``False``: without).
         backend, workers, address: where the jobs run (:func:`~dkmpc.experiments.runner.run_jobs`).
         progress: report finished flights on stderr.
 
@@ -256,7 +274,16 @@ def robustness(
     durations = {s: float(duration_s or DEFAULT_DURATION_S[s]) for s in scenarios}
     base = base or PlantSpec()
     jobs = build_jobs(
-        conds, scenarios, controllers, horizons, range(seed, seed + seeds), durations, model_path, base, integral
+        conds,
+        scenarios,
+        controllers,
+        horizons,
+        range(seed, seed + seeds),
+        durations,
+        model_path,
+        base,
+        integral,
+        observer,
     )
     out = prepare_out(out_dir)
     rows = run_jobs(fly_job, jobs, backend=backend, workers=workers, address=address, progress=progress)

@@ -166,6 +166,8 @@ class ControllerSpec:
         integral: DK-MPC and NMPC both fly with integral action on the position error
             (:class:`~dkmpc.control.offset_free.IntegralAction`, :data:`~dkmpc.control.presets.NMPC_INTEGRAL`),
             so neither has an advantage against steady disturbances; ``False`` flies both without.
+        observer: DK-MPC flies with its disturbance observer
+            (:class:`~dkmpc.control.disturbance.DisturbanceRejection`); ``False``: without.
         vehicle: the vehicle every controller flies by (bounds, nominal model, the envelope): the
             plant's nominal vehicle. A DK-MPC model of another vehicle is refused.
     """
@@ -176,6 +178,7 @@ class ControllerSpec:
     nmpc: Mapping[str, Any] = field(default_factory=dict)
     integral: bool = True
     vehicle: Vehicle = PELICAN
+    observer: bool = True
 
     def __post_init__(self) -> None:
         bad = [n for n in self.names if n not in CONTROLLER_NAMES]
@@ -201,6 +204,7 @@ class ControllerSpec:
                     obstacles=bool(max_obstacles),
                     integral=self.integral,
                     vehicle=self.vehicle,
+                    observer=self.observer,
                 )
             elif name.startswith("nmpc_"):
                 if max_obstacles:
@@ -248,10 +252,12 @@ class DkmpcFactory:
         integral: bool = True,
         preset: str | None = None,
         vehicle: Vehicle | None = None,
+        observer: bool = True,
     ) -> None:
         from dkmpc.koopman.io import load_numpy_model
 
         self.integral = integral
+        self.observer = observer
         self.model_path = str(model_path or shipped_model_path())
         self.overrides = dict(overrides or {})
         self.preset = preset or ("obstacles" if obstacles else "default")
@@ -267,7 +273,15 @@ class DkmpcFactory:
     def __call__(self, horizon: int) -> Pilot:
         from dkmpc.control.presets import preset_pilot
 
-        return preset_pilot(self.model, horizon, self.preset, self.vehicle, self.overrides, integral=self.integral)
+        return preset_pilot(
+            self.model,
+            horizon,
+            self.preset,
+            self.vehicle,
+            self.overrides,
+            integral=self.integral,
+            observer=self.observer,
+        )
 
 
 class NmpcFactory:
