@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dkmpc.control.disturbance import DisturbanceRejection
 from dkmpc.control.feedforward import ReferenceFeedForward
 from dkmpc.control.latent_config import LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
@@ -159,15 +160,21 @@ def test_fused_step_keeps_to_12_columns_when_the_stage_weighs_the_rotors(km):
 def test_preset_pilot_flies_the_feedforward_on_a_rotor_state_model_only(km):
     rot = km.hover(rotor_states=True)
     pilot = preset_pilot(rot, 6)
-    assert isinstance(pilot.controller, IntegralAction)
-    assert isinstance(pilot.controller.inner, ReferenceFeedForward)
-    assert pilot.controller.inner.tilt_rad == pytest.approx(tilt_limit_rad(PELICAN))
+    # integral action -> disturbance observer -> rotor feed-forward -> DK-MPC
+    assert isinstance(pilot.controller, IntegralAction) and isinstance(pilot.controller.inner, DisturbanceRejection)
+    ff = pilot.controller.inner.inner
+    assert isinstance(ff, ReferenceFeedForward)
+    assert ff.tilt_rad == pytest.approx(tilt_limit_rad(PELICAN))
     assert isinstance(preset_pilot(rot, 6, "plain").controller, LatentMPC)
     assert isinstance(preset_pilot(rot, 6, "paper").controller, LatentMPC)
     dodge = preset_pilot(rot, 6, "obstacles").controller
-    assert isinstance(dodge, IntegralAction) and isinstance(dodge.inner, ReferenceFeedForward)
-    assert dodge.inner.tilt_rad == pytest.approx(OBSTACLE_ENVELOPE_SHARE * tilt_limit_rad(PELICAN))
+    assert isinstance(dodge, IntegralAction) and isinstance(dodge.inner, DisturbanceRejection)
+    assert isinstance(dodge.inner.inner, ReferenceFeedForward)
+    assert dodge.inner.inner.tilt_rad == pytest.approx(OBSTACLE_ENVELOPE_SHARE * tilt_limit_rad(PELICAN))
     flat = preset_pilot(km.hover(rotor_states=False), 6)
-    assert isinstance(flat.controller, IntegralAction) and isinstance(flat.controller.inner, LatentMPC)
+    assert isinstance(flat.controller, IntegralAction) and isinstance(flat.controller.inner, DisturbanceRejection)
+    assert isinstance(flat.controller.inner.inner, LatentMPC)
+    bare = preset_pilot(rot, 6, observer=False).controller
+    assert isinstance(bare, IntegralAction) and isinstance(bare.inner, ReferenceFeedForward)
     cfg = dkmpc_config(rot, 6)
     assert cfg.q_state["roll"] == 0.0 and cfg.q_state["px"] == Q_STATE["px"]

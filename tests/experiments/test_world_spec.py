@@ -81,6 +81,7 @@ def test_factories_and_worlds_pickle():
 
 
 def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to():
+    from dkmpc.control.disturbance import DisturbanceRejection
     from dkmpc.control.feedforward import ReferenceFeedForward
     from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.control.nmpc import NMPC
@@ -89,13 +90,17 @@ def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to():
 
     on = ControllerSpec(names=("dkmpc", "nmpc_fast")).factories()
     off = ControllerSpec(names=("dkmpc", "nmpc_fast"), integral=False).factories()
-    # the shipped model has rotor states: DK-MPC flies the rotor feed-forward inside the integral action
-    for name, inner, gains in (("dkmpc", ReferenceFeedForward, INTEGRAL), ("nmpc_fast", NMPC, NMPC_INTEGRAL)):
+    # the shipped model has rotor states: DK-MPC flies the disturbance observer around the rotor
+    # feed-forward inside the integral action; NMPC the integral action alone
+    for name, inner, gains in (("dkmpc", DisturbanceRejection, INTEGRAL), ("nmpc_fast", NMPC, NMPC_INTEGRAL)):
         wrapped = on[name](5).controller
         assert isinstance(wrapped, IntegralAction) and isinstance(wrapped.inner, inner)
         assert wrapped.gains == gains
         assert isinstance(off[name](5).controller, inner)
-    assert isinstance(off["dkmpc"](5).controller.inner, LatentMPC)
+    assert isinstance(on["dkmpc"](5).controller.inner.inner, ReferenceFeedForward)
+    assert isinstance(off["dkmpc"](5).controller.inner.inner, LatentMPC)
+    bare = ControllerSpec(names=("dkmpc",), integral=False, observer=False).factories()["dkmpc"](5).controller
+    assert isinstance(bare, ReferenceFeedForward)
     nmpc = on["nmpc_fast"](5).controller
     np.testing.assert_array_equal(nmpc._hi, nmpc.inner.u_max)  # saturation pauses it at NMPC's own bounds
 

@@ -11,12 +11,11 @@ from pathlib import Path
 from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
+from dkmpc.cli.world import add_world_flags, plant_spec
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, CONTROLLER_NAMES, ControllerSpec, PlantSpec
 from dkmpc.plant.profiles import PELICAN, vehicle_profile
 from dkmpc.plant.vehicle import Vehicle
-from dkmpc.sim.sensors import SensorModel
-from dkmpc.sim.world import MAX_DELAY_STEPS
 
 #: What a task writes into its output folder.
 TASK_PATTERNS = ("metrics.json", "*.png")
@@ -27,21 +26,6 @@ DEMO_PATTERNS = ("report.md", "report.html", "summary.json", "data/*", "models/*
 DEFAULT_CONTROLLERS = ("dkmpc", "nmpc_fast", "se3")
 #: The built-in paths of ``track --path`` (experiments.track.PATH_SIZES_M).
 PATH_NAMES = ("circle", "figure_eight", "helix", "lissajous")
-#: The world flags' PlantSpec fields.
-SCALE_FLAGS = {
-    "mass_scale": "--mass-scale",
-    "inertia_scale": "--inertia-scale",
-    "thrust_scale": "--thrust-scale",
-    "torque_scale": "--torque-scale",
-    "motor_tau_scale": "--motor-tau-scale",
-}
-
-
-def _sensor_noise(s: str) -> SensorModel:
-    try:
-        return SensorModel.parse(s)
-    except ConfigError as exc:
-        raise argparse.ArgumentTypeError(f"{exc}; or one of none, nominal") from None
 
 
 def _condition_list(s: str) -> list[str]:
@@ -83,23 +67,6 @@ def _controllers(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> Contro
         vehicle=vehicle,
         observer=not getattr(args, "no_observer", False),
     )
-
-
-def _plant(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> PlantSpec:
-    wind = tuple(args.wind_m_s) if args.wind_m_s else (0.0, 0.0, 0.0)
-    try:
-        return PlantSpec(
-            vehicle=vehicle,
-            aero=not args.no_aero,
-            wind_m_s=wind,  # type: ignore[arg-type]
-            gusts_sigma_m_s=args.gusts,
-            sensors=args.sensor_noise,
-            act_delay_steps=args.delay_steps,
-            meas_delay_steps=args.meas_delay_steps,
-            **{field: getattr(args, field) for field in SCALE_FLAGS},
-        )
-    except ConfigError as exc:
-        raise ConfigError(f"{'/'.join(SCALE_FLAGS.values())}: {exc}") from None
 
 
 def _emit(args: argparse.Namespace, metrics: dict, what: str = "metrics.json") -> int:
@@ -154,7 +121,7 @@ def cmd_task(args: argparse.Namespace) -> int:
     vehicle = _vehicle(args, _names(args))
     spec = _controllers(args, vehicle)
     ctrl = spec.factories(max_obstacles=AVOID_MAX_OBSTACLES if args.command == "avoid" else 0)
-    plant = _plant(args, vehicle).factory()
+    plant = plant_spec(args, vehicle).factory()
     out = claim_output(
         args.out, inputs=[args.model, getattr(args, "reference", None)], force=args.force, folder_patterns=TASK_PATTERNS
     )
@@ -233,53 +200,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     run_demo(out, cfg, seed=args.seed)
     print(f"report: {out}/report.md and {out}/report.html", file=sys.stderr)
     return 0
-
-
-def _add_world(p: argparse.ArgumentParser) -> None:
-    """The flags that set the world a task flies in (PlantSpec)."""
-    g = p.add_argument_group("the world (true plant, wind, sensors, delays; the controllers stay nominal)")
-    g.add_argument("--wind-m-s", type=a.number_list(a.finite_float, 3), default=None, help="mean wind vx,vy,vz [m/s]")
-    g.add_argument(
-        "--gusts",
-        type=a.nonnegative_float,
-        default=0.0,
-        metavar="SIGMA",
-        help="Dryden gust intensity about the mean wind [m/s] (default 0: none)",
-    )
-    for field, flag in SCALE_FLAGS.items():
-        what = field.removesuffix("_scale").replace("_", " ")
-        g.add_argument(
-            flag,
-            dest=field,
-            type=a.positive_float,
-            default=1.0,
-            metavar="S",
-            help=f"true {what} over nominal (default 1)",
-        )
-    g.add_argument(
-        "--sensor-noise",
-        type=_sensor_noise,
-        default=SensorModel(),
-        metavar="none|nominal|p,att,v,rates",
-        help="sensor noise: none (default), nominal (1 cm, 0.5 deg, 2 cm/s, 1 deg/s) or the standard "
-        "deviations p,att,v,rates[,rotors] in m, deg, m/s, deg/s, rad/s",
-    )
-    delay = a.int_at_least(0, MAX_DELAY_STEPS)
-    g.add_argument(
-        "--delay-steps",
-        type=delay,
-        default=0,
-        metavar="K",
-        help="actuation delay [steps]: the plant applies the command of K steps ago",
-    )
-    g.add_argument(
-        "--meas-delay-steps",
-        type=delay,
-        default=0,
-        metavar="K",
-        help="measurement delay [steps]: the controller sees the measurement of K steps ago",
-    )
-    g.add_argument("--no-aero", action="store_true", help="turn RotorPy's aerodynamics off")
 
 
 def _add_runner(p: argparse.ArgumentParser, default_workers: str) -> None:
@@ -434,7 +354,7 @@ def add_commands(subparsers) -> None:
         p.add_argument("--duration-s", type=a.positive_float, default=None, help="run length [s] (task default)")
         _add_offset_free_flags(p)
         _add_vehicle_flag(p)
-        _add_world(p)
+        add_world_flags(p)
         p.add_argument("--seed", type=a.seed, default=0, help="seeds the gusts and the sensor noise (default 0)")
         p.add_argument("--out", required=True, help="output folder for metrics.json and figures")
         p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")

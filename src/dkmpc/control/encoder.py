@@ -185,3 +185,35 @@ class FastEncoder:
             self._mono_coef[i, j] = c
         self._quarter_w2 = np.full(4, 0.25 / self._thrust_w2)
         self._g = {n: np.empty((n,) + self._mono_idx.shape) for n in range(1, self._max_rows + 1)}
+
+
+class WindowEncodings:
+    """Latent references of a reference window, re-using the last window's encodings when the window
+    shifted by one step or did not change (a latent stage cost encodes every row).
+
+    Args:
+        encoder: the encoder of the model.
+    """
+
+    def __init__(self, encoder: FastEncoder) -> None:
+        self.encoder = encoder
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last window."""
+        self._prev: np.ndarray | None = None
+        self._codes: np.ndarray | None = None
+
+    def encode(self, sr: np.ndarray) -> np.ndarray:
+        """``(k, n)`` the encodings of the window ``sr (k, state_dim)``."""
+        prev, zprev = self._prev, self._codes
+        zr = np.empty((sr.shape[0], self.encoder.model.latent_dim))
+        if prev is not None and zprev is not None and np.array_equal(sr[:-1], prev[1:]):
+            zr[:-1] = zprev[1:]
+            self.encoder.encode(sr[-1:], zr[-1:])
+        elif prev is not None and zprev is not None and np.array_equal(sr, prev):
+            zr[:] = zprev
+        else:
+            self.encoder.encode(sr, zr)
+        self._prev, self._codes = sr.copy(), zr
+        return zr

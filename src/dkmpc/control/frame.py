@@ -60,3 +60,12 @@ class HeadingFrame:
     def positions(self, p: np.ndarray, inverse: bool = False) -> np.ndarray:
         """World positions ``(..., 3)`` into (``inverse``: out of) the frame (a new array)."""
         return heading_positions(p, self._origin, inverse=inverse)
+
+
+def yaw_vector(a: np.ndarray, yaw_rad: float, out: np.ndarray) -> np.ndarray:
+    """A world vector ``a`` (3,) in the heading frame of yaw ``yaw_rad`` (turned by ``-yaw`` about the
+    vertical), into ``out`` (3,); returns ``out``."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    ax, ay = float(a[0]), float(a[1])
+    out[0], out[1], out[2] = c * ax + s * ay, c * ay - s * ax, a[2]
+    return out

@@ -43,13 +43,12 @@ import numpy as np
 from dkmpc.control.base import ControlResult, ObstacleWindow, Status
 from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input
 from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
-from dkmpc.control.encoder import FastEncoder
-from dkmpc.control.frame import HeadingFrame
+from dkmpc.control.encoder import FastEncoder, WindowEncodings
+from dkmpc.control.frame import HeadingFrame, yaw_vector
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
 from dkmpc.control.lean_step import LeanStep
 from dkmpc.control.lqr import dare
-from dkmpc.control.obstacle_qp import QPLayout, WhitenedQP, Whitening
-from dkmpc.control.qp import INF, FixedHessianQP
+from dkmpc.control.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
 from dkmpc.control.shaping import ReferenceGovernor, deflect_reference, govern_reference
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
@@ -132,6 +131,7 @@ class LatentMPC:
         self._gov_limits = None if self.governor is None else self.governor.limits(H, self.dt_s)
         self.frame = HeadingFrame(ds) if model.heading_frame else None
         self._enc = FastEncoder(model, max_rows=H + 2)
+        self._ref_codes = WindowEncodings(self._enc)
         self._z2, self._s2 = np.empty((2, n)), np.empty((2, ds))
         nU = NU * H
         self._zu = np.empty(n + nU)
@@ -162,51 +162,18 @@ class LatentMPC:
     # ---------------------------------------------------------------- set-up
     def layout(self, n_obstacle_rows: int) -> QPLayout:
         """The QP for a constraint structure (built once per number of obstacle rows)."""
-        if n_obstacle_rows in self._layouts:
-            return self._layouts[n_obstacle_rows]
-        cfg, nU, box = self.config, NU * self.horizon, self._box
-        n_box = 0 if box is None else box.G.shape[0]
-        nb = 0 if box is None else box.n_states
-        # one slack per limited state (so a limit the current state already breaks loosens no other),
-        # then one for all obstacle rows; the states' weigh state_slack_factor times the obstacles'
-        n_slack = nb + int(n_obstacle_rows > 0)
-        nv = nU + n_slack
-        hess = np.zeros((nv, nv))
-        hess[:nU, :nU] = self.problem.hessian
-        weight = np.ones(n_slack)
-        weight[:nb] = cfg.state_slack_factor
-        hess[nU:, nU:] = 2.0 * cfg.slack_quadratic * np.diag(weight)
-        lb = np.concatenate([self._lb_tile, np.zeros(n_slack)])
-        ub = np.concatenate([self._ub_tile, np.full(n_slack, INF)])
-        G = np.zeros((n_box + n_obstacle_rows, nv))
-        if box is not None:
-            G[:n_box, :nU] = box.G
-            G[np.arange(n_box), nU + np.arange(n_box) % nb] = -1.0  # rows: side, step, state (fastest)
-        if n_obstacle_rows:
-            G[n_box:, nv - 1] = -1.0
-        f = np.zeros(nv)
-        f[nU:] = cfg.slack_linear * weight
-        bounds = (np.zeros(G.shape[0]), np.full(G.shape[0], -INF))
-        if n_obstacle_rows and self._whitening is not None:
-            # the keep-out rows change every step: DAQP on a diagonal Hessian sets new rows up in O(m n)
-            Gw = G.copy()  # the box rows whitened already, the keep-out rows formed each step
-            Gw[:n_box, :nU] = 0.0 if self._box_white is None else self._box_white
-            wqp = WhitenedQP(hess, lb, ub, G, nU, max_iter=cfg.qp_iter_limit, whitening=self._whitening, G_white=Gw)
-            lay = QPLayout(wqp, n_box, n_slack, G, f, *bounds, self._pos_white)
-        else:
-            qp = FixedHessianQP(
-                hess,
-                lb,
-                ub,
-                G if G.shape[0] else None,
-                solver=cfg.solver,
-                eps=cfg.osqp_eps,
-                time_limit_s=cfg.time_limit_s,
-                max_iter=cfg.qp_iter_limit,
+        if n_obstacle_rows not in self._layouts:
+            cfg, wh = self.config, self._whitening
+            self._layouts[n_obstacle_rows] = build_layout(
+                self.problem.hessian,
+                self._lb_tile,
+                self._ub_tile,
+                self._box,
+                n_obstacle_rows,
+                cfg,
+                None if wh is None else (wh, self._box_white, self._pos_white),
             )
-            lay = QPLayout(qp, n_box, n_slack, G, f, *bounds)
-        self._layouts[n_obstacle_rows] = lay
-        return lay
+        return self._layouts[n_obstacle_rows]
 
     @property
     def box(self) -> BoxRows | None:
@@ -219,15 +186,15 @@ class LatentMPC:
         self._plan_age = 0
         self._path_world: np.ndarray | None = None  # (H+1, 3) last predicted positions [m], world frame
         self._u_prev = self.model.scale_u(self.u_hover)
-        self._ref_prev: np.ndarray | None = None
-        self._zr_prev: np.ndarray | None = None
-        self._disturbance: np.ndarray | None = None  # (3,) world frame [m/s^2]
+        self._ref_codes.reset()
+        self._disturbance: np.ndarray | None = None  # (3,) world frame [m/s^2] (_dist_world, or None)
         self._d: np.ndarray | None = None  # (3,) the same in the model's frame, this step
+        self._dist_world, self._dist_frame = np.zeros(3), np.zeros(3)
 
     @property
     def disturbance_m_s2(self) -> np.ndarray | None:
-        """``(3,)`` the acceleration disturbance the prediction carries (world frame) [m/s^2], or ``None``."""
-        return self._disturbance
+        """``(3,)`` the acceleration disturbance the prediction carries (world frame) [m/s^2] (a copy), or ``None``."""
+        return None if self._disturbance is None else self._disturbance.copy()
 
     def set_disturbance(self, accel_m_s2: np.ndarray | None) -> None:
         """Predict with a constant acceleration ``accel_m_s2`` (3,) (world frame) [m/s^2] added to the model's
@@ -240,12 +207,12 @@ class LatentMPC:
         if accel_m_s2 is None:
             self._disturbance = None
             return
-        a = np.asarray(accel_m_s2, dtype=float)
         if not self._quad or self.problem.dist_linear is None:
             raise ConfigError(f"a disturbance needs a model whose states start with {list(STATE_NAMES)}")
-        if a.shape != (3,) or not np.isfinite(a).all():
-            raise ConfigError(f"disturbance {a!r}; expected 3 finite accelerations [m/s^2]")
-        self._disturbance = a.copy()
+        if len(accel_m_s2) != 3 or not all(math.isfinite(float(v)) for v in accel_m_s2):
+            raise ConfigError(f"disturbance {accel_m_s2!r}; expected 3 finite accelerations [m/s^2]")
+        self._dist_world[:] = accel_m_s2
+        self._disturbance = self._dist_world
 
     @property
     def last_command(self) -> np.ndarray:
@@ -307,10 +274,7 @@ class LatentMPC:
     def _disturbance_in_frame(self, x: np.ndarray) -> np.ndarray | None:
         """The disturbance in the model's frame at the state ``x`` (turned by its yaw in the heading frame)."""
         a = self._disturbance
-        if a is None or self.frame is None:
-            return a
-        c, s = math.cos(float(x[5])), math.sin(float(x[5]))
-        return np.array([c * a[0] + s * a[1], c * a[1] - s * a[0], a[2]])
+        return a if a is None or self.frame is None else yaw_vector(a, float(x[5]), self._dist_frame)
 
     def _linear_term(self, s0: np.ndarray, sr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``z0`` and the QP's linear term (one encoder call, one matrix-vector product)."""
@@ -331,7 +295,7 @@ class LatentMPC:
             if sr.shape[1] != self.state_dim:  # rotor references at hover
                 sr = np.hstack([sr, np.tile(self.u_hover, (sr.shape[0], 1))])
             z0 = self._enc.encode(s0[None], self._z2[:1])[0].copy()
-            zr = self._encode_refs(sr)
+            zr = self._ref_codes.encode(sr)
             m = pb.linear_map(pb.stage_width())
             v = np.empty(m.shape[1])
             v[:n], v[n : 2 * n] = z0, zr[-1]
@@ -342,20 +306,6 @@ class LatentMPC:
         if self._d is not None and pb.dist_linear is not None:
             f += pb.dist_linear @ self._d
         return z0, f
-
-    def _encode_refs(self, sr: np.ndarray) -> np.ndarray:
-        """Latent references, re-using last step's encodings when the window shifted by one."""
-        prev, zprev = self._ref_prev, self._zr_prev
-        zr = np.empty((sr.shape[0], self.n))
-        if prev is not None and zprev is not None and np.array_equal(sr[:-1], prev[1:]):
-            zr[:-1] = zprev[1:]
-            self._enc.encode(sr[-1:], zr[-1:])
-        elif prev is not None and zprev is not None and np.array_equal(sr, prev):
-            zr[:] = zprev
-        else:
-            self._enc.encode(sr, zr)
-        self._ref_prev, self._zr_prev = sr.copy(), zr
-        return zr
 
     def _step(
         self, s0: np.ndarray, sr: np.ndarray, obstacles: ObstacleWindow | None, path: np.ndarray | None

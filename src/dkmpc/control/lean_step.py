@@ -76,8 +76,10 @@ class LeanStep:
         self._rot = np.eye(NX)  # s -> s @ rot: the frame's rotation (px, py) and (vx, vy)
         self._inv = np.eye(NX)
         self._rows2 = np.empty((2, NX))
-        self._zu = np.empty(n + self.nU)
-        self._pred_m, self._pred_off, self._pred_d = pb.pred_matrix, pb.pred_offset, pb.dist_pred
+        dp = pb.dist_pred
+        self._zu = np.zeros(n + self.nU + (0 if dp is None else dp.shape[1]))  # [z0, U, d]: the prediction's columns
+        self._pred_off = pb.pred_offset
+        self._pred_m = pb.pred_matrix if dp is None else np.ascontiguousarray(np.hstack([pb.pred_matrix, dp]))
         box = mpc.box
         self._box_idx: np.ndarray | None = None
         if box is not None:
@@ -136,11 +138,11 @@ class LeanStep:
         U = self.K @ v
         zu = self._zu
         zu[:n] = v[:n]
-        zu[n:] = U
+        zu[n : n + self.nU] = U
+        if self._dist is not None:
+            zu[n + self.nU :] = v[self._dist]
         pred = self._pred_m @ zu
         pred += self._pred_off
-        if d is not None and self._pred_d is not None:
-            pred += self._pred_d @ d
         feasible = bool((np.abs(U - mpc._u_mid) <= mpc._u_rad).all())
         if feasible and self._box_idx is not None:
             vals = np.take(pred, self._box_idx, out=self._box_vals)

@@ -14,11 +14,16 @@ costs no factorisation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dkmpc.control.qp import INF, FixedHessianQP, QPResult
 from dkmpc.errors import SolverError
+
+if TYPE_CHECKING:
+    from dkmpc.control.constraints import BoxRows
+    from dkmpc.control.latent_config import LatentMPCConfig
 
 
 class Whitening:
@@ -180,3 +185,61 @@ class QPLayout:
     @property
     def m(self) -> int:
         return self.qp.m
+
+
+def build_layout(
+    hessian: np.ndarray,
+    lb_u: np.ndarray,
+    ub_u: np.ndarray,
+    box: BoxRows | None,
+    n_obstacle_rows: int,
+    cfg: LatentMPCConfig,
+    whitened: tuple[Whitening, np.ndarray | None, np.ndarray | None] | None = None,
+) -> QPLayout:
+    """DK-MPC's QP for one constraint structure: the inputs' ``hessian`` (4H, 4H) and bounds ``lb_u, ub_u``
+    (4H,) [scaled], the state ``box`` rows, ``n_obstacle_rows`` keep-out rows and ``cfg``'s slack weights
+    and solver; with ``whitened`` (the shared :class:`Whitening`, the box rows and keep-out position rows
+    in its coordinates) a layout with obstacle rows is a :class:`WhitenedQP`.
+
+    One slack per limited state (so a limit the current state already breaks loosens no other), then one
+    for all obstacle rows; the states' weigh ``state_slack_factor`` times the obstacles'.
+    """
+    nU = hessian.shape[0]
+    n_box = 0 if box is None else box.G.shape[0]
+    nb = 0 if box is None else box.n_states
+    n_slack = nb + int(n_obstacle_rows > 0)
+    nv = nU + n_slack
+    hess = np.zeros((nv, nv))
+    hess[:nU, :nU] = hessian
+    weight = np.ones(n_slack)
+    weight[:nb] = cfg.state_slack_factor
+    hess[nU:, nU:] = 2.0 * cfg.slack_quadratic * np.diag(weight)
+    lb = np.concatenate([lb_u, np.zeros(n_slack)])
+    ub = np.concatenate([ub_u, np.full(n_slack, INF)])
+    G = np.zeros((n_box + n_obstacle_rows, nv))
+    if box is not None:
+        G[:n_box, :nU] = box.G
+        G[np.arange(n_box), nU + np.arange(n_box) % nb] = -1.0  # rows: side, step, state (fastest)
+    if n_obstacle_rows:
+        G[n_box:, nv - 1] = -1.0
+    f = np.zeros(nv)
+    f[nU:] = cfg.slack_linear * weight
+    bounds = (np.zeros(G.shape[0]), np.full(G.shape[0], -INF))
+    if n_obstacle_rows and whitened is not None:
+        # the keep-out rows change every step: DAQP on a diagonal Hessian sets new rows up in O(m n)
+        wh, box_white, pos_white = whitened
+        Gw = G.copy()  # the box rows whitened already, the keep-out rows formed each step
+        Gw[:n_box, :nU] = 0.0 if box_white is None else box_white
+        wqp = WhitenedQP(hess, lb, ub, G, nU, max_iter=cfg.qp_iter_limit, whitening=wh, G_white=Gw)
+        return QPLayout(wqp, n_box, n_slack, G, f, *bounds, pos_white)
+    qp = FixedHessianQP(
+        hess,
+        lb,
+        ub,
+        G if G.shape[0] else None,
+        solver=cfg.solver,
+        eps=cfg.osqp_eps,
+        time_limit_s=cfg.time_limit_s,
+        max_iter=cfg.qp_iter_limit,
+    )
+    return QPLayout(qp, n_box, n_slack, G, f, *bounds)
