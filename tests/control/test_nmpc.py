@@ -59,6 +59,32 @@ def test_prediction_is_the_nominal_rollout_of_the_plan():
         np.testing.assert_allclose(res.predicted_x[k + 1], x, atol=1e-6)
 
 
+def test_prediction_carries_a_set_disturbance_and_the_observer_finds_it():
+    from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection, ObserverGains
+
+    a = np.array([0.6, -0.4, 0.9])
+    kick = lambda x: x + np.r_[0.5 * 0.01**2 * a, np.zeros(3), 0.01 * a, np.zeros(3)]
+    ctrl = NMPC(P, NMPCConfig(horizon=H, solver="ipopt"))
+    ctrl.set_disturbance(a)
+    ref = np.zeros((H + 1, 12))
+    ref[:, 2] = 1.0
+    x0 = ref[0].copy()
+    res = ctrl.compute(x0, ref)
+    x = x0
+    for k in range(H):  # known answer: the nominal rollout of the plan plus the disturbance at every step
+        x = kick(rk4_step(x, ctrl._plan[k], 0.01, P))
+        np.testing.assert_allclose(res.predicted_x[k + 1], x, atol=1e-6)
+    with pytest.raises(ConfigError, match="3 finite"):
+        ctrl.set_disturbance(np.array([0.0, np.inf, 0.0]))
+    # closed loop on the nominal model plus that disturbance: the observer's estimate reaches it
+    nmpc = NMPC(P, NMPCConfig(horizon=H, solver="ipopt"))
+    rej = DisturbanceRejection(nmpc, nmpc, AccelerationObserver(ObserverGains(time_constant_s=0.05), 0.01))
+    x = x0.copy()
+    for _ in range(150):
+        x = kick(rk4_step(x, rej.compute(x, ref).u, 0.01, P))
+    np.testing.assert_allclose(rej.estimate_m_s2, a, atol=1e-3)
+
+
 def test_obstacle_on_the_path_is_avoided_with_ipopt():
     cfg = NMPCConfig(horizon=20, solver="ipopt", max_obstacles=2, obstacle_margin_m=0.05)
     ctrl = NMPC(P, cfg)

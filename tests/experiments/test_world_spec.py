@@ -91,18 +91,20 @@ def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to():
     on = ControllerSpec(names=("dkmpc", "nmpc_fast")).factories()
     off = ControllerSpec(names=("dkmpc", "nmpc_fast"), integral=False).factories()
     # the shipped model has rotor states: DK-MPC flies the disturbance observer around the rotor
-    # feed-forward inside the integral action; NMPC the integral action alone
-    for name, inner, gains in (("dkmpc", DisturbanceRejection, INTEGRAL), ("nmpc_fast", NMPC, NMPC_INTEGRAL)):
+    # feed-forward inside the integral action; NMPC the same observer and integral action around it
+    for name, gains in (("dkmpc", INTEGRAL), ("nmpc_fast", NMPC_INTEGRAL)):
         wrapped = on[name](5).controller
-        assert isinstance(wrapped, IntegralAction) and isinstance(wrapped.inner, inner)
+        assert isinstance(wrapped, IntegralAction) and isinstance(wrapped.inner, DisturbanceRejection)
         assert wrapped.gains == gains
-        assert isinstance(off[name](5).controller, inner)
+        assert isinstance(off[name](5).controller, DisturbanceRejection)
     assert isinstance(on["dkmpc"](5).controller.inner.inner, ReferenceFeedForward)
     assert isinstance(off["dkmpc"](5).controller.inner.inner, LatentMPC)
-    bare = ControllerSpec(names=("dkmpc",), integral=False, observer=False).factories()["dkmpc"](5).controller
-    assert isinstance(bare, ReferenceFeedForward)
+    assert isinstance(on["nmpc_fast"](5).controller.inner.inner, NMPC)
+    bare = ControllerSpec(names=("dkmpc", "nmpc_fast"), integral=False, observer=False).factories()
+    assert isinstance(bare["dkmpc"](5).controller, ReferenceFeedForward)
+    assert isinstance(bare["nmpc_fast"](5).controller, NMPC)
     nmpc = on["nmpc_fast"](5).controller
-    np.testing.assert_array_equal(nmpc._hi, nmpc.inner.u_max)  # saturation pauses it at NMPC's own bounds
+    np.testing.assert_array_equal(nmpc._hi, nmpc.inner.inner.u_max)  # saturation pauses it at NMPC's own bounds
 
 
 def test_a_model_flies_only_its_own_vehicle(tmp_path, capsys):
@@ -114,7 +116,7 @@ def test_a_model_flies_only_its_own_vehicle(tmp_path, capsys):
         ControllerSpec(names=("dkmpc",), vehicle=CRAZYFLIE).factories()
     assert DkmpcFactory(None).vehicle.name == "pelican"  # the model's own, by default
     facts = ControllerSpec(names=("nmpc_fast", "se3"), vehicle=CRAZYFLIE).factories()
-    assert facts["nmpc_fast"](5).controller.inner.vehicle == CRAZYFLIE
+    assert facts["nmpc_fast"](5).controller.inner.inner.vehicle == CRAZYFLIE  # integral -> observer -> NMPC
     assert facts["se3"](5).controller.vehicle == CRAZYFLIE
     out = tmp_path / "never"
     assert main(["track", "--controller", "dkmpc", "--vehicle", "crazyflie", "--out", str(out)]) == 2

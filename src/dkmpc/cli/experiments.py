@@ -238,7 +238,7 @@ def _add_offset_free_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-observer",
         action="store_true",
-        help="fly DK-MPC without its disturbance observer (on by default)",
+        help="fly DK-MPC and NMPC without their disturbance observer (on by default)",
     )
 
 

@@ -4,11 +4,13 @@ Multiple shooting on the nominal model's RK4 step at the control rate::
 
     min  sum_{k=0}^{H-1} (x_k - r_k)' Q (x_k - r_k) + du_k' R du_k + (x_H - r_H)' Q_H (x_H - r_H)
          + sum_{k,m} (rho s_km^2 + w s_km)
-    s.t. x_0 = x,  x_{k+1} = F(x_k, u_k),  u_min <= u_k <= u_max,
+    s.t. x_0 = x,  x_{k+1} = F(x_k, u_k) + E d,  u_min <= u_k <= u_max,
          |p_k - c_km|^2 >= (r_m + margin)^2 - s_km,  s_km >= 0      (obstacles, optional)
 
 with ``du_k = (u_k - u_hover) / u_scale`` (``u_scale`` half the input range, as
-a min-max scaler would use) and ``Q_H = terminal_factor * Q``. Two solver
+a min-max scaler would use), ``Q_H = terminal_factor * Q`` and ``E d`` a constant
+acceleration disturbance ``d`` (zero unless an observer sets it, :meth:`NMPC.set_disturbance`;
+``E`` moves the positions by ``d dt^2 / 2`` and the velocities by ``d dt``, as in DK-MPC). Two solver
 set-ups:
 
 * ``"ipopt"``: CasADi + IPOPT (exact Hessian, MUMPS), warm-started from the
@@ -150,13 +152,15 @@ class NMPC:
         R = ca.SX.sym("ref", NX, H + 1)
         C = ca.SX.sym("obs_c", 3, H * M)
         rad = ca.SX.sym("obs_r", M)
+        dist = ca.SX.sym("dist", 3)  # an acceleration disturbance [m/s^2] (set_disturbance), zero by default
+        kick = ca.vertcat(0.5 * self.dt_s**2 * dist, ca.SX.zeros(3), self.dt_s * dist, ca.SX.zeros(3))
         J = 0
         g = []
         for k in range(H):
             e = X[k] - R[:, k]
             du = (U[k] - self.u_hover) / u_scale
             J += ca.dot(q * e, e) + ca.dot(r * du, du)
-            g.append(F(X[k], U[k]) - X[k + 1])
+            g.append(F(X[k], U[k]) + kick - X[k + 1])
         self.P = self._terminal_weight(F, q, r / u_scale**2)
         e = X[H] - R[:, H]
         J += ca.dot(e, ca.mtimes(ca.DM(self.P), e))
@@ -173,7 +177,7 @@ class NMPC:
             parts += [X[k]] + ([U[k]] if k < H else [])
         parts += [S]
         w = ca.vertcat(*parts)
-        pvec = ca.vertcat(x0, ca.vec(R), ca.vec(C), rad)
+        pvec = ca.vertcat(x0, ca.vec(R), ca.vec(C), rad, dist)
         gv = ca.vertcat(*g, *g_obs)
         nlp = {"x": w, "p": pvec, "f": J, "g": gv}
         self._nw, self._ng, self._n_eq = int(w.shape[0]), int(gv.shape[0]), n_eq
@@ -244,8 +248,24 @@ class NMPC:
         A, B = (np.asarray(m) for m in jac(np.zeros(NX), self.u_hover))
         return dare(A, B, np.diag(q), np.diag(r_phys))[0]
 
+    def set_disturbance(self, accel_m_s2: np.ndarray | None) -> None:
+        """Predict with a constant acceleration ``accel_m_s2`` (3,) (world frame) [m/s^2] added to the nominal
+        model's from the next step on (``None``: none); a disturbance observer sets it
+        (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), as for DK-MPC.
+
+        Raises:
+            ConfigError: not 3 finite numbers.
+        """
+        if accel_m_s2 is None:
+            self._dist[:] = 0.0
+            return
+        if len(accel_m_s2) != 3 or not all(np.isfinite(float(v)) for v in accel_m_s2):
+            raise ConfigError(f"disturbance {accel_m_s2!r}; expected 3 finite accelerations [m/s^2]")
+        self._dist[:] = accel_m_s2
+
     def reset(self) -> None:
-        """Forget the warm start and the previous plan."""
+        """Forget the warm start, the previous plan and the disturbance."""
+        self._dist = np.zeros(3)
         self._w = None
         self._lam_g = None
         self._lam_x = None
@@ -302,7 +322,7 @@ class NMPC:
         if ok:
             w0 = self._initial_guess(x)
             cc, rr = self._obstacle_parameters(obstacles)
-            p = np.concatenate([x, ref[:, :NX].reshape(-1), cc.T.reshape(-1), rr])
+            p = np.concatenate([x, ref[:, :NX].reshape(-1), cc.T.reshape(-1), rr, self._dist])
             args: dict[str, np.ndarray] = dict(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
             if self._lam_g is not None and self._lam_x is not None:
                 args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x

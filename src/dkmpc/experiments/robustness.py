@@ -88,7 +88,7 @@ class RobustnessJob:
         model_path: DK-MPC's model file (``None``: the shipped model).
         base: the world the condition changes.
         integral: DK-MPC and NMPC fly with integral action (:class:`ControllerSpec`).
-        observer: DK-MPC flies with its disturbance observer (:class:`ControllerSpec`).
+        observer: DK-MPC and NMPC fly with the disturbance observer (:class:`ControllerSpec`).
     """
 
     condition: str
@@ -252,7 +252,7 @@ def robustness(
         model_path: DK-MPC's model file (``None``: the shipped model).
         base: the world every condition starts from (default the nominal :class:`PlantSpec`).
         integral: DK-MPC and NMPC fly with integral action (``False``: both without).
-        observer: DK-MPC flies with its disturbance observer (``False``: without).
+        observer: DK-MPC and NMPC fly with the disturbance observer (``False``: both without).
         backend, workers, address: where the jobs run (:func:`~dkmpc.experiments.runner.run_jobs`).
         progress: report finished flights on stderr.
 

@@ -166,8 +166,9 @@ class ControllerSpec:
         integral: DK-MPC and NMPC both fly with integral action on the position error
             (:class:`~dkmpc.control.offset_free.IntegralAction`, :data:`~dkmpc.control.presets.NMPC_INTEGRAL`),
             so neither has an advantage against steady disturbances; ``False`` flies both without.
-        observer: DK-MPC flies with its disturbance observer
-            (:class:`~dkmpc.control.disturbance.DisturbanceRejection`); ``False``: without.
+        observer: DK-MPC and NMPC fly with the same disturbance observer
+            (:class:`~dkmpc.control.disturbance.DisturbanceRejection`, inside the integral action);
+            ``False``: both without.
         vehicle: the vehicle every controller flies by (bounds, nominal model, the envelope): the
             plant's nominal vehicle. A DK-MPC model of another vehicle is refused.
     """
@@ -209,10 +210,14 @@ class ControllerSpec:
             elif name.startswith("nmpc_"):
                 if max_obstacles:
                     nmpc = {**self.nmpc, "max_obstacles": int(max_obstacles)}
-                    out["nmpc_ipopt"] = NmpcFactory("ipopt", nmpc, integral=self.integral, vehicle=self.vehicle)
+                    out["nmpc_ipopt"] = NmpcFactory(
+                        "ipopt", nmpc, integral=self.integral, vehicle=self.vehicle, observer=self.observer
+                    )
                 else:
                     solver = name.removeprefix("nmpc_")
-                    out[name] = NmpcFactory(solver, self.nmpc, integral=self.integral, vehicle=self.vehicle)
+                    out[name] = NmpcFactory(
+                        solver, self.nmpc, integral=self.integral, vehicle=self.vehicle, observer=self.observer
+                    )
             else:
                 out[name] = Se3Factory(self.vehicle)
         return out
@@ -286,7 +291,8 @@ class DkmpcFactory:
 
 class NmpcFactory:
     """``f(horizon) -> Pilot`` of NMPC with ``solver`` ``"ipopt"`` or ``"fast"`` on the nominal model, with
-    the same integral action as DK-MPC unless ``integral=False``."""
+    integral action (:data:`~dkmpc.control.presets.NMPC_INTEGRAL`) unless ``integral=False`` and DK-MPC's
+    disturbance observer (:data:`~dkmpc.control.presets.OBSERVER`) unless ``observer=False``."""
 
     uses_horizon = True
 
@@ -297,22 +303,29 @@ class NmpcFactory:
         *,
         integral: bool = True,
         vehicle: Vehicle = PELICAN,
+        observer: bool = True,
     ) -> None:
         self.solver = solver
         self.overrides = dict(overrides or {})
         self.integral = integral
         self.vehicle = vehicle
+        self.observer = observer
 
     def __call__(self, horizon: int) -> Pilot:
+        from dkmpc.control.base import Controller
+        from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection
         from dkmpc.control.nmpc import NMPC, NMPCConfig
         from dkmpc.control.offset_free import IntegralAction
-        from dkmpc.control.presets import NMPC_INTEGRAL
+        from dkmpc.control.presets import NMPC_INTEGRAL, OBSERVER
 
         cfg = NMPCConfig(**{**self.overrides, "horizon": int(horizon), "solver": self.solver})
         nmpc = NMPC(self.vehicle, config=cfg)
+        ctrl: Controller = nmpc
+        if self.observer:
+            ctrl = DisturbanceRejection(nmpc, nmpc, AccelerationObserver(OBSERVER, nmpc.dt_s))
         if not self.integral:
-            return Pilot(nmpc)
-        return Pilot(IntegralAction(nmpc, NMPC_INTEGRAL, nmpc.u_min, nmpc.u_max))
+            return Pilot(ctrl)
+        return Pilot(IntegralAction(ctrl, NMPC_INTEGRAL, nmpc.u_min, nmpc.u_max))
 
 
 class Se3Factory:
