@@ -171,3 +171,7 @@ def test_no_integral_reaches_the_controllers():
     assert on.integral is True and off.integral is False
     args = parser.parse_args(["robustness", "--out", "o", "--no-integral"])
     assert args.no_integral is True
+    # --no-observer: both MPCs without the disturbance observer, the integral action kept
+    bare = _controllers(parser.parse_args(["track", "--out", "o", "--no-observer"]))
+    assert on.observer is True and bare.observer is False and bare.integral is True
+    assert parser.parse_args(["robustness", "--out", "o", "--no-observer"]).no_observer is True
