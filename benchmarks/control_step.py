@@ -10,7 +10,9 @@ constrained steps. DK-MPC flies the shipped model with the experiments' preset
 ``baseline`` is the same preset with them off (:data:`BASELINE`), replayed on the
 same states right after it, and the table gives preset/baseline ratios; ``dkmpc_flown``
 is the whole pilot the experiments fly on the circle (:func:`~dkmpc.control.presets.preset_pilot`:
-the rotor feed-forward and the integral action around the same step). A Python time is the pilot's step
+the rotor feed-forward, the disturbance observer and the integral action around the same step),
+replayed on a circle recorded with that pilot itself (the observer compares each state with its own
+last plan; on another pilot's flight it would see the difference between the two). A Python time is the pilot's step
 (estimator + compute + observer update) with one BLAS thread, a C time the
 exported step (``dkmpc export``, built with its Makefile and the host's flags,
 :data:`~dkmpc.export.verify.HOST_CFLAGS`) timed in C by its
@@ -131,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         for s in ("circle", *CONSTRAINED):
             rec = dkmpc_pilot(model, dkmpc_config(model, max(HORIZONS), SCENARIO_PRESET[s]), PELICAN.motor_tau_s)
             flights[s] = record_flight(s, rec, PELICAN, max_steps=args.steps)
+        # the pilot as flown replays a circle it flew itself: its observer compares its own plans with the states
+        flown_rec = preset_pilot(model, max(HORIZONS), "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
+        flights["circle_flown"] = record_flight("circle", flown_rec, PELICAN, max_steps=args.steps)
         for H in HORIZONS:
             lib = c_pilot = None
             if not args.no_c and c_note is None:
@@ -149,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                     add(label, s, H, t, qp_share=n_qp / max(1, n_all))
                 if s == "circle":  # as flown: the rotor feed-forward and the integral action around it
                     flown = preset_pilot(model, H, "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
-                    add("dkmpc_flown", s, H, time_pilot(flown, flights[s], H, args.steps))
+                    add("dkmpc_flown", s, H, time_pilot(flown, flights["circle_flown"], H, args.steps))
                 if lib is not None and c_pilot is not None and SCENARIO_PRESET[s] == "default":
                     add("dkmpc_c", s, H, time_c(lib, flights[s], H, args.steps))
                     if s == "circle":
@@ -185,7 +190,7 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
             f"{cell('nmpc_rti'):>19} | {cell('nmpc_ipopt'):>21} | {p / c:5.1f} | {rti / c:6.0f} | {rti / ct:6.0f} | "
             f"{rti / p:6.1f} | {ip / c:7.0f} | {ip / p:8.0f}"
         )
-    print("\nDK-MPC as the experiments fly it (rotor feed-forward and integral action around the Python step):")
+    print("\nDK-MPC as the experiments fly it (feed-forward, observer, integral action around the Python step):")
     for H in HORIZONS:
         f, p = by.get(("dkmpc_flown", "circle", H)), by.get(("dkmpc", "circle", H))
         extra = "" if f is None or p is None else f"  (+{f['median_us'] - p['median_us']:.0f} us median)"
