@@ -61,9 +61,34 @@ def double_integrator(dt):
     return A, B
 
 
+def integrator_mpc(dt, horizon=10):
+    """``(A, B, LatentMPC)``: DK-MPC on the :func:`double_integrator` model itself (the model is the plant),
+    position-weighted, inputs in ``[-50, 50]`` about 0, no governor."""
+    from dkmpc.control.latent_config import LatentMPCConfig
+    from dkmpc.control.latent_mpc import LatentMPC
+    from dkmpc.state import STATE_NAMES
+
+    A, B = double_integrator(dt)
+    m = linear_koopman(A, B, names=STATE_NAMES, dt_s=dt)
+    cfg = LatentMPCConfig(
+        horizon=horizon,
+        q_state={"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1},
+        r_input=0.5,
+        u_min_rad_s=-50.0,
+        u_max_rad_s=50.0,
+        u_hover_rad_s=0.0,
+        governor_distance_m=None,
+    )
+    return A, B, LatentMPC(m, cfg)
+
+
 @pytest.fixture
 def km():
     """The model builders of this module."""
     return SimpleNamespace(
-        hover=hover_koopman, linear=linear_koopman, jacobians=hover_jacobians, double_integrator=double_integrator
+        hover=hover_koopman,
+        linear=linear_koopman,
+        jacobians=hover_jacobians,
+        double_integrator=double_integrator,
+        integrator_mpc=integrator_mpc,
     )

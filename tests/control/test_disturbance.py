@@ -11,7 +11,7 @@ from dkmpc.control.latent_config import LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
-from dkmpc.state import NU, NX, STATE_NAMES
+from dkmpc.state import NU, NX
 
 DT = 0.01
 
@@ -65,21 +65,6 @@ def test_the_prediction_carries_the_disturbance_as_a_rollout_does(km, rotor_stat
     np.testing.assert_allclose(diff[0], 0.0, atol=1e-15)
 
 
-def _double_integrator_mpc(km, horizon=10):
-    A, B = km.double_integrator(DT)
-    m = km.linear(A, B, names=STATE_NAMES, dt_s=DT)
-    cfg = LatentMPCConfig(
-        horizon=horizon,
-        q_state={"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1},
-        r_input=0.5,
-        u_min_rad_s=-50.0,
-        u_max_rad_s=50.0,
-        u_hover_rad_s=0.0,
-        governor_distance_m=None,
-    )
-    return A, B, LatentMPC(m, cfg)
-
-
 def _fly(A, B, ctrl, d, steps):
     """The linear plant with a constant input disturbance ``d`` (4,) (an acceleration on vx, vy, vz), from
     rest at the target; returns the position errors ``(steps, 3)``."""
@@ -97,20 +82,20 @@ def _fly(A, B, ctrl, d, steps):
 def test_observer_finds_the_disturbance_of_a_linear_plant_and_with_integral_action_leaves_no_offset(km):
     d = np.array([0.4, -0.3, 0.5, 0.0])  # an unmodelled constant acceleration on x, y, z [m/s^2]
     gains = IntegralGains(k_i_per_s=1.0, error_band_m=0.5, max_shift_m=1.0)
-    A, B, mpc = _double_integrator_mpc(km)
+    A, B, mpc = km.integrator_mpc(DT)
     rej = DisturbanceRejection(mpc, mpc, AccelerationObserver(ObserverGains(time_constant_s=0.1), DT))
     both = _fly(A, B, IntegralAction(rej, gains, np.full(4, -50.0), np.full(4, 50.0)), d, 3000)
     # known answers: the model is the plant but for d, so the estimate is d; with the integral, no offset
     np.testing.assert_allclose(rej.estimate_m_s2, d[:3], atol=1e-9)
     np.testing.assert_allclose(both[-1], 0.0, atol=1e-6)
     # against the integral alone: the same end, and a smaller error on the way (the plan leans into d at once)
-    A, B, mpc2 = _double_integrator_mpc(km)
+    A, B, mpc2 = km.integrator_mpc(DT)
     alone = _fly(A, B, IntegralAction(mpc2, gains, np.full(4, -50.0), np.full(4, 50.0)), d, 3000)
     np.testing.assert_allclose(alone[-1], 0.0, atol=1e-6)
     peak = lambda e: np.abs(e).max(axis=0)
     assert np.all(peak(both) < 0.8 * peak(alone))  # measured: 0.71 of it
     # negative control: no disturbance, nothing estimated, the same flight as without the observer
-    A, B, mpc3 = _double_integrator_mpc(km)
+    A, B, mpc3 = km.integrator_mpc(DT)
     quiet = DisturbanceRejection(mpc3, mpc3, AccelerationObserver(ObserverGains(), DT))
     np.testing.assert_allclose(_fly(A, B, quiet, np.zeros(4), 300), 0.0, atol=1e-12)
     np.testing.assert_allclose(quiet.estimate_m_s2, 0.0, atol=1e-12)
@@ -119,7 +104,7 @@ def test_observer_finds_the_disturbance_of_a_linear_plant_and_with_integral_acti
 
 
 def test_a_step_without_a_prediction_leaves_the_estimate(km):
-    _, _, mpc = _double_integrator_mpc(km)
+    _, _, mpc = km.integrator_mpc(DT)
 
     class Fallback:  # a controller that always falls back: no prediction to compare with
         dt_s, horizon, state_dim = DT, 10, NX

@@ -4,28 +4,15 @@ import numpy as np
 import pytest
 
 from dkmpc.control.disturbance import DisturbanceRejection
-from dkmpc.control.latent_config import LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
-from dkmpc.state import STATE_NAMES
 
 DT = 0.01
 
 
 def _setup(km, gains=None):
-    A, B = km.double_integrator(DT)
-    m = km.linear(A, B, names=STATE_NAMES, dt_s=DT)
-    cfg = LatentMPCConfig(
-        horizon=10,
-        q_state={"px": 10, "py": 10, "pz": 10, "vx": 1, "vy": 1, "vz": 1, "yaw": 1, "r": 1},
-        r_input=0.5,
-        u_min_rad_s=-50.0,
-        u_max_rad_s=50.0,
-        u_hover_rad_s=0.0,
-        governor_distance_m=None,
-    )
-    ctrl = LatentMPC(m, cfg)
+    A, B, ctrl = km.integrator_mpc(DT)
     if gains is not None:
         ctrl = IntegralAction(ctrl, gains, np.full(4, -50.0), np.full(4, 50.0))
     return A, B, ctrl
@@ -103,7 +90,6 @@ def test_presets_derive_the_envelope_from_the_vehicle_and_the_model(km):
 
 
 def test_paper_preset_is_the_papers_cost_and_nothing_else(km):
-    from dkmpc.control.latent_mpc import LatentMPC
     from dkmpc.control.presets import dkmpc_config, preset_pilot
     from dkmpc.plant.profiles import PELICAN
 

@@ -124,6 +124,30 @@ class Controller(Protocol):
         ...
 
 
+class ControllerWrapper:
+    """The base of a controller around another one, ``inner`` (integral action, the disturbance observer,
+    the rotor feed-forward): its period, horizon and state size are the inner controller's, and a reset
+    resets the inner one too. A subclass sets ``inner`` and implements ``compute``."""
+
+    inner: Controller
+
+    @property
+    def dt_s(self) -> float:
+        return self.inner.dt_s
+
+    @property
+    def horizon(self) -> int | None:
+        return self.inner.horizon
+
+    @property
+    def state_dim(self) -> int:
+        return self.inner.state_dim
+
+    def reset(self) -> None:
+        """Reset the inner controller."""
+        self.inner.reset()
+
+
 @dataclass(frozen=True)
 class Measurement:
     """What the sensors give a controller's estimator at one step.

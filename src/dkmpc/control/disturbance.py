@@ -36,7 +36,7 @@ from typing import Protocol
 
 import numpy as np
 
-from dkmpc.control.base import Controller, ControlResult, ObstacleWindow, Status
+from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
 from dkmpc.control.offset_free import near_reference
 from dkmpc.errors import ConfigError
 
@@ -117,7 +117,7 @@ class DisturbedPrediction(Protocol):
     def set_disturbance(self, accel_m_s2: np.ndarray | None) -> None: ...
 
 
-class DisturbanceRejection:
+class DisturbanceRejection(ControllerWrapper):
     """A controller whose model prediction carries an observed disturbance (module docstring).
 
     Implements :class:`~dkmpc.control.base.Controller` around ``inner``.
@@ -137,18 +137,6 @@ class DisturbanceRejection:
         self.prediction = prediction
         self.observer = observer
         self._v_next: np.ndarray | None = None
-
-    @property
-    def dt_s(self) -> float:
-        return self.inner.dt_s
-
-    @property
-    def horizon(self) -> int | None:
-        return self.inner.horizon
-
-    @property
-    def state_dim(self) -> int:
-        return self.inner.state_dim
 
     @property
     def estimate_m_s2(self) -> np.ndarray:

@@ -25,14 +25,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.control.base import ControlResult, ObstacleWindow
+from dkmpc.control.base import ControllerWrapper, ControlResult, ObstacleWindow
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.shaping import cap_tilt, collective_feedforward
 from dkmpc.errors import ConfigError
 from dkmpc.state import NU, NX
 
 
-class ReferenceFeedForward:
+class ReferenceFeedForward(ControllerWrapper):
     """DK-MPC on a rotor-state model, fed 16-column reference rows (module docstring).
 
     Implements :class:`~dkmpc.control.base.Controller` on 12-column windows.
@@ -46,6 +46,8 @@ class ReferenceFeedForward:
         ConfigError: a model without rotor states, or a tilt outside (0, pi/2).
     """
 
+    inner: LatentMPC
+
     def __init__(self, inner: LatentMPC, tilt_rad: float, g_m_s2: float) -> None:
         if inner.state_dim != NX + NU:
             raise ConfigError(
@@ -58,18 +60,6 @@ class ReferenceFeedForward:
         self.g_m_s2 = float(g_m_s2)
 
     @property
-    def dt_s(self) -> float:
-        return self.inner.dt_s
-
-    @property
-    def horizon(self) -> int:
-        return self.inner.horizon
-
-    @property
-    def state_dim(self) -> int:
-        return self.inner.state_dim
-
-    @property
     def u_min(self) -> np.ndarray:
         """``(4,)`` the inner controller's rotor-speed bounds [rad/s]."""
         return self.inner.u_min
@@ -77,10 +67,6 @@ class ReferenceFeedForward:
     @property
     def u_max(self) -> np.ndarray:
         return self.inner.u_max
-
-    def reset(self) -> None:
-        """Reset the inner controller (this one keeps nothing)."""
-        self.inner.reset()
 
     def window(self, x: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """``(H+1, 16)`` the rows DK-MPC is given for the state ``x`` and a ``(H+1, 12)`` window ``ref``."""

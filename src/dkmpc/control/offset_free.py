@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dkmpc.control.base import Controller, ControlResult, ObstacleWindow, Status
+from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
 from dkmpc.errors import ConfigError
 
 
@@ -82,7 +82,7 @@ def near_reference(
     return True
 
 
-class IntegralAction:
+class IntegralAction(ControllerWrapper):
     """A controller with integral action on its position error (module docstring).
 
     Args:
@@ -103,18 +103,6 @@ class IntegralAction:
         self._axes = list(gains.axes)
         self._integral = np.zeros(3)
         self._paused = False
-
-    @property
-    def dt_s(self) -> float:
-        return self.inner.dt_s
-
-    @property
-    def horizon(self) -> int | None:
-        return self.inner.horizon
-
-    @property
-    def state_dim(self) -> int:
-        return self.inner.state_dim
 
     @property
     def shift_m(self) -> np.ndarray:
