@@ -67,3 +67,22 @@ def test_lean_step_is_not_used_where_it_does_not_apply(model):
     assert not calls
     ctrl.compute(x, ref16[:, :12])
     assert calls
+
+
+@pytest.mark.parametrize(
+    "scenario, steps, disturbance", [("raw_steps", 420, None), ("fast_circle", 150, np.array([0.8, -1.1, 0.6]))]
+)
+def test_compiled_step_equals_the_numpy_fused_step(model, scenario, steps, disturbance):
+    """The compiled kernel (control/lean_kernel.py) against the fused step in NumPy, both branches."""
+    H = 10
+    rec = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
+    flight = record_flight(scenario, rec, PELICAN, max_steps=steps)
+    fast, a = _replay(model, flight, H, {}, disturbance)
+    slow, b = _replay(model, flight, H, {"compiled_step": False}, disturbance)
+    assert fast._lean.kernel is not None and slow._lean.kernel is None
+    for ra, rb in zip(a, b):
+        assert ra.status == rb.status
+        np.testing.assert_allclose(ra.u, rb.u, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(ra.predicted_x, rb.predicted_x, rtol=1e-9, atol=1e-9)
+    assert fast.solve_counts == slow.solve_counts
+    assert fast.solve_counts["qp"] > 0 and fast.solve_counts["unconstrained"] > 0

@@ -106,6 +106,9 @@ class LatentMPCConfig:
         lean_step: the fused NumPy step (:mod:`dkmpc.control.lean_step`) where it
             applies (no obstacles, 12-column references, state stage cost, the
             shortcut on); ``False``: always the general path, the reference.
+        compiled_step: the fused step's arithmetic as one compiled call
+            (:mod:`dkmpc.control.lean_kernel`, numba) where it applies; ``False``: the fused
+            step in NumPy.
     """
 
     horizon: int = 10
@@ -138,6 +141,7 @@ class LatentMPCConfig:
     qp_iter_limit: int = 10000
     max_obstacles: int = 0
     lean_step: bool = True
+    compiled_step: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:

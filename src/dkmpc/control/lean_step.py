@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dkmpc.control.lean_kernel import for_step
 from dkmpc.control.shaping import govern_reference
 from dkmpc.state import NU, NX
 
@@ -93,6 +94,8 @@ class LeanStep:
         rotor_free = ds == NX + NU and wsc is not None and not (np.any(wsc[NX:]) or np.any(wsc[:, NX:]))
         #: reference widths the fused step takes (16: the stage ignores the rotor columns, the terminal reads them)
         self.widths = (NX, NX + NU) if rotor_free else (NX,)
+        #: the compiled arithmetic (:mod:`dkmpc.control.lean_kernel`), or ``None``: NumPy
+        self.kernel = for_step(mpc._enc, self) if mpc.config.compiled_step and self.usable else None
 
     def _set_frame(self, x: np.ndarray) -> tuple[float, float, float]:
         """The rotation of the frame of ``x`` into the buffers; returns its translation ``(tx, ty, tyaw)``."""
@@ -104,9 +107,30 @@ class LeanStep:
             m[_PX, _PY] = m[_VX, _VY] = -sg * s
         return -(c * x0 + s * y0), s * x0 - c * y0, -yaw0
 
+    def _arithmetic(self, v: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+        """The NumPy reference of :class:`~dkmpc.control.lean_kernel.LeanKernel`: encode the two filled
+        input rows into ``v[:2n]``, then ``(feasible, U, pred)``."""
+        mpc, n = self.mpc, self.n
+        mpc._enc.encode_inputs(2, self._z2)
+        U = self.K @ v
+        zu = self._zu
+        zu[:n] = v[:n]
+        zu[n : n + self.nU] = U
+        if self._dist is not None:
+            zu[n + self.nU :] = v[self._dist]
+        pred = self._pred_m @ zu
+        pred += self._pred_off
+        feasible = bool((np.abs(U - mpc._u_mid) <= mpc._u_rad).all())
+        if feasible and self._box_idx is not None:
+            vals = np.take(pred, self._box_idx, out=self._box_vals)
+            feasible = bool((vals <= self._box_hi).all() and (vals >= self._box_lo).all())
+        return feasible, U, pred
+
     def compute(self, x: np.ndarray, ref: np.ndarray):
         """One step on the model state ``x (ds,)`` and a ``(H+1, w)`` reference window (``w`` in :attr:`widths`)."""
         mpc = self.mpc
+        if self.kernel is not None:
+            return self._compiled(x, ref)
         if mpc._gov_limits is not None:
             ref = govern_reference(x, ref, mpc._gov_limits)
         enc, n, v = mpc._enc, self.n, self.v
@@ -130,23 +154,11 @@ class LeanStep:
         if self.ds > NX:
             inp[0, NX:] = x[NX:]
             inp[1, NX:] = ref[-1, NX:] if ref.shape[1] > NX else mpc.u_hover
-        enc.encode_inputs(2, self._z2)
         v[self._up] = mpc._u_prev
         d = mpc._d
         if self._dist is not None:
             v[self._dist] = 0.0 if d is None else d
-        U = self.K @ v
-        zu = self._zu
-        zu[:n] = v[:n]
-        zu[n : n + self.nU] = U
-        if self._dist is not None:
-            zu[n + self.nU :] = v[self._dist]
-        pred = self._pred_m @ zu
-        pred += self._pred_off
-        feasible = bool((np.abs(U - mpc._u_mid) <= mpc._u_rad).all())
-        if feasible and self._box_idx is not None:
-            vals = np.take(pred, self._box_idx, out=self._box_vals)
-            feasible = bool((vals <= self._box_hi).all() and (vals >= self._box_lo).all())
+        feasible, U, pred = self._arithmetic(v)
         z0 = v[:n].copy()
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
@@ -162,4 +174,31 @@ class LeanStep:
                 p[:, _YAW] += float(x[_YAW])
                 res.predicted_x = p
             mpc._path_world = p[:, :3].copy()
+        return res
+
+    def _compiled(self, x: np.ndarray, ref: np.ndarray):
+        """:meth:`compute` through the compiled kernel (:mod:`dkmpc.control.lean_kernel`)."""
+        mpc, v = self.mpc, self.v
+        d = mpc._d
+        if self._dist is not None:
+            v[self._dist] = 0.0 if d is None else d
+        x = np.ascontiguousarray(x, dtype=float)
+        ref = np.ascontiguousarray(ref, dtype=float)
+        assert self.kernel is not None
+        feasible, U, pw = self.kernel.run(x, ref)
+        z0 = v[: self.n].copy()
+        if feasible:
+            mpc.solve_counts["unconstrained"] += 1
+            res = mpc._finish(U.copy(), z0, True, pw.copy())
+        else:
+            res = mpc._solve_and_finish(self.M @ v, z0, None, None, None, shortcut=False)
+            if res.predicted_x is not None and self.frame:
+                self._set_frame(x)
+                p = res.predicted_x @ self._inv
+                p[:, _PX] += float(x[_PX])
+                p[:, _PY] += float(x[_PY])
+                p[:, _YAW] += float(x[_YAW])
+                res.predicted_x = p
+        if res.predicted_x is not None:
+            mpc._path_world = res.predicted_x[:, :3].copy()
         return res

@@ -1,0 +1,223 @@
+"""The fused step's arithmetic as one compiled call (numba), where NumPy's per-call overhead dominates.
+
+:class:`~dkmpc.control.lean_step.LeanStep` fills the encoder's input rows and the vector ``v`` of the
+linear term in NumPy (the heading frame, the references, the previous command, the disturbance);
+:class:`LeanKernel` then does in one call what the NumPy path does in some thirty: the two-row
+encoder (trig inputs, the hidden layers, the final block product and the thrust observables, with the
+matrices :class:`~dkmpc.control.encoder.FastEncoder` prepared), ``U = K v``, the prediction and the
+feasibility of ``U`` against the input bounds and the box rows. The same numbers as the NumPy path up
+to round-off (the compiled loops may sum in another order); the NumPy path stays the reference
+(``LatentMPCConfig.compiled_step=False``; tests replay flights through both).
+
+It needs numba (a dependency of the package); without it, or for an encoder it does not cover (an
+activation other than tanh and relu, thrust observables not on roll, pitch and yaw), the NumPy path
+runs. The first use compiles the kernel (cached on disk by numba).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+try:  # numba is a dependency; the NumPy path stands in where it cannot be imported
+    import numba
+except ImportError:  # pragma: no cover - exercised only without numba
+    numba = None
+
+if TYPE_CHECKING:
+    from dkmpc.control.encoder import FastEncoder
+    from dkmpc.control.lean_step import LeanStep
+
+#: Activations the kernel implements, by code.
+_ACT = {"tanh": 0, "relu": 1}
+
+
+def _core(
+    cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
+    v, n, K, P, off, zu, nU, dist0, nd, U, pred, u_mid, u_rad, box_idx, box_hi, box_lo,
+):  # fmt: skip
+    """Encode the two rows of ``cat`` into ``v[:2n]``, then ``U = K v``, the prediction and feasibility."""
+    di = ds + 2 * t
+    for r in range(2):  # trig inputs
+        for j in range(t):
+            a = cat[r, trig[j]]
+            cat[r, ds + j] = math.sin(a)
+            cat[r, ds + t + j] = math.cos(a)
+    h = np.ascontiguousarray(cat[:, : di + 1])  # [s, trig, 1]
+    nh = len(hid)
+    for L in range(nh):  # h = act([h_prev, 1] @ W_L)
+        y = np.dot(h, hid[L])
+        y = np.tanh(y) if act == 0 else np.maximum(y, 0.0)
+        if nh - 1 == L:
+            cat[:, di + 1 : di + 1 + y.shape[1]] = y
+        else:
+            h = np.ones((2, y.shape[1] + 1))
+            h[:, : y.shape[1]] = y
+    z = np.dot(cat, final)  # the final block product [s, trig, 1, h_last, 1] @ final
+    if n_thrust:  # the thrust observables: signed monomials of the encoder's columns, times T
+        for r in range(2):
+            T = 0.0
+            for j in range(4):
+                w = cat[r, 12 + j]
+                T += w * w * quarter[j]
+            for m in range(mono.shape[0]):
+                p = T
+                for k in range(mono.shape[1]):
+                    p *= cat[r, mono[m, k]]
+                for q in range(n_thrust):
+                    z[r, ds + q] += p * mono_coef[m, q]
+    for r in range(2):
+        for c in range(n):
+            v[r * n + c] = z[r, c]
+    U[:] = np.dot(K, v)
+    zu[:n] = v[:n]
+    zu[n : n + nU] = U
+    zu[n + nU :] = v[dist0 : dist0 + nd]
+    pred[:] = np.dot(P, zu) + off
+    for i in range(nU):
+        if abs(U[i] - u_mid[i]) > u_rad[i]:
+            return False
+    for i in range(box_idx.shape[0]):
+        x = pred[box_idx[i]]
+        if x > box_hi[i] or x < box_lo[i]:
+            return False
+    return True
+
+
+def _full(
+    x, ref, lim_p, lim_y, use_gov, use_frame, u_hover, u_prev, up0, vst, tpos, pw,
+    cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
+    v, n, K, P, off, zu, nU, dist0, nd, U, pred, u_mid, u_rad, box_idx, box_hi, box_lo,
+):  # fmt: skip
+    """The whole fused step but the QP: the governor, the heading frame and the rows of ``v`` (as
+    :meth:`~dkmpc.control.lean_step.LeanStep.compute` in NumPy), :func:`_core`, and the prediction back
+    to the world frame into ``pw`` when the plan is feasible."""
+    H1, w = ref.shape
+    g = ref.copy()
+    if use_gov:  # dkmpc.control.shaping.govern_reference
+        for k in range(H1):
+            d0, d1, d2 = g[k, 0] - x[0], g[k, 1] - x[1], g[k, 2] - x[2]
+            dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if dn > lim_p[k]:
+                f = lim_p[k] / dn
+                g[k, 0], g[k, 1], g[k, 2] = x[0] + d0 * f, x[1] + d1 * f, x[2] + d2 * f
+            dy = g[k, 5] - x[5]
+            if abs(dy) > lim_y[k]:
+                g[k, 5] = x[5] + (lim_y[k] if dy > 0 else -lim_y[k])
+    c, s, t0, t1, t2 = 1.0, 0.0, 0.0, 0.0, 0.0
+    if use_frame:  # the heading frame of x: turned by -yaw, translated to x's position and yaw
+        c, s = math.cos(x[5]), math.sin(x[5])
+        t0, t1, t2 = -(c * x[0] + s * x[1]), s * x[0] - c * x[1], -x[5]
+    for r in range(2):
+        for j in range(12):
+            cat[r, j] = x[j] if r == 0 else g[H1 - 1, j]
+        if use_frame:
+            px, py, vx, vy = cat[r, 0], cat[r, 1], cat[r, 6], cat[r, 7]
+            cat[r, 0], cat[r, 1] = c * px + s * py + t0, c * py - s * px + t1
+            cat[r, 6], cat[r, 7] = c * vx + s * vy, c * vy - s * vx
+            cat[r, 5] += t2
+    for k in range(1, H1 - 1):
+        for j in range(12):
+            vst[k - 1, j] = g[k, j]
+        if use_frame:
+            px, py, vx, vy = g[k, 0], g[k, 1], g[k, 6], g[k, 7]
+            vst[k - 1, 0], vst[k - 1, 1] = c * px + s * py, c * py - s * px
+            vst[k - 1, 6], vst[k - 1, 7] = c * vx + s * vy, c * vy - s * vx
+    if use_frame:
+        tpos[0], tpos[1], tpos[2] = t0, t1, t2
+    for j in range(12, ds):  # rotor states: the state's, the last row's or hover
+        cat[0, j] = x[j]
+        cat[1, j] = g[H1 - 1, j] if w > 12 else u_hover[j - 12]
+    for j in range(4):
+        v[up0 + j] = u_prev[j]
+    ok = _core_c(  # pyright: ignore[reportOptionalCall] (jitted before _full is, in _kernel)
+        cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
+        v, n, K, P, off, zu, nU, dist0, nd, U, pred, u_mid, u_rad, box_idx, box_hi, box_lo,
+    )  # fmt: skip
+    if ok:
+        for k in range(H1):
+            for j in range(12):
+                pw[k, j] = pred[k * 12 + j]
+            if use_frame:  # back to the world frame
+                px, py, vx, vy = pw[k, 0], pw[k, 1], pw[k, 6], pw[k, 7]
+                pw[k, 0], pw[k, 1] = c * px - s * py + x[0], s * px + c * py + x[1]
+                pw[k, 6], pw[k, 7] = c * vx - s * vy, s * vx + c * vy
+                pw[k, 5] += x[5]
+    return ok
+
+
+_compiled = None
+_core_c = None
+
+
+def _kernel():
+    global _compiled, _core_c
+    if _compiled is None and numba is not None:
+        jit = numba.njit(cache=True, fastmath=True, nogil=True)
+        _core_c = jit(_core)
+        _compiled = jit(_full)
+    return _compiled
+
+
+class LeanKernel:
+    """The compiled arithmetic of one :class:`~dkmpc.control.lean_step.LeanStep` (module docstring).
+
+    Use :func:`for_step`, which gives ``None`` where the kernel does not apply.
+    """
+
+    def __init__(self, enc: FastEncoder, step: LeanStep, kernel) -> None:
+        self._f = kernel
+        self.cat = enc._cat[2]
+        self._ds, self._t = enc.ds, len(enc._trig)
+        self._trig = np.asarray(enc._trig, dtype=np.int64)
+        self._hid = tuple(np.ascontiguousarray(w) for w in enc._hidden)
+        self._act = _ACT[enc.model.activation]
+        self._final = enc._final
+        nt = enc._thrust_fast
+        self._mono = enc._mono_idx.astype(np.int64) if nt else np.zeros((0, 1), dtype=np.int64)
+        self._mono_coef = enc._mono_coef if nt else np.zeros((0, 1))
+        self._quarter = enc._quarter_w2 if nt else np.zeros(4)
+        self._n_thrust = self._mono_coef.shape[1] if nt else 0
+        self._step = step
+        self._U = np.empty(step.nU)
+        self._pred = np.empty(step._pred_m.shape[0])
+        if step._box_idx is not None:
+            self._box = (step._box_idx.astype(np.int64), step._box_hi, step._box_lo)
+        else:
+            self._box = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+        d = step._dist
+        self._dist0, self._nd = (0, 0) if d is None else (d.start, d.stop - d.start)
+        H1 = step.H + 1
+        self._no_gov = (np.zeros(H1), np.zeros(H1))
+        self._tpos = step.v[step._up.stop + 1 : step._up.stop + 4] if step.frame else np.zeros(3)
+        self._pw = np.empty((H1, 12))
+
+    def run(self, x: np.ndarray, ref: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+        """The step of ``x`` on the window ``ref`` (the disturbance already in ``v``): fills the step's
+        ``v``; returns ``(feasible, U, predicted_x (H+1, 12) in the world frame)`` (the kernel's own
+        buffers: copy what is kept; the prediction only when feasible)."""
+        st = self._step
+        mpc = st.mpc
+        gov = mpc._gov_limits
+        lim_p, lim_y = self._no_gov if gov is None else gov
+        ok = self._f(
+            x, ref, lim_p, lim_y, gov is not None, st.frame, mpc.u_hover, mpc._u_prev, st._up.start,
+            st._vst, self._tpos, self._pw,
+            self.cat, self._ds, self._t, self._trig, self._hid, self._act, self._final, self._mono,
+            self._mono_coef, self._quarter, self._n_thrust, st.v, st.n, st.K, st._pred_m, st._pred_off, st._zu,
+            st.nU, self._dist0, self._nd, self._U, self._pred, mpc._u_mid, mpc._u_rad, *self._box,
+        )  # fmt: skip
+        return bool(ok), self._U, self._pw
+
+
+def for_step(enc: FastEncoder, step: LeanStep) -> LeanKernel | None:
+    """The kernel for ``step``, or ``None`` where it does not apply (no numba, an activation it does not
+    implement, thrust observables it does not cover)."""
+    kernel = _kernel()
+    if kernel is None or enc.model.activation not in _ACT or not enc._hidden:
+        return None
+    if enc._thrust_w2 and not enc._thrust_fast:
+        return None
+    return LeanKernel(enc, step, kernel)
