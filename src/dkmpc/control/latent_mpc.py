@@ -158,6 +158,8 @@ class LatentMPC:
         for m in range(cfg.max_obstacles + 1):  # set up now, not in the first step a limit or a sphere binds
             self.layout(self.keep_out.row_count(m) if quad else 0)
         self.reset()
+        if self._lean is not None and self._lean.kernel is not None:
+            self._lean.kernel.warm_up()  # the compiled kernel loaded now, not in the first step
 
     # ---------------------------------------------------------------- set-up
     def layout(self, n_obstacle_rows: int) -> QPLayout:

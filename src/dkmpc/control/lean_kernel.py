@@ -194,6 +194,12 @@ class LeanKernel:
         self._tpos = step.v[step._up.stop + 1 : step._up.stop + 4] if step.frame else np.zeros(3)
         self._pw = np.empty((H1, 12))
 
+    def warm_up(self) -> None:
+        """One call on a state at rest, so that loading (or compiling) the kernel falls into the set-up,
+        not into the first step of a flight. It leaves nothing behind that a step reads."""
+        st = self._step
+        self.run(np.zeros(st.ds), np.zeros((st.H + 1, 12)))
+
     def run(self, x: np.ndarray, ref: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
         """The step of ``x`` on the window ``ref`` (the disturbance already in ``v``): fills the step's
         ``v``; returns ``(feasible, U, predicted_x (H+1, 12) in the world frame)`` (the kernel's own
