@@ -22,8 +22,12 @@ What is fused, all exact up to round-off:
   that also gives the plan's prediction (the box rows are those predictions
   at the limited states and steps);
 * a constant disturbance (:meth:`~dkmpc.control.latent_mpc.LatentMPC.set_disturbance`)
-  is three more entries of ``v`` (its columns of the linear term) and one
-  more product in the prediction.
+  is three more entries of ``v`` (its columns of the linear term) and three
+  more columns of the prediction.
+
+With numba the arithmetic of a step (all of the above but the QP) runs as one
+compiled call (:mod:`dkmpc.control.lean_kernel`); this module's NumPy code is
+its reference (``LatentMPCConfig.compiled_step=False``).
 """
 
 from __future__ import annotations

@@ -330,6 +330,7 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
     v[i + 6] = ty;
     v[i + 7] = tyaw;
 #endif
+    /* the disturbance entries of v (the last ones) stay zero: the C step runs no disturbance observer */
     (void)tx;
     (void)ty;
     (void)tyaw;
