@@ -33,23 +33,31 @@ def _replay(model, flight, H, overrides, disturbance=None):
     return pilot.controller, out
 
 
+def _replay_equal(model, scenario, steps, disturbance, other):
+    """Replay the recorded ``scenario`` at H = 10 through the preset and through it with ``other``
+    overrides; asserts the same statuses, commands and predictions (1e-9) and solve counts, both
+    branches (shortcut and QP) replayed; returns both controllers."""
+    H = 10
+    rec = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
+    flight = record_flight(scenario, rec, PELICAN, max_steps=steps)
+    first, a = _replay(model, flight, H, {}, disturbance)
+    second, b = _replay(model, flight, H, other, disturbance)
+    for ra, rb in zip(a, b):
+        assert ra.status == rb.status
+        np.testing.assert_allclose(ra.u, rb.u, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(ra.predicted_x, rb.predicted_x, rtol=1e-9, atol=1e-9)
+    assert first.solve_counts == second.solve_counts
+    assert first.solve_counts["qp"] > 0 and first.solve_counts["unconstrained"] > 0  # both branches replayed
+    return first, second
+
+
 @pytest.mark.parametrize(
     "scenario, steps, disturbance",
     [("raw_steps", 420, None), ("fast_circle", 150, None), ("fast_circle", 150, np.array([0.8, -1.1, 0.6]))],
 )
 def test_lean_step_equals_the_general_path_on_a_recorded_flight(model, scenario, steps, disturbance):
-    H = 10
-    rec = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
-    flight = record_flight(scenario, rec, PELICAN, max_steps=steps)
-    lean, a = _replay(model, flight, H, {}, disturbance)
-    ref, b = _replay(model, flight, H, {"lean_step": False}, disturbance)
+    lean, ref = _replay_equal(model, scenario, steps, disturbance, {"lean_step": False})
     assert lean._lean is not None and ref._lean is None
-    for ra, rb in zip(a, b):
-        assert ra.status == rb.status
-        np.testing.assert_allclose(ra.u, rb.u, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(ra.predicted_x, rb.predicted_x, rtol=1e-9, atol=1e-9)
-    assert lean.solve_counts == ref.solve_counts
-    assert lean.solve_counts["qp"] > 0 and lean.solve_counts["unconstrained"] > 0  # both branches replayed
 
 
 def test_lean_step_is_not_used_where_it_does_not_apply(model):
@@ -74,15 +82,5 @@ def test_lean_step_is_not_used_where_it_does_not_apply(model):
 )
 def test_compiled_step_equals_the_numpy_fused_step(model, scenario, steps, disturbance):
     """The compiled kernel (control/lean_kernel.py) against the fused step in NumPy, both branches."""
-    H = 10
-    rec = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
-    flight = record_flight(scenario, rec, PELICAN, max_steps=steps)
-    fast, a = _replay(model, flight, H, {}, disturbance)
-    slow, b = _replay(model, flight, H, {"compiled_step": False}, disturbance)
+    fast, slow = _replay_equal(model, scenario, steps, disturbance, {"compiled_step": False})
     assert fast._lean.kernel is not None and slow._lean.kernel is None
-    for ra, rb in zip(a, b):
-        assert ra.status == rb.status
-        np.testing.assert_allclose(ra.u, rb.u, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(ra.predicted_x, rb.predicted_x, rtol=1e-9, atol=1e-9)
-    assert fast.solve_counts == slow.solve_counts
-    assert fast.solve_counts["qp"] > 0 and fast.solve_counts["unconstrained"] > 0

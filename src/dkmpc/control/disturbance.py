@@ -111,6 +111,17 @@ class AccelerationObserver:
         return self._a
 
 
+def disturbance_vector(accel_m_s2) -> np.ndarray:
+    """``(3,)`` an acceleration disturbance [m/s^2] as floats, checked (what ``set_disturbance`` takes).
+
+    Raises:
+        ConfigError: not 3 finite numbers.
+    """
+    if len(accel_m_s2) != 3 or not all(math.isfinite(float(v)) for v in accel_m_s2):
+        raise ConfigError(f"disturbance {accel_m_s2!r}; expected 3 finite accelerations [m/s^2]")
+    return np.asarray(accel_m_s2, dtype=float)
+
+
 class DisturbedPrediction(Protocol):
     """A controller whose prediction can carry an acceleration disturbance (DK-MPC)."""
 

@@ -43,6 +43,7 @@ import numpy as np
 from dkmpc.control.base import ControlResult, ObstacleWindow, Status
 from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input
 from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
+from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.encoder import FastEncoder, WindowEncodings
 from dkmpc.control.frame import HeadingFrame, yaw_vector
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
@@ -211,9 +212,7 @@ class LatentMPC:
             return
         if not self._quad or self.problem.dist_linear is None:
             raise ConfigError(f"a disturbance needs a model whose states start with {list(STATE_NAMES)}")
-        if len(accel_m_s2) != 3 or not all(math.isfinite(float(v)) for v in accel_m_s2):
-            raise ConfigError(f"disturbance {accel_m_s2!r}; expected 3 finite accelerations [m/s^2]")
-        self._dist_world[:] = accel_m_s2
+        self._dist_world[:] = disturbance_vector(accel_m_s2)
         self._disturbance = self._dist_world
 
     @property

@@ -137,7 +137,7 @@ class LeanStep:
             return self._compiled(x, ref)
         if mpc._gov_limits is not None:
             ref = govern_reference(x, ref, mpc._gov_limits)
-        enc, n, v = mpc._enc, self.n, self.v
+        enc, v = mpc._enc, self.v
         inp = enc.inputs(2)
         if self.frame:
             t = self._set_frame(x)
@@ -159,50 +159,45 @@ class LeanStep:
             inp[0, NX:] = x[NX:]
             inp[1, NX:] = ref[-1, NX:] if ref.shape[1] > NX else mpc.u_hover
         v[self._up] = mpc._u_prev
-        d = mpc._d
-        if self._dist is not None:
-            v[self._dist] = 0.0 if d is None else d
+        self._put_disturbance()
         feasible, U, pred = self._arithmetic(v)
-        z0 = v[:n].copy()
+        return self._conclude(x, feasible, U, pred.reshape(self.H + 1, NX), compiled=False)
+
+    def _compiled(self, x: np.ndarray, ref: np.ndarray):
+        """:meth:`compute` through the compiled kernel (:mod:`dkmpc.control.lean_kernel`)."""
+        self._put_disturbance()
+        x = np.ascontiguousarray(x, dtype=float)
+        ref = np.ascontiguousarray(ref, dtype=float)
+        assert self.kernel is not None
+        feasible, U, pw = self.kernel.run(x, ref)
+        return self._conclude(x, feasible, U.copy(), pw.copy(), compiled=True)
+
+    def _put_disturbance(self) -> None:
+        """This step's disturbance (model frame) into its entries of ``v`` (zero without one)."""
+        if self._dist is not None:
+            d = self.mpc._d
+            self.v[self._dist] = 0.0 if d is None else d
+
+    def _conclude(self, x: np.ndarray, feasible: bool, U: np.ndarray, pred: np.ndarray, compiled: bool):
+        """The result of a step whose ``v`` is filled: the plan ``U`` and its prediction ``pred`` when
+        ``feasible``, else the QP; the prediction back in the world frame (the compiled kernel gives a
+        feasible plan's in the world frame already)."""
+        mpc, v = self.mpc, self.v
+        z0 = v[: self.n].copy()
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
-            res = mpc._finish(U, z0, True, pred.reshape(self.H + 1, NX))
+            res = mpc._finish(U, z0, True, pred)
         else:
             res = mpc._solve_and_finish(self.M @ v, z0, None, None, None, shortcut=False)
-        if res.predicted_x is not None:
-            p = res.predicted_x
-            if self.frame:
+        p = res.predicted_x
+        if p is not None:
+            if self.frame and not (compiled and feasible):
+                if compiled:  # the kernel set no rotation buffers
+                    self._set_frame(x)
                 p = p @ self._inv
                 p[:, _PX] += float(x[_PX])
                 p[:, _PY] += float(x[_PY])
                 p[:, _YAW] += float(x[_YAW])
                 res.predicted_x = p
             mpc._path_world = p[:, :3].copy()
-        return res
-
-    def _compiled(self, x: np.ndarray, ref: np.ndarray):
-        """:meth:`compute` through the compiled kernel (:mod:`dkmpc.control.lean_kernel`)."""
-        mpc, v = self.mpc, self.v
-        d = mpc._d
-        if self._dist is not None:
-            v[self._dist] = 0.0 if d is None else d
-        x = np.ascontiguousarray(x, dtype=float)
-        ref = np.ascontiguousarray(ref, dtype=float)
-        assert self.kernel is not None
-        feasible, U, pw = self.kernel.run(x, ref)
-        z0 = v[: self.n].copy()
-        if feasible:
-            mpc.solve_counts["unconstrained"] += 1
-            res = mpc._finish(U.copy(), z0, True, pw.copy())
-        else:
-            res = mpc._solve_and_finish(self.M @ v, z0, None, None, None, shortcut=False)
-            if res.predicted_x is not None and self.frame:
-                self._set_frame(x)
-                p = res.predicted_x @ self._inv
-                p[:, _PX] += float(x[_PX])
-                p[:, _PY] += float(x[_PY])
-                p[:, _YAW] += float(x[_YAW])
-                res.predicted_x = p
-        if res.predicted_x is not None:
-            mpc._path_world = res.predicted_x[:, :3].copy()
         return res

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Status
+from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.latent_config import DEFAULT_Q_STATE
 from dkmpc.control.lqr import dare
 from dkmpc.errors import ConfigError
@@ -259,9 +260,7 @@ class NMPC:
         if accel_m_s2 is None:
             self._dist[:] = 0.0
             return
-        if len(accel_m_s2) != 3 or not all(np.isfinite(float(v)) for v in accel_m_s2):
-            raise ConfigError(f"disturbance {accel_m_s2!r}; expected 3 finite accelerations [m/s^2]")
-        self._dist[:] = accel_m_s2
+        self._dist[:] = disturbance_vector(accel_m_s2)
 
     def reset(self) -> None:
         """Forget the warm start, the previous plan and the disturbance."""
