@@ -26,17 +26,22 @@ the attitude, not the velocity; nor does it turn a mismatch of the model into a 
 the input cost still pulls towards the model's hover, so the integral action stays on around it
 for what is left at steady state. It also takes the model's own one-step error for a disturbance,
 which is what it should do with a model that is wrong in a steady way.
+
+With numba the bands and the correction run as one compiled call (:func:`_observe_rows`); the Python
+code stays its reference (``compiled=False``; the tests replay both).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
+from dkmpc.control.jit import njit
 from dkmpc.control.offset_free import near_reference
 from dkmpc.errors import ConfigError
 
@@ -100,14 +105,15 @@ class AccelerationObserver:
         """Back to no disturbance."""
         self._a[:] = 0.0
 
-    def correct(self, v_measured_m_s: np.ndarray, v_predicted_m_s: np.ndarray) -> np.ndarray:
-        """Update with the measured and the predicted velocity of the same step (3,) [m/s]; returns the
+    def correct(self, v_measured_m_s: Sequence[float], v_predicted_m_s: Sequence[float]) -> np.ndarray:
+        """Update with the measured and the predicted velocity of the same step (3 numbers each) [m/s]; returns the
         estimate (the observer's own buffer: copy it to keep it). A non-finite difference changes nothing."""
-        lim = self.gains.max_accel_m_s2
-        for i in range(3):
-            e = float(v_measured_m_s[i]) - float(v_predicted_m_s[i])
+        lim, a = self.gains.max_accel_m_s2, self._a.tolist()
+        for i, (m, p) in enumerate(zip(v_measured_m_s, v_predicted_m_s)):
+            e = float(m) - float(p)
             if math.isfinite(e):
-                self._a[i] = min(lim, max(-lim, self._a[i] + self._rate * e))
+                a[i] = min(lim, max(-lim, a[i] + self._rate * e))
+        self._a[:] = a
         return self._a
 
 
@@ -128,6 +134,23 @@ class DisturbedPrediction(Protocol):
     def set_disturbance(self, accel_m_s2: np.ndarray | None) -> None: ...
 
 
+def _observe_rows(x, ref0, v_next, a, rate, max_accel, error_band_m, speed_band_m_s):
+    """:meth:`DisturbanceRejection.compute`'s correction in one loop (the same formulas): where ``x`` is near
+    the reference row ``ref0``, ``a`` (3,) moves by ``rate`` times the velocity error to ``v_next`` (3,), clamped;
+    returns whether it was near."""
+    for i in range(3):
+        if not (abs(x[i] - ref0[i]) < error_band_m and abs(x[6 + i] - ref0[6 + i]) < speed_band_m_s):
+            return False
+    for i in range(3):
+        e = x[6 + i] - v_next[i]
+        if math.isfinite(e):
+            a[i] = min(max_accel, max(-max_accel, a[i] + rate * e))
+    return True
+
+
+_observe_compiled = njit(_observe_rows)
+
+
 class DisturbanceRejection(ControllerWrapper):
     """A controller whose model prediction carries an observed disturbance (module docstring).
 
@@ -137,17 +160,28 @@ class DisturbanceRejection(ControllerWrapper):
         inner: the controller flown (DK-MPC, or a wrapper of it that returns its prediction).
         prediction: the DK-MPC under ``inner`` that takes the estimate.
         observer: the disturbance observer.
+        compiled: the bands and the correction in one compiled call where numba is at hand (``False``: the
+            Python reference).
 
     Each step compares the velocity of the state with the one the last step's plan predicted for it
     (its ``predicted_x[1]``), updates the observer, hands the estimate to ``prediction`` and flies
     ``inner``. A step without a prediction (a fallback) leaves the estimate for the next.
     """
 
-    def __init__(self, inner: Controller, prediction: DisturbedPrediction, observer: AccelerationObserver) -> None:
+    def __init__(
+        self,
+        inner: Controller,
+        prediction: DisturbedPrediction,
+        observer: AccelerationObserver,
+        compiled: bool = True,
+    ) -> None:
         self.inner = inner
         self.prediction = prediction
         self.observer = observer
-        self._v_next: np.ndarray | None = None
+        self._v_next: list[float] | None = None  # the velocity the last plan predicted for this step [m/s]
+        self._kernel = _observe_compiled if compiled else None
+        if self._kernel is not None:  # compiled (or loaded) now, not in a flight's first step
+            self._kernel(np.zeros(9), np.ones(9), np.zeros(3), np.zeros(3), 1.0, 1.0, 0.5, 0.5)
 
     @property
     def estimate_m_s2(self) -> np.ndarray:
@@ -164,10 +198,20 @@ class DisturbanceRejection(ControllerWrapper):
     def compute(self, x: np.ndarray, ref: np.ndarray, obstacles: ObstacleWindow | None = None) -> ControlResult:
         """Correct the estimate with ``x``'s velocity (near the reference ``ref[0]``), then fly ``inner`` with it."""
         g = self.observer.gains
-        if self._v_next is not None and near_reference(x, ref[0], _AXES, g.error_band_m, g.speed_band_m_s):
-            self.prediction.set_disturbance(self.observer.correct(x[_V], self._v_next))
+        x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
+        if self._v_next is not None and self._kernel is not None:
+            o = self.observer
+            v_next, r0 = np.array(self._v_next), np.ascontiguousarray(ref[0])
+            if self._kernel(
+                np.ascontiguousarray(x), r0, v_next, o._a, o._rate, g.max_accel_m_s2, g.error_band_m, g.speed_band_m_s
+            ):
+                self.prediction.set_disturbance(o._a)
+        elif self._v_next is not None:
+            xs = x[:9].tolist()
+            if near_reference(xs, ref[0, :9].tolist(), _AXES, g.error_band_m, g.speed_band_m_s):
+                self.prediction.set_disturbance(self.observer.correct(xs[6:9], self._v_next))
         res = self.inner.compute(x, ref, obstacles)
         p = res.predicted_x
         ok = res.status == Status.OK and p is not None and p.shape[0] > 1
-        self._v_next = np.array(p[1, _V], dtype=float) if ok and p is not None else None
+        self._v_next = p[1, _V].tolist() if ok and p is not None else None
         return res

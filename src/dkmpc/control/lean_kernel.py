@@ -21,10 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-try:  # numba is a dependency; the NumPy path stands in where it cannot be imported
-    import numba
-except ImportError:  # pragma: no cover - exercised only without numba
-    numba = None
+from dkmpc.control.jit import njit
 
 if TYPE_CHECKING:
     from dkmpc.control.encoder import FastEncoder
@@ -154,10 +151,9 @@ _core_c = None
 
 def _kernel():
     global _compiled, _core_c
-    if _compiled is None and numba is not None:
-        jit = numba.njit(cache=True, fastmath=True, nogil=True)
-        _core_c = jit(_core)
-        _compiled = jit(_full)
+    if _compiled is None:
+        _core_c = njit(_core, fastmath=True)
+        _compiled = njit(_full, fastmath=True)
     return _compiled
 
 

@@ -22,17 +22,24 @@ error, a quarter turn behind: on fast turns (``w`` of the order of ``k_i``) it a
 removing offset. With ``turn_rate_rad_s = w0`` the integral moves by ``1 / (1 + (w / w0)^2)`` of its
 increment, ``w`` the reference's horizontal turn rate now (``|v x a| / |v|^2`` from its first two
 rows): a hover or a straight line integrates fully, a 3 m/s turn of 1 m radius at a tenth of it.
+
+With numba a step's bookkeeping (the bands, the fade, the update and the shifted window) is one
+compiled call (:func:`_integrate_rows`); the Python code of :meth:`IntegralAction.compute` stays its
+reference (``compiled=False``; the tests replay both).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
+from dkmpc.control.jit import njit
 from dkmpc.errors import ConfigError
+from dkmpc.state import NX
 
 
 @dataclass(frozen=True)
@@ -69,17 +76,41 @@ class IntegralGains:
 
 
 def near_reference(
-    x: np.ndarray, ref0: np.ndarray, axes: list[int], error_band_m: float, speed_band_m_s: float
+    x: Sequence[float], ref0: Sequence[float], axes: list[int], error_band_m: float, speed_band_m_s: float
 ) -> bool:
-    """Whether the state ``x`` is near the reference row ``ref0``: every axis of ``axes``' position error below
-    ``error_band_m`` and velocity error below ``speed_band_m_s`` (a NaN error is not near)."""
+    """Whether the state ``x`` is near the reference row ``ref0`` (their first 9 entries at least; Python
+    floats are the cheapest): every axis of ``axes``' position error below ``error_band_m`` and velocity
+    error below ``speed_band_m_s`` (a NaN error is not near)."""
+    return all(abs(x[a] - ref0[a]) < error_band_m and abs(x[6 + a] - ref0[6 + a]) < speed_band_m_s for a in axes)
+
+
+def _integrate_rows(x, ref, integral, k_i, dt_s, w0, error_band_m, speed_band_m_s, limit, axes, paused, out):
+    """:meth:`IntegralAction.compute`'s bookkeeping in one loop (the same formulas): ``integral`` (3,) updated
+    in place where the vehicle is near ``ref[0]`` and ``paused`` is false, the shifted window into ``out``;
+    ``w0 <= 0``: no turn-rate fade."""
+    near = not paused
     for a in axes:
-        if not (
-            abs(float(x[a]) - float(ref0[a])) < error_band_m
-            and abs(float(x[6 + a]) - float(ref0[6 + a])) < speed_band_m_s
-        ):
-            return False
-    return True
+        if near and not (abs(x[a] - ref[0, a]) < error_band_m and abs(x[6 + a] - ref[0, 6 + a]) < speed_band_m_s):
+            near = False
+    if near:
+        fade = 1.0
+        if w0 > 0.0 and ref.shape[0] >= 2:
+            vx, vy = ref[0, 6], ref[0, 7]
+            ax, ay = (ref[1, 6] - vx) / dt_s, (ref[1, 7] - vy) / dt_s
+            vv = vx * vx + vy * vy
+            w = abs(vx * ay - vy * ax) / vv if vv > 1e-6 else 0.0
+            fade = 1.0 / (1.0 + (w / w0) ** 2)
+        k = dt_s * fade
+        for a in axes:
+            integral[a] = min(limit, max(-limit, integral[a] + k * (x[a] - ref[0, a])))
+    for r in range(ref.shape[0]):
+        for j in range(ref.shape[1]):
+            out[r, j] = ref[r, j]
+        for j in range(3):
+            out[r, j] -= integral[j] * k_i
+
+
+_integrate_compiled = njit(_integrate_rows)
 
 
 class IntegralAction(ControllerWrapper):
@@ -89,20 +120,36 @@ class IntegralAction(ControllerWrapper):
         inner: the controller wrapped (its ``state_dim``, ``horizon`` and ``dt_s`` are this one's).
         gains: the integral settings.
         u_min_rad_s, u_max_rad_s: ``(4,)`` rotor-speed bounds: a command at a bound pauses the integral.
+        compiled: a step's bookkeeping in one compiled call where numba is at hand (``False``: the Python
+            reference).
     """
 
     def __init__(
-        self, inner: Controller, gains: IntegralGains, u_min_rad_s: np.ndarray, u_max_rad_s: np.ndarray
+        self,
+        inner: Controller,
+        gains: IntegralGains,
+        u_min_rad_s: np.ndarray,
+        u_max_rad_s: np.ndarray,
+        compiled: bool = True,
     ) -> None:
         self.inner = inner
         self.gains = gains
+        self._dt = float(inner.dt_s)
+        self._limit = gains.max_shift_m / gains.k_i_per_s  # the largest |I| per axis [m s]
         self._lo = np.asarray(u_min_rad_s, dtype=float)
         self._hi = np.asarray(u_max_rad_s, dtype=float)
         tol = 1e-6 * (self._hi - self._lo)
-        self._lo_tol, self._hi_tol = self._lo + tol, self._hi - tol
+        self._lo_tol, self._hi_tol = (self._lo + tol).tolist(), (self._hi - tol).tolist()
         self._axes = list(gains.axes)
         self._integral = np.zeros(3)
+        self._shift = np.zeros(3)  # k_i I, what the references are moved by
         self._paused = False
+        self._kernel = _integrate_compiled if compiled else None
+        self._axes_i = np.asarray(self._axes, dtype=np.int64)
+        w0 = gains.turn_rate_rad_s
+        self._w0 = 0.0 if w0 is None else float(w0)
+        if self._kernel is not None:  # compiled (or loaded) now, not in a flight's first step
+            self._integrate(np.zeros(NX), np.zeros((2, NX)), True)
 
     @property
     def shift_m(self) -> np.ndarray:
@@ -115,8 +162,8 @@ class IntegralAction(ControllerWrapper):
         w0 = self.gains.turn_rate_rad_s
         if w0 is None or len(ref) < 2:
             return 1.0
-        vx, vy = float(ref[0, 6]), float(ref[0, 7])
-        ax, ay = (float(ref[1, 6]) - vx) / self.dt_s, (float(ref[1, 7]) - vy) / self.dt_s
+        (vx, vy), (wx, wy) = ref[0, 6:8].tolist(), ref[1, 6:8].tolist()
+        ax, ay = (wx - vx) / self.dt_s, (wy - vy) / self.dt_s
         vv = vx * vx + vy * vy
         w = abs(vx * ay - vy * ax) / vv if vv > 1e-6 else 0.0
         return 1.0 / (1.0 + (w / w0) ** 2)
@@ -124,22 +171,38 @@ class IntegralAction(ControllerWrapper):
     def reset(self) -> None:
         """Forget the integral and reset the inner controller."""
         self._integral[:] = 0.0
+        self._shift[:] = 0.0
         self._paused = False
         self.inner.reset()
 
     def compute(self, x: np.ndarray, ref: np.ndarray, obstacles: ObstacleWindow | None = None) -> ControlResult:
         """Integrate the error of ``x`` against ``ref[0]``, then fly the shifted references."""
         g = self.gains
-        # scalar arithmetic on the three axes: a step's bookkeeping in few NumPy calls
-        e = [float(x[a]) - float(ref[0, a]) for a in self._axes]
-        if not self._paused and near_reference(x, ref[0], self._axes, g.error_band_m, g.speed_band_m_s):
-            k = self.dt_s * self.turn_fade(ref)
-            limit = g.max_shift_m / g.k_i_per_s
-            for a, ea in zip(self._axes, e):
-                self._integral[a] = min(limit, max(-limit, self._integral[a] + k * ea))
-        shifted = np.array(ref, dtype=float)
-        shifted[:, :3] -= g.k_i_per_s * self._integral
+        x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
+        if self._kernel is not None:
+            shifted = self._integrate(x, ref, self._paused)
+        else:
+            xs, r0 = x[:9].tolist(), ref[0, :9].tolist()
+            if not self._paused and near_reference(xs, r0, self._axes, g.error_band_m, g.speed_band_m_s):
+                k, lim, integral = self._dt * self.turn_fade(ref), self._limit, self._integral.tolist()
+                for a in self._axes:
+                    integral[a] = min(lim, max(-lim, integral[a] + k * (xs[a] - r0[a])))
+                self._integral[:] = integral
+            np.multiply(self._integral, g.k_i_per_s, out=self._shift)
+            shifted = np.array(ref, dtype=float)
+            shifted[:, :3] -= self._shift
         res = self.inner.compute(x, shifted, obstacles)
-        u = np.asarray(res.u, dtype=float)
-        self._paused = res.status != Status.OK or bool(np.any(u <= self._lo_tol) or np.any(u >= self._hi_tol))
+        u = np.asarray(res.u, dtype=float).tolist()
+        saturated = any(a <= b for a, b in zip(u, self._lo_tol)) or any(a >= b for a, b in zip(u, self._hi_tol))
+        self._paused = res.status != Status.OK or saturated
         return res
+
+    def _integrate(self, x: np.ndarray, ref: np.ndarray, paused: bool) -> np.ndarray:
+        """The compiled bookkeeping (:func:`_integrate_rows`): the integral updated, the shifted window."""
+        assert self._kernel is not None
+        g, out = self.gains, np.empty(ref.shape)
+        self._kernel(
+            np.ascontiguousarray(x), np.ascontiguousarray(ref), self._integral, g.k_i_per_s, self._dt, self._w0,
+            g.error_band_m, g.speed_band_m_s, self._limit, self._axes_i, paused, out,
+        )  # fmt: skip
+        return out

@@ -218,23 +218,25 @@ def dkmpc_pilot(
     feedforward_tilt_rad: float | None = None,
     g_m_s2: float = PELICAN.g_m_s2,
     observer: ObserverGains | None = None,
+    compiled: bool = True,
 ) -> Pilot:
     """DK-MPC on ``model`` with the estimator its model state needs (a rotor observer for a rotor-state
     model); with ``feedforward_tilt_rad`` (the largest reference tilt) a rotor-state model gets the flat
     path's rotor feed-forward (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`); with
     ``observer`` its prediction carries an observed disturbance
     (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), and the whole is wrapped in integral
-    action when ``integral`` is given."""
+    action when ``integral`` is given. ``compiled=False``: the wrappers' bookkeeping in their Python
+    reference code, not compiled (the DK-MPC step's own is ``config.compiled_step``)."""
     mpc = LatentMPC(model, config)
     est = estimator_for(model.state_dim, mpc.dt_s, motor_tau_s, mpc.u_hover)
     ctrl: Controller = mpc
     if feedforward_tilt_rad is not None and mpc.state_dim == NX + NU:
-        ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2)
+        ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2, compiled)
     if observer is not None:
-        ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s))
+        ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s), compiled)
     if integral is None:
         return Pilot(ctrl, est)
-    return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max), est)
+    return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max, compiled), est)
 
 
 def preset_pilot(
