@@ -72,7 +72,11 @@ def stats(t_us: np.ndarray) -> dict:
         "cpu_max_us": float(t[1].max()),
     }
     if t.shape[0] > 2:
-        out |= {"cpu_least_p99_us": float(np.percentile(t[2], 99)), "cpu_least_max_us": float(t[2].max())}
+        out |= {
+            "cpu_least_median_us": float(np.median(t[2])),
+            "cpu_least_p99_us": float(np.percentile(t[2], 99)),
+            "cpu_least_max_us": float(t[2].max()),
+        }
     return out
 
 
@@ -92,6 +96,13 @@ def time_pilot(pilot: Pilot, flight: RecordedFlight, horizon: int, steps: int) -
         out[0, k] = time.perf_counter() - t0
         out[1, k] = time.thread_time() - c0
     return out * 1e6
+
+
+def time_repeated(pilot: Pilot, flight: RecordedFlight, horizon: int, steps: int, repeats: int) -> np.ndarray:
+    """:func:`time_pilot` of the first replay, and with ``repeats > 1`` a third row: each step's least CPU
+    time over the replays."""
+    reps = [time_pilot(pilot, flight, horizon, steps) for _ in range(max(1, repeats))]
+    return np.vstack([reps[0], np.min([r[1] for r in reps], axis=0)]) if len(reps) > 1 else reps[0]
 
 
 def c_library(model, horizon: int, work: Path) -> tuple[Path, Pilot]:
@@ -147,14 +158,13 @@ def main(argv: list[str] | None = None) -> int:
                 for label, over in (("dkmpc", {}), ("dkmpc_baseline", BASELINE)):
                     cfg = dkmpc_config(model, H, SCENARIO_PRESET[s], overrides=over)
                     pilot = dkmpc_pilot(model, cfg, PELICAN.motor_tau_s)
-                    reps = [time_pilot(pilot, flights[s], H, args.steps) for _ in range(max(1, args.repeats))]
-                    t = np.vstack([reps[0], np.min([r[1] for r in reps], axis=0)]) if len(reps) > 1 else reps[0]
+                    t = time_repeated(pilot, flights[s], H, args.steps, args.repeats)
                     counts = pilot.controller.solve_counts  # type: ignore[attr-defined]
                     n_qp, n_all = counts["qp"], counts["qp"] + counts["unconstrained"]
                     add(label, s, H, t, qp_share=n_qp / max(1, n_all))
                 if s == "circle":  # as flown: the rotor feed-forward and the integral action around it
                     flown = preset_pilot(model, H, "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
-                    add("dkmpc_flown", s, H, time_pilot(flown, flights["circle_flown"], H, args.steps))
+                    add("dkmpc_flown", s, H, time_repeated(flown, flights["circle_flown"], H, args.steps, args.repeats))
                 if lib is not None and c_pilot is not None and SCENARIO_PRESET[s] == "default":
                     add("dkmpc_c", s, H, time_c(lib, flights[s], H, args.steps))
                     if s == "circle":
@@ -190,10 +200,15 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
             f"{cell('nmpc_rti'):>19} | {cell('nmpc_ipopt'):>21} | {p / c:5.1f} | {rti / c:6.0f} | {rti / ct:6.0f} | "
             f"{rti / p:6.1f} | {ip / c:7.0f} | {ip / p:8.0f}"
         )
-    print("\nDK-MPC as the experiments fly it (feed-forward, observer, integral action around the Python step):")
+    print(
+        "\nDK-MPC as the experiments fly it (feed-forward, observer, integral action around the Python step); "
+        "with --repeats, the least CPU time per step over the replays: median / p99:"
+    )
     for H in HORIZONS:
         f, p = by.get(("dkmpc_flown", "circle", H)), by.get(("dkmpc", "circle", H))
         extra = "" if f is None or p is None else f"  (+{f['median_us'] - p['median_us']:.0f} us median)"
+        if f is not None and "cpu_least_median_us" in f:
+            extra += f"  least CPU {f['cpu_least_median_us']:.0f} / {f['cpu_least_p99_us']:.0f}"
         print(f"{H:>3} | {fmt(f):>15}{extra}")
     cpu = lambda r: "n/a" if r is None else f"{r['cpu_median_us']:.0f} / {r['cpu_p99_us']:.0f} / {r['cpu_max_us']:.0f}"
     least = lambda r: (
@@ -219,8 +234,8 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
             )
     if c_note:
         print(f"\n{c_note}")
-    d25 = by.get(("dkmpc", "circle", 25))
-    py_ok = d25 is not None and d25["median_us"] <= 60 and d25["p99_us"] <= 200
+    goal25 = lambda who: (r := by.get((who, "circle", 25))) is not None and r["median_us"] <= 60 and r["p99_us"] <= 200
+    py_ok, flown_ok = goal25("dkmpc"), goal25("dkmpc_flown")
     ratios = lambda who: all(
         med("nmpc_ipopt", H) >= 100 * med(who, H) and med("nmpc_rti", H) >= 20 * med(who, H) for H in HORIZONS
     )
@@ -232,14 +247,13 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
         for k in by
         if k[0] == "dkmpc" and k[1] in CONSTRAINED
     )
-    ct25 = by.get(("dkmpc_c_ctypes", "circle", 25))
-    ct_ok = ct25 is not None and ct25["median_us"] <= 60 and ct25["p99_us"] <= 200
+    ct_ok = goal25("dkmpc_c_ctypes")
     print(
-        f"\ngoals: Python H=25 median <= 60 us and p99 <= 200 us: NumPy {'met' if py_ok else 'NOT met'}, "
-        f"C via ctypes {'met' if ct_ok else 'NOT met'}; >= 100x IPOPT and >= 20x RTI at every H: "
-        f"C {'met' if ratios('dkmpc_c') else 'NOT met'}, "
+        f"\ngoals: Python H=25 median <= 60 us and p99 <= 200 us (wall): the step {'met' if py_ok else 'NOT met'}, "
+        f"as flown {'met' if flown_ok else 'NOT met'}, C via ctypes {'met' if ct_ok else 'NOT met'}; >= 100x IPOPT "
+        f"and >= 20x RTI at every H: C {'met' if ratios('dkmpc_c') else 'NOT met'}, "
         f"C via ctypes {'met' if ratios('dkmpc_c_ctypes') else 'NOT met'}, "
-        f"NumPy {'met' if ratios('dkmpc') else 'NOT met'}; the preset's p99 <= 0.5 ms and max <= 1 ms on every "
+        f"Python {'met' if ratios('dkmpc') else 'NOT met'}; the preset's p99 <= 0.5 ms and max <= 1 ms on every "
         f"constrained scenario and H: wall {'met' if bounded else 'NOT met'}, "
         f"CPU {'met' if bounded_cpu else 'NOT met'}"
     )

@@ -38,7 +38,19 @@ class Status(StrEnum):
     BUG_OUT_OF_BOUNDS = "bug_out_of_bounds"
 
 
-@dataclass
+class Rollout(Protocol):
+    """A plan's prediction, computed when asked for (DK-MPC's fused step predicts only the rows its
+    constraints check; a step whose prediction nobody reads computes no more)."""
+
+    def states(self) -> np.ndarray:
+        """``(H+1, 12)`` the predicted states [physical units], world frame."""
+        ...
+
+    def state(self, k: int) -> np.ndarray | None:
+        """``(12,)`` the predicted state ``k`` steps ahead, or ``None`` beyond the horizon."""
+        ...
+
+
 class ControlResult:
     """What a controller returns each step.
 
@@ -47,13 +59,46 @@ class ControlResult:
         status: :attr:`Status.OK` or a fallback; a solver failure is reported
             here, never raised.
         solve_time_s: wall time of the whole ``compute`` call [s].
-        predicted_x: ``(H+1, 12)`` predicted states [physical units] or ``None``.
+        predicted_x: ``(H+1, 12)`` predicted states [physical units] or ``None``; given, or computed
+            from ``rollout`` the first time it is read.
     """
 
-    u: np.ndarray
-    status: Status
-    solve_time_s: float
-    predicted_x: np.ndarray | None = None
+    __slots__ = ("_predicted_x", "_rollout", "solve_time_s", "status", "u")
+
+    def __init__(
+        self,
+        u: np.ndarray,
+        status: Status,
+        solve_time_s: float,
+        predicted_x: np.ndarray | None = None,
+        rollout: Rollout | None = None,
+    ) -> None:
+        self.u = u
+        self.status = status
+        self.solve_time_s = solve_time_s
+        self._predicted_x = predicted_x
+        self._rollout = rollout if predicted_x is None else None
+
+    @property
+    def predicted_x(self) -> np.ndarray | None:
+        if self._predicted_x is None and self._rollout is not None:
+            self._predicted_x, self._rollout = self._rollout.states(), None
+        return self._predicted_x
+
+    @predicted_x.setter
+    def predicted_x(self, value: np.ndarray | None) -> None:
+        self._predicted_x, self._rollout = value, None
+
+    def predicted_state(self, k: int) -> np.ndarray | None:
+        """``(12,)`` the predicted state ``k`` steps ahead, or ``None`` (no prediction, or beyond it); from the
+        rollout alone where the whole prediction was not asked for."""
+        if self._predicted_x is None and self._rollout is not None:
+            return self._rollout.state(k)
+        p = self._predicted_x
+        return None if p is None or not 0 <= k < p.shape[0] else p[k]
+
+    def __repr__(self) -> str:
+        return f"ControlResult(u={self.u!r}, status={self.status!r}, solve_time_s={self.solve_time_s!r})"
 
 
 @dataclass(frozen=True)

@@ -164,7 +164,7 @@ class DisturbanceRejection(ControllerWrapper):
             Python reference).
 
     Each step compares the velocity of the state with the one the last step's plan predicted for it
-    (its ``predicted_x[1]``), updates the observer, hands the estimate to ``prediction`` and flies
+    (its ``predicted_state(1)``), updates the observer, hands the estimate to ``prediction`` and flies
     ``inner``. A step without a prediction (a fallback) leaves the estimate for the next.
     """
 
@@ -211,7 +211,6 @@ class DisturbanceRejection(ControllerWrapper):
             if near_reference(xs, ref[0, :9].tolist(), _AXES, g.error_band_m, g.speed_band_m_s):
                 self.prediction.set_disturbance(self.observer.correct(xs[6:9], self._v_next))
         res = self.inner.compute(x, ref, obstacles)
-        p = res.predicted_x
-        ok = res.status == Status.OK and p is not None and p.shape[0] > 1
-        self._v_next = p[1, _V].tolist() if ok and p is not None else None
+        p = res.predicted_state(1) if res.status == Status.OK else None
+        self._v_next = None if p is None else p[_V].tolist()
         return res

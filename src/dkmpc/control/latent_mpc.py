@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from dkmpc.control.base import ControlResult, ObstacleWindow, Status
+from dkmpc.control.base import ControlResult, ObstacleWindow, Rollout, Status
 from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input
 from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.disturbance import disturbance_vector
@@ -187,7 +187,8 @@ class LatentMPC:
         """Forget the previous plan, command and reference encodings (start at hover)."""
         self._plan: np.ndarray | None = None  # (H, 4) scaled inputs
         self._plan_age = 0
-        self._path_world: np.ndarray | None = None  # (H+1, 3) last predicted positions [m], world frame
+        #: (H+1, 3) last predicted positions [m], world frame, or the fused step's prediction (not computed yet)
+        self._path: np.ndarray | Rollout | None = None
         self._u_prev = self.model.scale_u(self.u_hover)
         self._ref_codes.reset()
         self._disturbance: np.ndarray | None = None  # (3,) world frame [m/s^2] (_dist_world, or None)
@@ -256,7 +257,9 @@ class LatentMPC:
         if obstacles is not None and self.config.deflect_reference:
             ref = deflect_reference(ref, obstacles.centers_m, obstacles.radii_m, self.config.obstacle_margin_m)
         ref = ref[:, :ds]  # a 12-state model takes the 12 states of a 16-column reference
-        path = self._path_world if obstacles is not None else None
+        path = self._path if obstacles is not None else None
+        if path is not None and not isinstance(path, np.ndarray):  # the fused step's prediction, computed now
+            path = self._path = path.states()[:, :3].copy()
         if self.frame is not None:
             fr = self.frame.at(x)
             if obstacles is not None:
@@ -268,7 +271,7 @@ class LatentMPC:
         else:
             res = self._step(x, ref, obstacles, path)
         if res.predicted_x is not None:
-            self._path_world = res.predicted_x[:, :3].copy()
+            self._path = res.predicted_x[:, :3].copy()
         res.solve_time_s = time.perf_counter() - t0
         return res
 
@@ -339,10 +342,13 @@ class LatentMPC:
         U = self._solve(lay, f, shortcut, nrm) if ok else None
         return self._finish(U, z0, ok)
 
-    def _finish(self, U: np.ndarray | None, z0: np.ndarray, ok: bool, pred: np.ndarray | None = None) -> ControlResult:
+    def _finish(
+        self, U: np.ndarray | None, z0: np.ndarray, ok: bool, pred: np.ndarray | Rollout | None = None
+    ) -> ControlResult:
         """The plan ``U`` (4H,) or, for ``None`` (a failed solve), the fallbacks; the command and prediction.
 
-        ``pred`` is the prediction along ``U`` when the caller has it already.
+        ``pred`` is the prediction along ``U`` when the caller has it already (or a rollout that computes
+        it when read).
         """
         if U is not None:
             self._plan, self._plan_age, status = U.reshape(self.horizon, NU), 0, Status.OK
@@ -363,7 +369,9 @@ class LatentMPC:
         u += self.model.u_center
         np.minimum(np.maximum(u, self.u_min, out=u), self.u_max, out=u)
         self._u_prev = u_sc.copy()  # u_sc lies inside the scaled bounds already
-        return ControlResult(u=u, status=status, solve_time_s=0.0, predicted_x=pred)
+        if pred is None or isinstance(pred, np.ndarray):
+            return ControlResult(u=u, status=status, solve_time_s=0.0, predicted_x=pred)
+        return ControlResult(u=u, status=status, solve_time_s=0.0, rollout=pred)
 
     def _solve(
         self, lay: QPLayout, f: np.ndarray, shortcut: bool = True, normals: np.ndarray | None = None

@@ -4,10 +4,12 @@
 linear term in NumPy (the heading frame, the references, the previous command, the disturbance);
 :class:`LeanKernel` then does in one call what the NumPy path does in some thirty: the two-row
 encoder (trig inputs, the hidden layers, the final block product and the thrust observables, with the
-matrices :class:`~dkmpc.control.encoder.FastEncoder` prepared), ``U = K v``, the prediction and the
-feasibility of ``U`` against the input bounds and the box rows. The same numbers as the NumPy path up
-to round-off (the compiled loops may sum in another order); the NumPy path stays the reference
-(``LatentMPCConfig.compiled_step=False``; tests replay flights through both).
+matrices :class:`~dkmpc.control.encoder.FastEncoder` prepared), ``U = K v``, and the feasibility of
+``U`` against the input bounds and the box rows (the prediction at the box's entries only; the rest of
+the prediction is computed when a caller reads it, :class:`~dkmpc.control.lean_step.LeanRollout`).
+The same numbers as the NumPy path up to round-off (the compiled loops may sum in another order);
+the NumPy path stays the reference (``LatentMPCConfig.compiled_step=False``; tests replay flights
+through both).
 
 It needs numba (a dependency of the package); without it, or for an encoder it does not cover (an
 activation other than tanh and relu, thrust observables not on roll, pitch and yaw), the NumPy path
@@ -33,9 +35,9 @@ _ACT = {"tanh": 0, "relu": 1}
 
 def _core(
     cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
-    v, n, K, P, off, zu, nU, dist0, nd, U, pred, u_mid, u_rad, box_idx, box_hi, box_lo,
+    v, n, K, zu, nU, dist0, nd, U, u_mid, u_rad, box_p, box_off, box_hi, box_lo,
 ):  # fmt: skip
-    """Encode the two rows of ``cat`` into ``v[:2n]``, then ``U = K v``, the prediction and feasibility."""
+    """Encode the two rows of ``cat`` into ``v[:2n]``, then ``U = K v`` and its feasibility."""
     di = ds + 2 * t
     for r in range(2):  # trig inputs
         for j in range(t):
@@ -72,25 +74,25 @@ def _core(
     zu[:n] = v[:n]
     zu[n : n + nU] = U
     zu[n + nU :] = v[dist0 : dist0 + nd]
-    pred[:] = np.dot(P, zu) + off
     for i in range(nU):
         if abs(U[i] - u_mid[i]) > u_rad[i]:
             return False
-    for i in range(box_idx.shape[0]):
-        x = pred[box_idx[i]]
-        if x > box_hi[i] or x < box_lo[i]:
-            return False
+    if box_p.shape[0]:  # the prediction at the box's entries
+        vals = np.dot(box_p, zu)
+        for i in range(box_p.shape[0]):
+            x = vals[i] + box_off[i]
+            if x > box_hi[i] or x < box_lo[i]:
+                return False
     return True
 
 
 def _full(
-    x, ref, lim_p, lim_y, use_gov, use_frame, u_hover, u_prev, up0, vst, tpos, pw,
+    x, ref, lim_p, lim_y, use_gov, use_frame, u_hover, u_prev, up0, vst, tpos,
     cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
-    v, n, K, P, off, zu, nU, dist0, nd, U, pred, u_mid, u_rad, box_idx, box_hi, box_lo,
+    v, n, K, zu, nU, dist0, nd, U, u_mid, u_rad, box_p, box_off, box_hi, box_lo,
 ):  # fmt: skip
     """The whole fused step but the QP: the governor, the heading frame and the rows of ``v`` (as
-    :meth:`~dkmpc.control.lean_step.LeanStep.compute` in NumPy), :func:`_core`, and the prediction back
-    to the world frame into ``pw`` when the plan is feasible."""
+    :meth:`~dkmpc.control.lean_step.LeanStep.compute` in NumPy), then :func:`_core`."""
     H1, w = ref.shape
     g = ref.copy()
     if use_gov:  # dkmpc.control.shaping.govern_reference
@@ -129,20 +131,10 @@ def _full(
         cat[1, j] = g[H1 - 1, j] if w > 12 else u_hover[j - 12]
     for j in range(4):
         v[up0 + j] = u_prev[j]
-    ok = _core_c(  # pyright: ignore[reportOptionalCall] (jitted before _full is, in _kernel)
+    return _core_c(  # pyright: ignore[reportOptionalCall] (jitted before _full is, in _kernel)
         cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
-        v, n, K, P, off, zu, nU, dist0, nd, U, pred, u_mid, u_rad, box_idx, box_hi, box_lo,
+        v, n, K, zu, nU, dist0, nd, U, u_mid, u_rad, box_p, box_off, box_hi, box_lo,
     )  # fmt: skip
-    if ok:
-        for k in range(H1):
-            for j in range(12):
-                pw[k, j] = pred[k * 12 + j]
-            if use_frame:  # back to the world frame
-                px, py, vx, vy = pw[k, 0], pw[k, 1], pw[k, 6], pw[k, 7]
-                pw[k, 0], pw[k, 1] = c * px - s * py + x[0], s * px + c * py + x[1]
-                pw[k, 6], pw[k, 7] = c * vx - s * vy, s * vx + c * vy
-                pw[k, 5] += x[5]
-    return ok
 
 
 _compiled = None
@@ -178,17 +170,15 @@ class LeanKernel:
         self._n_thrust = self._mono_coef.shape[1] if nt else 0
         self._step = step
         self._U = np.empty(step.nU)
-        self._pred = np.empty(step._pred_m.shape[0])
         if step._box_idx is not None:
-            self._box = (step._box_idx.astype(np.int64), step._box_hi, step._box_lo)
+            self._box = (step._box_p, step._box_off, step._box_hi, step._box_lo)
         else:
-            self._box = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+            self._box = (np.zeros((0, step._zu.size)), np.zeros(0), np.zeros(0), np.zeros(0))
         d = step._dist
         self._dist0, self._nd = (0, 0) if d is None else (d.start, d.stop - d.start)
         H1 = step.H + 1
         self._no_gov = (np.zeros(H1), np.zeros(H1))
         self._tpos = step.v[step._up.stop + 1 : step._up.stop + 4] if step.frame else np.zeros(3)
-        self._pw = np.empty((H1, 12))
 
     def warm_up(self) -> None:
         """One call on a state at rest, so that loading (or compiling) the kernel falls into the set-up,
@@ -196,22 +186,21 @@ class LeanKernel:
         st = self._step
         self.run(np.zeros(st.ds), np.zeros((st.H + 1, 12)))
 
-    def run(self, x: np.ndarray, ref: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    def run(self, x: np.ndarray, ref: np.ndarray) -> tuple[bool, np.ndarray]:
         """The step of ``x`` on the window ``ref`` (the disturbance already in ``v``): fills the step's
-        ``v``; returns ``(feasible, U, predicted_x (H+1, 12) in the world frame)`` (the kernel's own
-        buffers: copy what is kept; the prediction only when feasible)."""
+        ``v`` and ``[z0, U, d]``; returns ``(feasible, U)`` (``U`` the kernel's own buffer: copy it to keep it)."""
         st = self._step
         mpc = st.mpc
         gov = mpc._gov_limits
         lim_p, lim_y = self._no_gov if gov is None else gov
         ok = self._f(
             x, ref, lim_p, lim_y, gov is not None, st.frame, mpc.u_hover, mpc._u_prev, st._up.start,
-            st._vst, self._tpos, self._pw,
+            st._vst, self._tpos,
             self.cat, self._ds, self._t, self._trig, self._hid, self._act, self._final, self._mono,
-            self._mono_coef, self._quarter, self._n_thrust, st.v, st.n, st.K, st._pred_m, st._pred_off, st._zu,
-            st.nU, self._dist0, self._nd, self._U, self._pred, mpc._u_mid, mpc._u_rad, *self._box,
+            self._mono_coef, self._quarter, self._n_thrust, st.v, st.n, st.K, st._zu,
+            st.nU, self._dist0, self._nd, self._U, mpc._u_mid, mpc._u_rad, *self._box,
         )  # fmt: skip
-        return bool(ok), self._U, self._pw
+        return bool(ok), self._U
 
 
 def for_step(enc: FastEncoder, step: LeanStep) -> LeanKernel | None:

@@ -18,9 +18,10 @@ What is fused, all exact up to round-off:
   and yaw);
 * the unconstrained minimiser is ``U = K v`` with ``K = -Hess^{-1} M``
   precomputed (no linear term is formed unless the QP has to run);
-* the soft state limits are checked on the predicted states, one product
-  that also gives the plan's prediction (the box rows are those predictions
-  at the limited states and steps);
+* the soft state limits are checked on the predicted states at the limited
+  states and steps only (the box rows are those predictions), one product; the
+  rest of the plan's prediction is computed when a caller reads it
+  (:class:`LeanRollout`: ``ControlResult.predicted_x``, or one row of it);
 * a constant disturbance (:meth:`~dkmpc.control.latent_mpc.LatentMPC.set_disturbance`)
   is three more entries of ``v`` (its columns of the linear term) and three
   more columns of the prediction.
@@ -78,8 +79,7 @@ class LeanStep:
         self.v[self._up.stop] = 1.0
         self._z2 = self.v[: 2 * n].reshape(2, n)  # the encoder writes z0 and zH straight into v
         self._vst = self.v[self._st].reshape(H - 1, NX)
-        self._rot = np.eye(NX)  # s -> s @ rot: the frame's rotation (px, py) and (vx, vy)
-        self._inv = np.eye(NX)
+        self._rot = np.eye(NX)  # s -> s @ rot: the frame's rotation (px, py) and (vx, vy), world to frame
         self._rows2 = np.empty((2, NX))
         dp = pb.dist_pred
         self._zu = np.zeros(n + self.nU + (0 if dp is None else dp.shape[1]))  # [z0, U, d]: the prediction's columns
@@ -92,7 +92,8 @@ class LeanStep:
             idx, hi, lo = box.flat_index(NX), box.upper, box.lower
             if idx is not None:
                 self._box_idx, self._box_hi, self._box_lo = idx, hi, lo
-                self._box_vals = np.empty(idx.size)
+                self._box_p = np.ascontiguousarray(self._pred_m[idx])  # the prediction's rows at the box entries
+                self._box_off = self._pred_off[idx]
         self.usable = box is None or self._box_idx is not None
         wsc = pb.stage.Wsc
         rotor_free = ds == NX + NU and wsc is not None and not (np.any(wsc[NX:]) or np.any(wsc[:, NX:]))
@@ -102,18 +103,16 @@ class LeanStep:
         self.kernel = for_step(mpc._enc, self) if mpc.config.compiled_step and self.usable else None
 
     def _set_frame(self, x: np.ndarray) -> tuple[float, float, float]:
-        """The rotation of the frame of ``x`` into the buffers; returns its translation ``(tx, ty, tyaw)``."""
+        """The rotation of the frame of ``x`` (world to frame) into ``_rot``; returns its translation
+        ``(tx, ty, tyaw)``."""
         x0, y0, yaw0 = float(x[_PX]), float(x[_PY]), float(x[_YAW])
+        self._rot = frame_rotation(-yaw0)
         c, s = math.cos(yaw0), math.sin(yaw0)
-        for m, sg in ((self._rot, 1.0), (self._inv, -1.0)):
-            m[_PX, _PX] = m[_PY, _PY] = m[_VX, _VX] = m[_VY, _VY] = c
-            m[_PY, _PX] = m[_VY, _VX] = sg * s
-            m[_PX, _PY] = m[_VX, _VY] = -sg * s
         return -(c * x0 + s * y0), s * x0 - c * y0, -yaw0
 
-    def _arithmetic(self, v: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    def _arithmetic(self, v: np.ndarray) -> tuple[bool, np.ndarray]:
         """The NumPy reference of :class:`~dkmpc.control.lean_kernel.LeanKernel`: encode the two filled
-        input rows into ``v[:2n]``, then ``(feasible, U, pred)``."""
+        input rows into ``v[:2n]``, fill ``[z0, U, d]``; ``(feasible, U)``."""
         mpc, n = self.mpc, self.n
         mpc._enc.encode_inputs(2, self._z2)
         U = self.K @ v
@@ -122,13 +121,12 @@ class LeanStep:
         zu[n : n + self.nU] = U
         if self._dist is not None:
             zu[n + self.nU :] = v[self._dist]
-        pred = self._pred_m @ zu
-        pred += self._pred_off
         feasible = bool((np.abs(U - mpc._u_mid) <= mpc._u_rad).all())
         if feasible and self._box_idx is not None:
-            vals = np.take(pred, self._box_idx, out=self._box_vals)
+            vals = self._box_p @ zu
+            vals += self._box_off
             feasible = bool((vals <= self._box_hi).all() and (vals >= self._box_lo).all())
-        return feasible, U, pred
+        return feasible, U
 
     def compute(self, x: np.ndarray, ref: np.ndarray):
         """One step on the model state ``x (ds,)`` and a ``(H+1, w)`` reference window (``w`` in :attr:`widths`)."""
@@ -160,8 +158,8 @@ class LeanStep:
             inp[1, NX:] = ref[-1, NX:] if ref.shape[1] > NX else mpc.u_hover
         v[self._up] = mpc._u_prev
         self._put_disturbance()
-        feasible, U, pred = self._arithmetic(v)
-        return self._conclude(x, feasible, U, pred.reshape(self.H + 1, NX), compiled=False)
+        feasible, U = self._arithmetic(v)
+        return self._conclude(x, feasible, U)
 
     def _compiled(self, x: np.ndarray, ref: np.ndarray):
         """:meth:`compute` through the compiled kernel (:mod:`dkmpc.control.lean_kernel`)."""
@@ -169,8 +167,8 @@ class LeanStep:
         x = np.ascontiguousarray(x, dtype=float)
         ref = np.ascontiguousarray(ref, dtype=float)
         assert self.kernel is not None
-        feasible, U, pw = self.kernel.run(x, ref)
-        return self._conclude(x, feasible, U.copy(), pw.copy(), compiled=True)
+        feasible, U = self.kernel.run(x, ref)
+        return self._conclude(x, feasible, U.copy())
 
     def _put_disturbance(self) -> None:
         """This step's disturbance (model frame) into its entries of ``v`` (zero without one)."""
@@ -178,26 +176,85 @@ class LeanStep:
             d = self.mpc._d
             self.v[self._dist] = 0.0 if d is None else d
 
-    def _conclude(self, x: np.ndarray, feasible: bool, U: np.ndarray, pred: np.ndarray, compiled: bool):
-        """The result of a step whose ``v`` is filled: the plan ``U`` and its prediction ``pred`` when
-        ``feasible``, else the QP; the prediction back in the world frame (the compiled kernel gives a
-        feasible plan's in the world frame already)."""
-        mpc, v = self.mpc, self.v
-        z0 = v[: self.n].copy()
+    def _conclude(self, x: np.ndarray, feasible: bool, U: np.ndarray):
+        """The result of a step whose ``v`` and ``[z0, U, d]`` are filled: the plan ``U`` when ``feasible``
+        (its prediction a :class:`LeanRollout`), else the QP; the prediction in the world frame."""
+        mpc, v, n = self.mpc, self.v, self.n
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
-            res = mpc._finish(U, z0, True, pred)
-        else:
-            res = mpc._solve_and_finish(self.M @ v, z0, None, None, None, shortcut=False)
+            frame = (float(x[_PX]), float(x[_PY]), float(x[_YAW])) if self.frame else None
+            rollout = LeanRollout(self._pred_m, self._pred_off, self._zu.copy(), frame)
+            res = mpc._finish(U, v[:n], True, rollout)
+            mpc._path = rollout
+            return res
+        res = mpc._solve_and_finish(self.M @ v, v[:n].copy(), None, None, None, shortcut=False)
         p = res.predicted_x
         if p is not None:
-            if self.frame and not (compiled and feasible):
-                if compiled:  # the kernel set no rotation buffers
-                    self._set_frame(x)
-                p = p @ self._inv
+            if self.frame:
+                p = p @ frame_rotation(float(x[_YAW]))
                 p[:, _PX] += float(x[_PX])
                 p[:, _PY] += float(x[_PY])
                 p[:, _YAW] += float(x[_YAW])
                 res.predicted_x = p
-            mpc._path_world = p[:, :3].copy()
+            mpc._path = p[:, :3].copy()
         return res
+
+
+class LeanRollout:
+    """The prediction of a fused step's plan, computed when read (implements
+    :class:`~dkmpc.control.base.Rollout`): ``pred = P [z0, U, d] + off``, back to the world frame.
+
+    Args:
+        pred_matrix: ``(12 (H+1), m)`` the prediction's map ``P``. offset: ``(12 (H+1),)``.
+        zu: ``(m,)`` the step's ``[z0, U, d]`` (kept: a copy).
+        frame: ``(x0, y0, yaw0)`` of the heading frame the step planned in, or ``None`` (world frame).
+    """
+
+    __slots__ = ("_P", "_frame", "_off", "_zu")
+
+    def __init__(
+        self, pred_matrix: np.ndarray, offset: np.ndarray, zu: np.ndarray, frame: tuple[float, float, float] | None
+    ) -> None:
+        self._P, self._off, self._zu, self._frame = pred_matrix, offset, zu, frame
+
+    def states(self) -> np.ndarray:
+        """``(H+1, 12)`` the predicted states, world frame."""
+        p = self._P @ self._zu
+        p += self._off
+        p = p.reshape(-1, NX)
+        if self._frame is None:
+            return p
+        x0, y0, yaw0 = self._frame
+        p = p @ frame_rotation(yaw0)
+        p[:, _PX] += x0
+        p[:, _PY] += y0
+        p[:, _YAW] += yaw0
+        return p
+
+    def state(self, k: int) -> np.ndarray | None:
+        """``(12,)`` the predicted state ``k`` steps ahead, world frame (``None`` beyond the horizon)."""
+        if not 0 <= k < self._off.size // NX:
+            return None
+        rows = slice(NX * k, NX * (k + 1))
+        p = self._P[rows] @ self._zu
+        p += self._off[rows]
+        if self._frame is None:
+            return p
+        x0, y0, yaw0 = self._frame  # one row: Python floats are cheaper than NumPy's calls
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        r = p.tolist()
+        r[_PX], r[_PY] = c * r[_PX] - s * r[_PY] + x0, s * r[_PX] + c * r[_PY] + y0
+        r[_VX], r[_VY] = c * r[_VX] - s * r[_VY], s * r[_VX] + c * r[_VY]
+        r[_YAW] += yaw0
+        return np.array(r)
+
+
+def frame_rotation(yaw_rad: float) -> np.ndarray:
+    """``(12, 12)`` ``R`` with ``s_world = s_frame @ R`` for the rotation part of the heading frame of yaw
+    ``yaw_rad`` (the (px, py) and (vx, vy) pairs turned by ``+yaw``; the translation is added apart)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    m = np.eye(NX)
+    m[_PX, _PX] = m[_PY, _PY] = m[_VX, _VX] = m[_VY, _VY] = c
+    m[_PY, _PX] = m[_VY, _VX] = -s
+    m[_PX, _PY] = m[_VX, _VY] = s
+    return m
