@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
@@ -61,8 +62,13 @@ def run_export(
         xs, refs = _stack(flights, horizon)
         c = replay_c(lib, xs, refs)
         py = replay_python(dkmpc_pilot(model, cfg, tau), xs, refs)
+        # the NumPy reference of the Python step (no compiled kernel), timed on the same states
+        numpy_step = replay_python(dkmpc_pilot(model, replace(cfg, compiled_step=False), tau), xs, refs)
     ctrl = recorder.controller
     assert isinstance(ctrl, LatentMPC)
     report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler(), "cflags": host_cflags()}
     report["verify"].update(compare(c, py, ctrl.u_min, ctrl.u_max))
+    ref = compare(c, numpy_step, ctrl.u_min, ctrl.u_max)
+    report["verify"]["python_numpy_median_us"] = ref["python_median_us"]
+    report["verify"]["python_numpy_over_c"] = ref["python_over_c"]
     return report
