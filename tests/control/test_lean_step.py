@@ -87,22 +87,22 @@ def test_compiled_step_equals_the_numpy_fused_step(model, scenario, steps, distu
 
 
 def test_a_fused_step_predicts_its_rows_when_read_and_each_row_alone(model):
-    """The fused step leaves its prediction to be computed when read (LeanRollout): a row read alone is
-    that row of the whole prediction, in the world frame, and the general path's."""
+    """The fused step leaves its prediction to be computed when read (PlanRollout), on the shortcut's plan as
+    on the QP's: a row read alone is that row of the whole prediction, in the world frame, and the general
+    path's."""
     H = 10
     rec = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
-    flight = record_flight("circle", rec, PELICAN, max_steps=60)
+    flight = record_flight("fast_circle", rec, PELICAN, max_steps=80)
     (lean, a), (_, b) = (_replay(model, flight, H, o, np.array([0.3, 0.0, -0.2])) for o in ({}, {"lean_step": False}))
     assert lean._lean is not None and lean._lean.kernel is not None
-    lazy = [r for r in a if r._rollout is not None]
-    assert len(lazy) > 40  # the shortcut's steps leave a rollout
+    lazy = [r for r in a if r.rollout is not None]
+    assert len(lazy) == len(a)  # every step leaves a rollout ...
+    assert lean.solve_counts["qp"] > 10 and lean.solve_counts["unconstrained"] > 10  # ... of both branches
     for ra, rb in zip(a, b):
-        if ra._rollout is None:
-            continue
         rows = [ra.predicted_state(k) for k in (0, 1, H)]
-        assert ra._rollout is not None and ra.predicted_state(H + 1) is None  # nothing computed in full yet
+        assert ra.rollout is not None and ra.predicted_state(H + 1) is None  # nothing computed in full yet
         full = ra.predicted_x
-        assert ra._rollout is None and full is not None and full.shape == (H + 1, 12)
+        assert ra.rollout is None and full is not None and full.shape == (H + 1, 12)
         for k, row in zip((0, 1, H), rows):
             np.testing.assert_allclose(row, full[k], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(full, rb.predicted_x, rtol=1e-9, atol=1e-9)

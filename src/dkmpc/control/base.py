@@ -89,6 +89,11 @@ class ControlResult:
     def predicted_x(self, value: np.ndarray | None) -> None:
         self._predicted_x, self._rollout = value, None
 
+    @property
+    def rollout(self) -> Rollout | None:
+        """The rollout ``predicted_x`` is still to be computed from, or ``None`` (given, or computed already)."""
+        return self._rollout
+
     def predicted_state(self, k: int) -> np.ndarray | None:
         """``(12,)`` the predicted state ``k`` steps ahead, or ``None`` (no prediction, or beyond it); from the
         rollout alone where the whole prediction was not asked for."""

@@ -23,10 +23,12 @@ A constant disturbance ``d`` entering every step as ``z[k+1] = A z[k] + B u[k] +
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from dkmpc.control.frame import frame_rotation
 from dkmpc.control.lqr import prediction_matrices
 from dkmpc.state import NU, NX
 
@@ -155,6 +157,9 @@ class CondensedProblem:
             cpsi = np.einsum("sn,knd->ksd", C, psi)
             self._psi, self.cpsi, self.dist_linear = psi, cpsi, fd
             self.dist_pred = np.ascontiguousarray(sh[:, None] * cpsi[:, :keep].reshape(-1, E.shape[1]))
+        #: the prediction's map on ``[z_0, U, d]`` (``pred_matrix`` with ``dist_pred``'s columns, if any)
+        dp = self.dist_pred
+        self.pred_full = self.pred_matrix if dp is None else np.ascontiguousarray(np.hstack([self.pred_matrix, dp]))
 
     def stage_width(self) -> int:
         """Columns of one stage reference in :meth:`linear_map`'s full layout: ds (states) or n (latents)."""
@@ -196,9 +201,64 @@ class CondensedProblem:
             s += self.dist_pred @ d
         return s.reshape(self.horizon + 1, -1)
 
+    def rollout(self, z0: np.ndarray, U: np.ndarray, d: np.ndarray | None = None) -> PlanRollout:
+        """:meth:`predict`'s prediction along ``U`` from ``z0`` (with ``d``), computed when read (model frame)."""
+        parts = [z0, U] if self.dist_pred is None else [z0, U, np.zeros(self.dist_pred.shape[1]) if d is None else d]
+        return PlanRollout(self.pred_full, self.pred_offset, np.concatenate(parts), None)
+
     def latents(self, z0: np.ndarray, U: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
         """``(H+1, n)`` predicted latents (for a model read out by a decoder), with the disturbance ``d``."""
         z = np.einsum("knm,m->kn", self.phi, z0) + np.einsum("knu,u->kn", self.gam, U)
         if d is not None and self._psi is not None:
             z += self._psi @ d
         return z
+
+
+class PlanRollout:
+    """A plan's prediction, computed when read (implements :class:`~dkmpc.control.base.Rollout`):
+    ``pred = P [z_0, U, d] + off`` (:attr:`CondensedProblem.pred_full`), then out of the heading frame.
+
+    Args:
+        pred_matrix: ``(12 (H+1), m)`` the prediction's map ``P``. offset: ``(12 (H+1),)``.
+        zu: ``(m,)`` the step's ``[z_0, U, d]`` (kept: pass a copy).
+        frame: ``(x0, y0, yaw0)`` of the heading frame the plan was made in, or ``None`` (the states as
+            predicted); settable until the prediction is read.
+    """
+
+    __slots__ = ("_P", "_off", "_zu", "frame")
+
+    def __init__(
+        self, pred_matrix: np.ndarray, offset: np.ndarray, zu: np.ndarray, frame: tuple[float, float, float] | None
+    ) -> None:
+        self._P, self._off, self._zu, self.frame = pred_matrix, offset, zu, frame
+
+    def states(self) -> np.ndarray:
+        """``(H+1, 12)`` the predicted states (world frame where :attr:`frame` is set)."""
+        p = self._P @ self._zu
+        p += self._off
+        p = p.reshape(-1, NX)
+        if self.frame is None:
+            return p
+        x0, y0, yaw0 = self.frame
+        p = p @ frame_rotation(yaw0)
+        p[:, 0] += x0
+        p[:, 1] += y0
+        p[:, 5] += yaw0
+        return p
+
+    def state(self, k: int) -> np.ndarray | None:
+        """``(12,)`` the predicted state ``k`` steps ahead (``None`` beyond the horizon)."""
+        if not 0 <= k < self._off.size // NX:
+            return None
+        rows = slice(NX * k, NX * (k + 1))
+        p = self._P[rows] @ self._zu
+        p += self._off[rows]
+        if self.frame is None:
+            return p
+        x0, y0, yaw0 = self.frame  # one row: Python floats are cheaper than NumPy's calls
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        r = p.tolist()
+        r[0], r[1] = c * r[0] - s * r[1] + x0, s * r[0] + c * r[1] + y0
+        r[6], r[7] = c * r[6] - s * r[7], s * r[6] + c * r[7]
+        r[5] += yaw0
+        return np.array(r)

@@ -69,3 +69,15 @@ def yaw_vector(a: np.ndarray, yaw_rad: float, out: np.ndarray) -> np.ndarray:
     ax, ay = float(a[0]), float(a[1])
     out[0], out[1], out[2] = c * ax + s * ay, c * ay - s * ax, a[2]
     return out
+
+
+def frame_rotation(yaw_rad: float) -> np.ndarray:
+    """``(12, 12)`` ``R`` with ``s_world = s_frame @ R`` for the rotation part of the heading frame of yaw
+    ``yaw_rad`` (the (px, py) and (vx, vy) pairs turned by ``+yaw``; the translation is added apart;
+    ``frame_rotation(-yaw)`` turns world rows into the frame)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    m = np.eye(12)
+    m[0, 0] = m[1, 1] = m[6, 6] = m[7, 7] = c
+    m[1, 0] = m[7, 6] = -s
+    m[0, 1] = m[6, 7] = s
+    return m

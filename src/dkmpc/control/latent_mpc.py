@@ -347,8 +347,7 @@ class LatentMPC:
     ) -> ControlResult:
         """The plan ``U`` (4H,) or, for ``None`` (a failed solve), the fallbacks; the command and prediction.
 
-        ``pred`` is the prediction along ``U`` when the caller has it already (or a rollout that computes
-        it when read).
+        ``pred`` is the prediction along ``U`` when the caller has it already (or a rollout of it).
         """
         if U is not None:
             self._plan, self._plan_age, status = U.reshape(self.horizon, NU), 0, Status.OK
@@ -413,11 +412,13 @@ class LatentMPC:
             return None
         return np.minimum(np.maximum(res.x[:nU], self._lb_tile), self._ub_tile)
 
-    def _predict(self, z0: np.ndarray, plan: np.ndarray | None) -> np.ndarray:
-        """``(H+1, min(12, state_dim))`` predicted physical states along ``plan`` (hover if none)."""
+    def _predict(self, z0: np.ndarray, plan: np.ndarray | None) -> np.ndarray | Rollout:
+        """The states predicted along ``plan`` (hover if none), model frame: a rollout (quadrotor, linear read-out)."""
         m = self.model
         U = np.tile(m.scale_u(self.u_hover), self.horizon) if plan is None else plan.reshape(-1)
         if m.state_inclusive or not m.decoder_layers:
+            if self._quad:
+                return self.problem.rollout(z0, U, self._d)
             zu = self._zu
             zu[: self.n], zu[self.n :] = z0, U
             return self.problem.predict(zu, self._d)

@@ -21,7 +21,8 @@ What is fused, all exact up to round-off:
 * the soft state limits are checked on the predicted states at the limited
   states and steps only (the box rows are those predictions), one product; the
   rest of the plan's prediction is computed when a caller reads it
-  (:class:`LeanRollout`: ``ControlResult.predicted_x``, or one row of it);
+  (:class:`~dkmpc.control.condensed.PlanRollout`: ``ControlResult.predicted_x``, or one row
+  of it), on the QP's plan as on the shortcut's;
 * a constant disturbance (:meth:`~dkmpc.control.latent_mpc.LatentMPC.set_disturbance`)
   is three more entries of ``v`` (its columns of the linear term) and three
   more columns of the prediction.
@@ -38,6 +39,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dkmpc.control.condensed import PlanRollout
+from dkmpc.control.frame import frame_rotation
 from dkmpc.control.lean_kernel import for_step
 from dkmpc.control.shaping import govern_reference
 from dkmpc.state import NU, NX
@@ -84,7 +87,7 @@ class LeanStep:
         dp = pb.dist_pred
         self._zu = np.zeros(n + self.nU + (0 if dp is None else dp.shape[1]))  # [z0, U, d]: the prediction's columns
         self._pred_off = pb.pred_offset
-        self._pred_m = pb.pred_matrix if dp is None else np.ascontiguousarray(np.hstack([pb.pred_matrix, dp]))
+        self._pred_m = pb.pred_full  # the prediction's map on [z0, U, d]
         box = mpc.box
         self._box_idx: np.ndarray | None = None
         if box is not None:
@@ -178,16 +181,22 @@ class LeanStep:
 
     def _conclude(self, x: np.ndarray, feasible: bool, U: np.ndarray):
         """The result of a step whose ``v`` and ``[z0, U, d]`` are filled: the plan ``U`` when ``feasible``
-        (its prediction a :class:`LeanRollout`), else the QP; the prediction in the world frame."""
+        (its prediction a :class:`~dkmpc.control.condensed.PlanRollout`), else the QP; the prediction in the
+        world frame."""
         mpc, v, n = self.mpc, self.v, self.n
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
             frame = (float(x[_PX]), float(x[_PY]), float(x[_YAW])) if self.frame else None
-            rollout = LeanRollout(self._pred_m, self._pred_off, self._zu.copy(), frame)
+            rollout = PlanRollout(self._pred_m, self._pred_off, self._zu.copy(), frame)
             res = mpc._finish(U, v[:n], True, rollout)
             mpc._path = rollout
             return res
         res = mpc._solve_and_finish(self.M @ v, v[:n].copy(), None, None, None, shortcut=False)
+        r = res.rollout
+        if isinstance(r, PlanRollout):  # the QP's plan, predicted when read: in the world frame then
+            r.frame = (float(x[_PX]), float(x[_PY]), float(x[_YAW])) if self.frame else None
+            mpc._path = r
+            return res
         p = res.predicted_x
         if p is not None:
             if self.frame:
@@ -198,63 +207,3 @@ class LeanStep:
                 res.predicted_x = p
             mpc._path = p[:, :3].copy()
         return res
-
-
-class LeanRollout:
-    """The prediction of a fused step's plan, computed when read (implements
-    :class:`~dkmpc.control.base.Rollout`): ``pred = P [z0, U, d] + off``, back to the world frame.
-
-    Args:
-        pred_matrix: ``(12 (H+1), m)`` the prediction's map ``P``. offset: ``(12 (H+1),)``.
-        zu: ``(m,)`` the step's ``[z0, U, d]`` (kept: a copy).
-        frame: ``(x0, y0, yaw0)`` of the heading frame the step planned in, or ``None`` (world frame).
-    """
-
-    __slots__ = ("_P", "_frame", "_off", "_zu")
-
-    def __init__(
-        self, pred_matrix: np.ndarray, offset: np.ndarray, zu: np.ndarray, frame: tuple[float, float, float] | None
-    ) -> None:
-        self._P, self._off, self._zu, self._frame = pred_matrix, offset, zu, frame
-
-    def states(self) -> np.ndarray:
-        """``(H+1, 12)`` the predicted states, world frame."""
-        p = self._P @ self._zu
-        p += self._off
-        p = p.reshape(-1, NX)
-        if self._frame is None:
-            return p
-        x0, y0, yaw0 = self._frame
-        p = p @ frame_rotation(yaw0)
-        p[:, _PX] += x0
-        p[:, _PY] += y0
-        p[:, _YAW] += yaw0
-        return p
-
-    def state(self, k: int) -> np.ndarray | None:
-        """``(12,)`` the predicted state ``k`` steps ahead, world frame (``None`` beyond the horizon)."""
-        if not 0 <= k < self._off.size // NX:
-            return None
-        rows = slice(NX * k, NX * (k + 1))
-        p = self._P[rows] @ self._zu
-        p += self._off[rows]
-        if self._frame is None:
-            return p
-        x0, y0, yaw0 = self._frame  # one row: Python floats are cheaper than NumPy's calls
-        c, s = math.cos(yaw0), math.sin(yaw0)
-        r = p.tolist()
-        r[_PX], r[_PY] = c * r[_PX] - s * r[_PY] + x0, s * r[_PX] + c * r[_PY] + y0
-        r[_VX], r[_VY] = c * r[_VX] - s * r[_VY], s * r[_VX] + c * r[_VY]
-        r[_YAW] += yaw0
-        return np.array(r)
-
-
-def frame_rotation(yaw_rad: float) -> np.ndarray:
-    """``(12, 12)`` ``R`` with ``s_world = s_frame @ R`` for the rotation part of the heading frame of yaw
-    ``yaw_rad`` (the (px, py) and (vx, vy) pairs turned by ``+yaw``; the translation is added apart)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    m = np.eye(NX)
-    m[_PX, _PX] = m[_PY, _PY] = m[_VX, _VX] = m[_VY, _VY] = c
-    m[_PY, _PX] = m[_VY, _VX] = -s
-    m[_PX, _PY] = m[_VX, _VY] = s
-    return m
