@@ -6,7 +6,7 @@ linear term in NumPy (the heading frame, the references, the previous command, t
 encoder (trig inputs, the hidden layers, the final block product and the thrust observables, with the
 matrices :class:`~dkmpc.control.encoder.FastEncoder` prepared), ``U = K v``, and the feasibility of
 ``U`` against the input bounds and the box rows (the prediction at the box's entries only; the rest of
-the prediction is computed when a caller reads it, :class:`~dkmpc.control.lean_step.LeanRollout`).
+the prediction is computed when a caller reads it, :class:`~dkmpc.control.condensed.PlanRollout`).
 The same numbers as the NumPy path up to round-off (the compiled loops may sum in another order);
 the NumPy path stays the reference (``LatentMPCConfig.compiled_step=False``; tests replay flights
 through both).
