@@ -28,20 +28,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dkmpc.control.frame import frame_rotation
 from dkmpc.control.lqr import prediction_matrices
+from dkmpc.koopman.numpy_model import heading_columns, to_heading_frame
 from dkmpc.state import NU, NX
 
 
-def acceleration_input(C: np.ndarray, s_half: np.ndarray, dt_s: float) -> np.ndarray:
-    """``(n, 3)`` ``E`` of a constant acceleration ``a`` [m/s^2] on a quadrotor model (states px, py, pz first,
-    vx, vy, vz at 6..8): one step moves the positions by ``a dt^2 / 2`` and the velocities by ``a dt``, put
-    into the latent through the least-squares inverse of the read-out ``C`` (for a state-inclusive model:
-    into its state coordinates, scaled)."""
-    ds = C.shape[0]
-    J = np.zeros((ds, 3))
+def acceleration_step(dt_s: float, state_dim: int = NX) -> np.ndarray:
+    """``(state_dim, 3)`` what a constant acceleration ``a`` [m/s^2] adds to a quadrotor state (px, py, pz
+    first, vx, vy, vz at 6..8) in one step of ``dt_s``: ``a dt^2 / 2`` to the positions, ``a dt`` to the
+    velocities (DK-MPC's and NMPC's disturbance both)."""
+    J = np.zeros((state_dim, 3))
     J[0:3] = 0.5 * dt_s * dt_s * np.eye(3)
     J[6:9] = dt_s * np.eye(3)
+    return J
+
+
+def acceleration_input(C: np.ndarray, s_half: np.ndarray, dt_s: float) -> np.ndarray:
+    """``(n, 3)`` ``E`` of a constant acceleration on a quadrotor model (:func:`acceleration_step`), put
+    into the latent through the least-squares inverse of the read-out ``C`` (for a state-inclusive model:
+    into its state coordinates, scaled)."""
+    J = acceleration_step(dt_s, C.shape[0])
     return np.linalg.pinv(C) @ (J / np.asarray(s_half, float)[:, None])
 
 
@@ -221,30 +227,21 @@ class PlanRollout:
     Args:
         pred_matrix: ``(12 (H+1), m)`` the prediction's map ``P``. offset: ``(12 (H+1),)``.
         zu: ``(m,)`` the step's ``[z_0, U, d]`` (kept: pass a copy).
-        frame: ``(x0, y0, yaw0)`` of the heading frame the plan was made in, or ``None`` (the states as
-            predicted); settable until the prediction is read.
+        origin: ``(12,)`` the state whose heading frame the plan was made in (kept: pass a copy), or
+            ``None`` (the states as predicted); settable until the prediction is read.
     """
 
-    __slots__ = ("_P", "_off", "_zu", "frame")
+    __slots__ = ("_P", "_off", "_zu", "origin")
 
-    def __init__(
-        self, pred_matrix: np.ndarray, offset: np.ndarray, zu: np.ndarray, frame: tuple[float, float, float] | None
-    ) -> None:
-        self._P, self._off, self._zu, self.frame = pred_matrix, offset, zu, frame
+    def __init__(self, pred_matrix: np.ndarray, offset: np.ndarray, zu: np.ndarray, origin: np.ndarray | None) -> None:
+        self._P, self._off, self._zu, self.origin = pred_matrix, offset, zu, origin
 
     def states(self) -> np.ndarray:
-        """``(H+1, 12)`` the predicted states (world frame where :attr:`frame` is set)."""
+        """``(H+1, 12)`` the predicted states (world frame where :attr:`origin` is set)."""
         p = self._P @ self._zu
         p += self._off
         p = p.reshape(-1, NX)
-        if self.frame is None:
-            return p
-        x0, y0, yaw0 = self.frame
-        p = p @ frame_rotation(yaw0)
-        p[:, 0] += x0
-        p[:, 1] += y0
-        p[:, 5] += yaw0
-        return p
+        return p if self.origin is None else to_heading_frame(p, self.origin, inverse=True)
 
     def state(self, k: int) -> np.ndarray | None:
         """``(12,)`` the predicted state ``k`` steps ahead (``None`` beyond the horizon)."""
@@ -253,12 +250,10 @@ class PlanRollout:
         rows = slice(NX * k, NX * (k + 1))
         p = self._P[rows] @ self._zu
         p += self._off[rows]
-        if self.frame is None:
+        o = self.origin
+        if o is None:
             return p
-        x0, y0, yaw0 = self.frame  # one row: Python floats are cheaper than NumPy's calls
+        r, x0, y0, yaw0 = p.tolist(), float(o[0]), float(o[1]), float(o[5])  # one row: Python floats are cheapest
         c, s = math.cos(yaw0), math.sin(yaw0)
-        r = p.tolist()
-        r[0], r[1] = c * r[0] - s * r[1] + x0, s * r[0] + c * r[1] + y0
-        r[6], r[7] = c * r[6] - s * r[7], s * r[6] + c * r[7]
-        r[5] += yaw0
+        r[0], r[1], r[5], r[6], r[7] = heading_columns(r[0], r[1], r[5], r[6], r[7], x0, y0, yaw0, c, s, True)
         return np.array(r)

@@ -50,9 +50,14 @@ class HeadingFrame:
         bi[0], bi[1], bi[5] = x0, y0, yaw0
         return self
 
+    def affine(self, width: int, inverse: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(M (width, width), b (width,))`` of the map ``s -> s M + b`` into (``inverse``: out of) the frame
+        (views of the frame's own buffers: valid until the next :meth:`at`)."""
+        return self._views[width][int(inverse)]
+
     def states(self, a: np.ndarray, inverse: bool = False) -> np.ndarray:
         """States ``(..., 12 or state_dim)`` into (``inverse``: out of) the frame (a new array)."""
-        m, b = self._views[a.shape[-1]][int(inverse)]
+        m, b = self.affine(a.shape[-1], inverse)
         out = a @ m
         out += b
         return out
@@ -69,15 +74,3 @@ def yaw_vector(a: np.ndarray, yaw_rad: float, out: np.ndarray) -> np.ndarray:
     ax, ay = float(a[0]), float(a[1])
     out[0], out[1], out[2] = c * ax + s * ay, c * ay - s * ax, a[2]
     return out
-
-
-def frame_rotation(yaw_rad: float) -> np.ndarray:
-    """``(12, 12)`` ``R`` with ``s_world = s_frame @ R`` for the rotation part of the heading frame of yaw
-    ``yaw_rad`` (the (px, py) and (vx, vy) pairs turned by ``+yaw``; the translation is added apart;
-    ``frame_rotation(-yaw)`` turns world rows into the frame)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    m = np.eye(12)
-    m[0, 0] = m[1, 1] = m[6, 6] = m[7, 7] = c
-    m[1, 0] = m[7, 6] = -s
-    m[0, 1] = m[6, 7] = s
-    return m

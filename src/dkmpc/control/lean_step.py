@@ -34,13 +34,11 @@ its reference (``LatentMPCConfig.compiled_step=False``).
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dkmpc.control.condensed import PlanRollout
-from dkmpc.control.frame import frame_rotation
 from dkmpc.control.lean_kernel import for_step
 from dkmpc.control.shaping import govern_reference
 from dkmpc.state import NU, NX
@@ -48,15 +46,16 @@ from dkmpc.state import NU, NX
 if TYPE_CHECKING:
     from dkmpc.control.latent_mpc import LatentMPC
 
-#: Frame columns of the 12-state: px, py, yaw (the translation), and the rotated pairs.
-_PX, _PY, _YAW, _VX, _VY = 0, 1, 5, 6, 7
+#: Frame columns of the 12-state: px, py, yaw (the translation).
+_PX, _PY, _YAW = 0, 1, 5
 
 
 class LeanStep:
     """The fused step of one :class:`~dkmpc.control.latent_mpc.LatentMPC` (see the module docstring).
 
     Args:
-        mpc: the controller (its problem, box, frame and buffers are read, never changed here).
+        mpc: the controller (its problem, box and buffers are read; its heading frame is set to each step's
+            state, as the general path sets it).
     """
 
     def __init__(self, mpc: LatentMPC) -> None:
@@ -82,7 +81,6 @@ class LeanStep:
         self.v[self._up.stop] = 1.0
         self._z2 = self.v[: 2 * n].reshape(2, n)  # the encoder writes z0 and zH straight into v
         self._vst = self.v[self._st].reshape(H - 1, NX)
-        self._rot = np.eye(NX)  # s -> s @ rot: the frame's rotation (px, py) and (vx, vy), world to frame
         self._rows2 = np.empty((2, NX))
         dp = pb.dist_pred
         self._zu = np.zeros(n + self.nU + (0 if dp is None else dp.shape[1]))  # [z0, U, d]: the prediction's columns
@@ -104,14 +102,6 @@ class LeanStep:
         self.widths = (NX, NX + NU) if rotor_free else (NX,)
         #: the compiled arithmetic (:mod:`dkmpc.control.lean_kernel`), or ``None``: NumPy
         self.kernel = for_step(mpc._enc, self) if mpc.config.compiled_step and self.usable else None
-
-    def _set_frame(self, x: np.ndarray) -> tuple[float, float, float]:
-        """The rotation of the frame of ``x`` (world to frame) into ``_rot``; returns its translation
-        ``(tx, ty, tyaw)``."""
-        x0, y0, yaw0 = float(x[_PX]), float(x[_PY]), float(x[_YAW])
-        self._rot = frame_rotation(-yaw0)
-        c, s = math.cos(yaw0), math.sin(yaw0)
-        return -(c * x0 + s * y0), s * x0 - c * y0, -yaw0
 
     def _arithmetic(self, v: np.ndarray) -> tuple[bool, np.ndarray]:
         """The NumPy reference of :class:`~dkmpc.control.lean_kernel.LeanKernel`: encode the two filled
@@ -140,18 +130,15 @@ class LeanStep:
             ref = govern_reference(x, ref, mpc._gov_limits)
         enc, v = mpc._enc, self.v
         inp = enc.inputs(2)
-        if self.frame:
-            t = self._set_frame(x)
+        if mpc.frame is not None:
+            fr = mpc.frame.at(x)
+            rot, shift = fr.affine(NX)
             rows = self._rows2
             rows[0] = x[:NX]
             rows[1] = ref[-1, :NX]
-            rows = rows @ self._rot
-            rows[:, _PX] += t[0]
-            rows[:, _PY] += t[1]
-            rows[:, _YAW] += t[2]
-            inp[:, :NX] = rows
-            np.dot(ref[1:-1, :NX], self._rot, out=self._vst)
-            v[self._up.stop + 1 : self._up.stop + 4] = t
+            inp[:, :NX] = fr.states(rows)
+            np.dot(ref[1:-1, :NX], rot, out=self._vst)  # the translation enters through v's three frame entries
+            v[self._up.stop + 1 : self._up.stop + 4] = shift[[_PX, _PY, _YAW]]
         else:
             inp[0, :NX] = x[:NX]
             inp[1, :NX] = ref[-1, :NX]
@@ -184,26 +171,22 @@ class LeanStep:
         (its prediction a :class:`~dkmpc.control.condensed.PlanRollout`), else the QP; the prediction in the
         world frame."""
         mpc, v, n = self.mpc, self.v, self.n
+        origin = np.array(x[:NX], dtype=float) if self.frame else None
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
-            frame = (float(x[_PX]), float(x[_PY]), float(x[_YAW])) if self.frame else None
-            rollout = PlanRollout(self._pred_m, self._pred_off, self._zu.copy(), frame)
+            rollout = PlanRollout(self._pred_m, self._pred_off, self._zu.copy(), origin)
             res = mpc._finish(U, v[:n], True, rollout)
             mpc._path = rollout
             return res
         res = mpc._solve_and_finish(self.M @ v, v[:n].copy(), None, None, None, shortcut=False)
         r = res.rollout
         if isinstance(r, PlanRollout):  # the QP's plan, predicted when read: in the world frame then
-            r.frame = (float(x[_PX]), float(x[_PY]), float(x[_YAW])) if self.frame else None
+            r.origin = origin
             mpc._path = r
             return res
         p = res.predicted_x
         if p is not None:
-            if self.frame:
-                p = p @ frame_rotation(float(x[_YAW]))
-                p[:, _PX] += float(x[_PX])
-                p[:, _PY] += float(x[_PY])
-                p[:, _YAW] += float(x[_YAW])
-                res.predicted_x = p
+            if mpc.frame is not None:
+                res.predicted_x = p = mpc.frame.at(x).states(p, inverse=True)
             mpc._path = p[:, :3].copy()
         return res

@@ -10,7 +10,8 @@ Multiple shooting on the nominal model's RK4 step at the control rate::
 with ``du_k = (u_k - u_hover) / u_scale`` (``u_scale`` half the input range, as
 a min-max scaler would use), ``Q_H = terminal_factor * Q`` and ``E d`` a constant
 acceleration disturbance ``d`` (zero unless an observer sets it, :meth:`NMPC.set_disturbance`;
-``E`` moves the positions by ``d dt^2 / 2`` and the velocities by ``d dt``, as in DK-MPC). Two solver
+``E`` moves the positions by ``d dt^2 / 2`` and the velocities by ``d dt``, as in DK-MPC:
+:func:`~dkmpc.control.condensed.acceleration_step`). Two solver
 set-ups:
 
 * ``"ipopt"``: CasADi + IPOPT (exact Hessian, MUMPS), warm-started from the
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Status
+from dkmpc.control.condensed import acceleration_step
 from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.latent_config import DEFAULT_Q_STATE
 from dkmpc.control.lqr import dare
@@ -154,7 +156,7 @@ class NMPC:
         C = ca.SX.sym("obs_c", 3, H * M)
         rad = ca.SX.sym("obs_r", M)
         dist = ca.SX.sym("dist", 3)  # an acceleration disturbance [m/s^2] (set_disturbance), zero by default
-        kick = ca.vertcat(0.5 * self.dt_s**2 * dist, ca.SX.zeros(3), self.dt_s * dist, ca.SX.zeros(3))
+        kick = ca.mtimes(ca.DM(acceleration_step(self.dt_s)), dist)
         J = 0
         g = []
         for k in range(H):
