@@ -32,11 +32,28 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, horizon: int) -> tuple[np.
     return phi, gam
 
 
+def cost_closure(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: the latent states ``Q`` weighs and every state their dynamics read, transitively.
+
+    The states outside it never reach the cost: whatever they do, the cost of a plan is the same.
+    """
+    weighed = np.abs(np.asarray(Q)) > 0
+    seen = np.asarray(weighed.any(axis=0) | weighed.any(axis=1), dtype=bool)
+    while True:
+        grown = seen | (np.abs(A[seen]) > 0).any(axis=0)
+        if bool((grown == seen).all()):
+            return seen
+        seen = np.asarray(grown, dtype=bool)
+
+
 def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     """Infinite-horizon discrete LQR: Riccati solution and gain.
 
     Minimises ``sum_k z_k' Q z_k + u_k' R u_k``; the optimal input is
-    ``u = -K z``. If the Riccati equation has no stabilising solution with
+    ``u = -K z``. The equation is solved on the states of :func:`cost_closure`
+    only (``P`` and ``K`` are zero on the others, which never reach the cost:
+    exact, and a mode there that is neither stable nor reachable by the inputs
+    does not make the problem unsolvable). If it has no stabilising solution with
     ``Q`` itself (latent modes that Q does not see and that are not stable),
     it is retried once with ``Q + 1e-6 max(diag Q) I``.
 
@@ -50,6 +67,13 @@ def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np
         SolverError: no stabilising solution even after regularisation
             (the model is not stabilisable).
     """
+    keep = cost_closure(A, Q)
+    if not keep.all():
+        n = A.shape[0]
+        p_s, k_s, regularised = dare(A[np.ix_(keep, keep)], B[keep], Q[np.ix_(keep, keep)], R)
+        P, K = np.zeros((n, n)), np.zeros((B.shape[1], n))
+        P[np.ix_(keep, keep)], K[:, keep] = p_s, k_s
+        return P, K, regularised
     regularised = False
     for attempt in range(2):
         q = Q if attempt == 0 else Q + 1e-6 * max(float(np.max(np.diag(Q))), 1e-12) * np.eye(len(Q))
