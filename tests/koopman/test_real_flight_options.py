@@ -190,3 +190,85 @@ def test_physics_rows_known_answers():
     assert np.all(a[6:9, 12:16] == 0.0) and np.all(a[9:12, 16:] == 0.0)
     with pytest.raises(ConfigError, match="physics_rows needs thrust_features"):
         preset("plain").replace(physics_rows=True)
+
+
+def _perturbed(cfg, seed=7):
+    """A ``cfg`` model of the test flights with every learnable entry of ``A, B`` moved (nothing rests on an
+    initialisation)."""
+    m = build_model(cfg, _flights(), CRAZYFLIE)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        m.A.weight.add_(0.02 * torch.randn(m.A.weight.shape, generator=g))
+        m.B.weight.add_(0.02 * torch.randn(m.B.weight.shape, generator=g))
+    return m
+
+
+def test_physics_translation_is_the_hover_linearisation_whatever_is_learned():
+    """A collective rise of the rotor commands: the vertical speed is that of the extra thrust after the
+    motor lag, ``v_z[k] = dt g sum_j dT/dw (w_j - w_h)``; the horizontal thrust follows the body rates."""
+    cfg = preset("physics").replace(latent_dim=32, hidden=(8,))
+    assert cfg.model.physics_translation
+    m = _perturbed(cfg)
+    nk = m.to_numpy()
+    ds, dt, hs = nk.state_dim, nk.dt_s, nk.s_half
+    a = nk.A
+    np.testing.assert_allclose(a[6:9, 6:9], np.eye(3), atol=1e-7)  # no drag, no coupling: only the thrust columns
+    others = np.ones(a.shape[1], bool)
+    others[6:9] = others[ds : ds + 3] = False
+    assert np.all(a[6:9][:, others] == 0.0)
+    np.testing.assert_allclose([a[ds, 10], a[ds + 1, 9]], [dt * hs[10], -dt * hs[9]], rtol=1e-6)
+    assert np.all(a[ds : ds + 3, ds + 3 : ds + 9] == 0.0) and a[ds + 2, ds + 2] == 0.0
+
+    w_h = m.hover_state[12:16].double().numpy()
+    u_h = np.asarray(nk.vehicle.hover_input_rad_s)
+    s0 = np.zeros(ds)
+    s0[2], s0[12:16] = 0.5, w_h
+    rise, steps = 40.0, 12
+    pred = nk.rollout(s0[None], np.tile(u_h + rise, (1, steps, 1)))[0]
+    alpha = 1.0 - np.exp(-dt / nk.vehicle.motor_tau_s)
+    dtdw = 2.0 * w_h / np.sum(w_h * w_h)
+    dw = np.outer(1.0 - (1.0 - alpha) ** np.arange(steps + 1), np.full(4, rise))  # w_j - w_h after the motor lag
+    vz = dt * 9.81 * np.concatenate([[0.0], np.cumsum(dw[:-1] @ dtdw)])
+    np.testing.assert_allclose(pred[:, 8], vz, rtol=1e-5, atol=1e-9)
+    # the horizontal thrust from the predicted body rates: T R e3 [k+1] = T R e3 + dt (q, -p), from level
+    tilt = dt * np.cumsum(np.stack([pred[:-1, 10], -pred[:-1, 9]], axis=1), axis=0)
+    vxy = dt * 9.81 * np.concatenate([np.zeros((2, 2)), np.cumsum(tilt[:-1], axis=0)])
+    assert np.abs(pred[:, 9:11]).max() > 1e-4  # the per-motor hover makes an even rise turn the vehicle a little
+    np.testing.assert_allclose(pred[:, 6:8], vxy, rtol=1e-5, atol=1e-12)
+
+    # negative control: without it the velocity rows' learned (here: moved) columns change the answer
+    free = _perturbed(preset("physics").replace(latent_dim=32, hidden=(8,), physics_translation=False)).to_numpy()
+    assert np.abs(free.rollout(s0[None], np.tile(u_h + rise, (1, steps, 1)))[0][:, 8] - vz).max() > 1e-3
+    with pytest.raises(ConfigError, match="physics_translation needs physics_rows"):
+        preset("default").replace(physics_translation=True)
+
+
+def test_a_physics_file_from_before_physics_translation_loads_as_it_was_trained(tmp_path):
+    """A file whose config has no ``physics_translation`` key (the preset before it) keeps its learned velocity rows."""
+    import json
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    from dkmpc.koopman.io import load_model, save_model
+
+    cfg = preset("physics").replace(latent_dim=32, hidden=(8,), physics_translation=False)
+    m = _perturbed(cfg)
+    path = save_model(tmp_path / "old.dkm", m, training=cfg.train)
+    with safe_open(str(path), framework="pt") as f:
+        meta, tensors = dict(f.metadata()), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
+
+    def drop(d):
+        if isinstance(d, dict):
+            d.pop("physics_translation", None)
+            for v in d.values():
+                drop(v)
+        return d
+
+    meta["spec"] = json.dumps(drop(json.loads(meta["spec"])))
+    assert "physics_translation" not in meta["spec"]
+    save_file(tensors, str(path), metadata=meta)
+    back = load_model(path)
+    assert back.cfg.physics_translation is False
+    np.testing.assert_allclose(back.to_numpy().A, m.to_numpy().A, rtol=1e-6, atol=1e-7)
+    assert np.abs(back.to_numpy().A[6:9, 6:9] - np.eye(3)).max() > 1e-3  # learned, not the physics identity

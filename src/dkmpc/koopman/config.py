@@ -116,6 +116,11 @@ class ModelConfig:
             the velocity rows' thrust-vector columns ``dt g``; the rest of each
             row is learned. Logs flown under feedback do not identify them.
             Needs ``thrust_features`` and ``hover_origin``.
+        physics_translation: with ``physics_rows``, the whole translational chain
+            is physics too: the velocity rows are ``v + dt g (T R e3 - e3)``, the
+            thrust vector follows the body rates and the rotor speeds, linearised at
+            hover, nothing of either learned (:mod:`dkmpc.koopman.physics_rows`). The
+            ``physics`` preset's; ``False`` keeps a file trained before it as it was.
         rate_rows: what the body-rate rows of ``A`` (``p, q, r``) may take:
             ``"full"`` every latent coordinate; ``"pose_free"`` nothing from
             the height, roll, pitch and yaw coordinates (the moments on a
@@ -148,6 +153,7 @@ class ModelConfig:
     kinematic_attitude: bool = False
     motor_rows: bool = False
     physics_rows: bool = False
+    physics_translation: bool = False
     rate_rows: str = "full"
     heading_frame: bool = True
 
@@ -187,6 +193,8 @@ class ModelConfig:
             raise ConfigError("motor_rows needs rotor_states (the rows it fixes are the rotor states')")
         if self.physics_rows and not self.thrust_features:
             raise ConfigError("physics_rows needs thrust_features (the thrust vector is a thrust observable)")
+        if self.physics_translation and not self.physics_rows:
+            raise ConfigError("physics_translation needs physics_rows (it fixes more of the rows physics_rows fixes)")
         for name in ("kinematic_rows", "kinematic_attitude", "motor_rows", "physics_rows"):
             if getattr(self, name) and not (self.state_inclusive and self.hover_origin):
                 raise ConfigError(
@@ -340,7 +348,7 @@ DEFAULT = KoopmanConfig(
 
 #: ``default`` with the input paths a controller inverts taken from the vehicle's physics
 #: (``motor_rows``, ``physics_rows``): for flying a model learned from logs recorded under feedback.
-PHYSICS = DEFAULT.replace(motor_rows=True, physics_rows=True)
+PHYSICS = DEFAULT.replace(motor_rows=True, physics_rows=True, physics_translation=True)
 
 PLAIN = KoopmanConfig(
     ModelConfig(thrust_features=False, kinematic_rows=False, heading_frame=False),

@@ -22,6 +22,19 @@ the rest of each row is learned:
 * **The thrust vector's own rows**: ``T R e3 [k+1] = T R e3 + dt (q T R e1 - p T R e2) + e3 dT``,
   the change of ``T`` through the rotor states' motor lag (first order at hover).
 
+With ``ModelConfig.physics_translation`` the whole translational chain is the hover linearisation, and
+nothing of it is learned (measured necessary on the Crazyflie logs, docs/REAL_FLIGHTS.md: the learned
+entries there cancelled the collective's vertical effect, tilted the thrust from rate observables whose
+learned rows take a tenth of the rotors' moment, or took the onboard controller's height loop for drag):
+
+* **Velocity rows**: ``v[k+1] = v + dt g (T R e3 - e3)``, no drag or other coupling (the disturbance
+  observer and the integral action take what is left).
+* **The thrust vector's rows**: horizontal ``T R e3 [k+1] = T R e3 + dt (q e1 - p e2)`` from the body-rate
+  states (``T R e1 = e1``, ``T R e2 = e2`` at hover in the heading frame), vertical
+  ``T R e3_z [k+1] - 1 = dT/dw (w[k+1] - w_h)`` from the rotor states after the motor lag: a function of the
+  rotor speeds, not a second integrator of them (two integrators of the same thrust leave a mode at 1 that
+  no input moves, and the Riccati equation of the terminal cost has no solution then).
+
 The inputs then reach the 12-state only through the rotor states (their rows of ``B`` are zero;
 the rotor rows are the motor lag of ``motor_rows`` or learned).
 
@@ -77,6 +90,9 @@ def physics_entries(
     values[9:12, 12:16] = dt_s * mm * h[None, 12:16] / h[9:12, None]
     fixed[6:9, 12:16] = True  # the velocity rows: no rotor-state or learned-feature columns (value 0)
     fixed[6:9, ds + N_THRUST_FEATURES : n] = True
+    if cfg.physics_translation:  # the whole velocity rows: v + dt g (T R e3 - e3)
+        fixed[6:9, :n] = True
+        values[6:9, 6:9] = np.eye(3)
     for a in range(3):  # velocity rows, thrust-vector columns (the first thrust observables)
         fixed[6 + a, ds + a] = True
         values[6 + a, ds + a] = dt_s * vehicle.vehicle.g_m_s2 / h[6 + a]
@@ -90,4 +106,10 @@ def physics_entries(
         values[ds + a, ds + 6 + a] = -dt_s
     values[ds + 2, 12:16] = -alpha * dtdw * h[12:16]
     values[ds + 2, n:] = alpha * dtdw * hu
+    if cfg.physics_translation:  # from the rate and rotor states instead (module docstring)
+        values[ds : ds + 3, ds + 3 : ds + 9] = 0.0
+        values[ds, 10] = dt_s * h[10]
+        values[ds + 1, 9] = -dt_s * h[9]
+        values[ds + 2, ds + 2] = 0.0
+        values[ds + 2, 12:16] = (1.0 - alpha) * dtdw * h[12:16]
     return fixed, values
