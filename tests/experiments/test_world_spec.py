@@ -142,3 +142,30 @@ def test_paths_at_any_speed_and_the_defaults_unchanged(tmp_path, fakes):
     assert m["speed_m_s"] == 1.5 and m["size_m"] == 0.8 and "steady_offset_m" in m["paths"]["helix"]["pd"]
     with pytest.raises(ConfigError, match="speed_m_s"):
         build_path("circle", 5.0, 0.01, speed_m_s=0.0)
+
+
+def test_a_flight_beyond_its_models_training_range_is_recorded_and_warned(fakes):
+    """A pilot that carries a training range gets the flight's excess in its metrics and one warning line;
+    the same flight inside the range (negative control) and a pilot without a range get none."""
+    from dkmpc.control.base import Pilot
+    from dkmpc.experiments.common import range_warnings
+    from dkmpc.koopman.ranges import flight_columns, range_excess
+    from dkmpc.sim.metrics import metrics_dict
+
+    ref = step_sequence(np.array([[0.0, 0.0, 1.0, 0.0], [0.5, 0.0, 1.0, 0.0]]), 0.4)
+    runs = {
+        "narrow": lambda h: Pilot(fakes.FakePD(horizon=h), training_range={"speed": [0.0, 0.01], "vz": [-5.0, 5.0]}),
+        "wide": lambda h: Pilot(fakes.FakePD(horizon=h), training_range={"speed": [0.0, 50.0], "vz": [-5.0, 5.0]}),
+        "none": lambda h: fakes.pilot(fakes.FakePD(horizon=h)),
+    }
+    res = fly_all(runs, World(fakes.FakePlant, SignalChain()), ref, hover_at(ref), horizon=2, duration_s=0.8, seed=0)
+    narrow = res["narrow"].range_excess
+    assert [e["channel"] for e in narrow] == ["speed"] and res["wide"].range_excess == [] == res["none"].range_excess
+    top = float(np.linalg.norm(res["narrow"].x[:, 6:9], axis=1).max())
+    assert top > 0.02 and narrow[0]["data"][1] == pytest.approx(top)
+    assert narrow[0]["beyond"] == pytest.approx(top - 0.01)
+    cols = flight_columns(res["narrow"].x, res["narrow"].u, res["narrow"].rotor_speeds)
+    assert narrow == range_excess({"speed": [0.0, 0.01], "vz": [-5.0, 5.0]}, cols)
+    metrics = {"paths": {"steps": {name: metrics_dict(r) for name, r in res.items()}}}
+    (line,) = range_warnings(metrics)
+    assert line.startswith("narrow on ") and "the flight's states leave the model's training range: speed 0.." in line

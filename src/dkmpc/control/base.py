@@ -14,9 +14,10 @@ commands, or :class:`~dkmpc.control.estimators.MeasuredRotors` reads).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -266,12 +267,19 @@ class StateOnly:
 class Pilot:
     """A controller and the estimator that feeds it: what fills a closed loop's control slot.
 
+    Attributes:
+        controller, estimator: as named.
+        training_range: for a controller flying by a learned model, the ``{channel: [min, max]}`` its
+            model was trained on (:mod:`dkmpc.koopman.ranges`; the experiments say when a flight leaves
+            it), else ``None``.
+
     Raises:
         ConfigError: the estimator's output does not fit the controller.
     """
 
     controller: Controller
     estimator: Estimator = field(default_factory=StateOnly)
+    training_range: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.estimator.state_dim != self.controller.state_dim:

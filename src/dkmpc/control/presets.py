@@ -57,6 +57,7 @@ from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
+from dkmpc.koopman.ranges import model_training_range
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NU, NX
@@ -234,9 +235,10 @@ def dkmpc_pilot(
         ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2, compiled)
     if observer is not None:
         ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s), compiled)
+    trained = model_training_range(model.meta, model.s_center, model.s_half, model.heading_frame)
     if integral is None:
-        return Pilot(ctrl, est)
-    return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max, compiled), est)
+        return Pilot(ctrl, est, trained)
+    return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max, compiled), est, trained)
 
 
 def preset_pilot(

@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from dkmpc.control.base import Pilot
 from dkmpc.fileio import save_figure as save_figure_file
 from dkmpc.fileio import write_text
+from dkmpc.koopman.ranges import excess_line, flight_columns, range_excess
 from dkmpc.plant.base import Plant
 from dkmpc.sim.closed_loop import Arena, ClosedLoopResult, run_closed_loop
 from dkmpc.sim.metrics import metrics_dict
@@ -83,12 +84,14 @@ def fly_all(
     progress: bool = False,
 ) -> dict[str, ClosedLoopResult]:
     """Fly every controller (built at ``horizon``) on a fresh plant along ``reference``, each through the
-    world's signal chain (:func:`signals_of`) with a Generator seeded with ``seed``."""
+    world's signal chain (:func:`signals_of`) with a Generator seeded with ``seed``; a run whose pilot
+    flies by a learned model records where the flight left that model's training range
+    (``range_excess``)."""
     out = {}
     signals = signals_of(plant_factory)
     for name, factory in controllers.items():
         pilot = factory(horizon)
-        out[name] = run_closed_loop(
+        res = out[name] = run_closed_loop(
             plant_factory(),
             pilot.controller,
             reference,
@@ -103,7 +106,30 @@ def fly_all(
             name=name,
             progress=progress,
         )
+        if pilot.training_range:
+            res.range_excess = range_excess(pilot.training_range, flight_columns(res.x, res.u, res.rotor_speeds))
     return out
+
+
+def range_warnings(metrics: Mapping) -> list[str]:
+    """One warning line per run in a task's ``metrics`` (nested anywhere) whose flight left its model's
+    training range (the run's ``range_excess``)."""
+    lines: list[str] = []
+
+    def walk(node) -> None:
+        if isinstance(node, Mapping):
+            if node.get("range_excess") and "controller" in node:
+                subject = f"{node['controller']} on {node.get('reference', 'its reference')}: the flight's states"
+                lines.append(excess_line(list(node["range_excess"]), subject))
+                return
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, (list, tuple)):
+            for v in node:
+                walk(v)
+
+    walk(metrics)
+    return lines
 
 
 def jsonable(obj):

@@ -80,10 +80,10 @@ def baseline_flights(
 
 def range_check(model, test: FlightSet) -> tuple[list[dict[str, Any]], list[str]]:
     """Channels of ``test`` outside ``model``'s training range, and the warning line (if any)."""
-    from dkmpc.koopman.ranges import excess_line, range_excess, range_from_scaler
+    from dkmpc.koopman.ranges import excess_line, model_training_range, range_excess
 
-    trained = model.meta.get("training_range") or range_from_scaler(
-        model.s_center.double().numpy(), model.s_half.double().numpy(), model.cfg.heading_frame
+    trained = model_training_range(
+        model.meta, model.s_center.double().numpy(), model.s_half.double().numpy(), model.cfg.heading_frame
     )
     excess = range_excess(trained, test)
     return excess, ([excess_line(excess)] if excess else [])

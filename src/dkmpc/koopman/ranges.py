@@ -33,19 +33,27 @@ RANGE_CHANNELS: dict[str, str] = {
 }
 
 
-def _columns(fs: FlightSet) -> dict[str, np.ndarray]:
-    x = np.concatenate([f.x for f in fs])
-    u = np.concatenate([f.u for f in fs])
+def flight_columns(x: np.ndarray, u: np.ndarray, rotor_speeds: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The range channels of states ``x (N, 12+)``, commands ``u (M, 4)`` and rotor speeds ``(K, 4)`` (or ``None``)."""
+    x, u = np.asarray(x, float), np.asarray(u, float)
     cols = {name: x[:, STATE_NAMES.index(name)] for name in ("roll", "pitch", "vz", "p", "q", "r")}
     cols["speed"] = np.linalg.norm(x[:, 6:9], axis=1)
     for i in range(4):
         cols[f"u{i + 1}"] = u[:, i]
-    measured = [f.rotor_speeds for f in fs if f.rotor_speeds is not None]
-    if measured:
-        rs = np.concatenate(measured)
+    if rotor_speeds is not None:
+        rs = np.asarray(rotor_speeds, float)
         for i in range(4):
             cols[f"rotor{i + 1}"] = rs[:, i]
     return cols
+
+
+def _columns(fs: FlightSet) -> dict[str, np.ndarray]:
+    measured = [f.rotor_speeds for f in fs if f.rotor_speeds is not None]
+    return flight_columns(
+        np.concatenate([f.x for f in fs]),
+        np.concatenate([f.u for f in fs]),
+        np.concatenate(measured) if measured else None,
+    )
 
 
 def training_range(fs: FlightSet) -> dict[str, list[float]]:
@@ -66,8 +74,19 @@ def range_from_scaler(s_center: np.ndarray, s_half: np.ndarray, heading_frame: b
     return out
 
 
-def range_excess(trained: Mapping[str, Any], fs: FlightSet, tol: float = 0.05) -> list[dict[str, Any]]:
-    """The channels of ``fs`` that leave the ``trained`` range by more than ``tol`` of its width.
+def model_training_range(
+    meta: Mapping[str, Any], s_center: np.ndarray, s_half: np.ndarray, heading_frame: bool
+) -> dict[str, list[float]]:
+    """A model's training range: the one its file recorded (``meta["training_range"]``), else its scaler's."""
+    recorded = meta.get("training_range")
+    return dict(recorded) if recorded else range_from_scaler(s_center, s_half, heading_frame)
+
+
+def range_excess(
+    trained: Mapping[str, Any], fs: FlightSet | Mapping[str, np.ndarray], tol: float = 0.05
+) -> list[dict[str, Any]]:
+    """The channels of ``fs`` (flights, or :func:`flight_columns`) that leave the ``trained`` range by more
+    than ``tol`` of its width.
 
     Returns:
         One entry per such channel, largest relative excess first: ``channel``, ``unit``,
@@ -76,7 +95,8 @@ def range_excess(trained: Mapping[str, Any], fs: FlightSet, tol: float = 0.05) -
         ``samples_outside`` (fraction of samples outside the trained range).
     """
     out = []
-    for name, col in _columns(fs).items():
+    cols = _columns(fs) if isinstance(fs, FlightSet) else fs
+    for name, col in cols.items():
         if name not in trained:
             continue
         lo, hi = (float(v) for v in trained[name])
@@ -98,8 +118,8 @@ def range_excess(trained: Mapping[str, Any], fs: FlightSet, tol: float = 0.05) -
     return sorted(out, key=lambda e: -e["beyond_fraction"])
 
 
-def excess_line(excess: list[dict[str, Any]]) -> str:
-    """One line for a warning: each channel with its data and trained ranges and the share outside."""
+def excess_line(excess: list[dict[str, Any]], subject: str = "the evaluation data") -> str:
+    """One line for a warning: ``subject`` and each channel with its data and trained ranges and the share outside."""
     if not excess:
         return ""
     parts = [
@@ -108,4 +128,4 @@ def excess_line(excess: list[dict[str, Any]]) -> str:
         f"{100 * e['samples_outside']:.1f} % of samples outside)"
         for e in excess
     ]
-    return "the evaluation data leave the model's training range: " + "; ".join(parts)
+    return f"{subject} leave the model's training range: " + "; ".join(parts)

@@ -124,6 +124,9 @@ class ClosedLoopResult:
         bugs: one line per guarded command.
         commands: ``(N, 4)`` the commands the controller sent [rad/s] (after the bug guard), or
             ``None`` where not recorded; equal to ``u`` without actuation delay.
+        range_excess: the channels of the flight outside the training range of the controller's model
+            (:func:`dkmpc.koopman.ranges.range_excess`, filled by the experiments), empty when none or
+            when the controller has no model.
     """
 
     controller: str
@@ -151,6 +154,7 @@ class ClosedLoopResult:
     bugs: list[str] = field(default_factory=list)
     commands: np.ndarray | None = None
     cpu_time_s: np.ndarray | None = None
+    range_excess: list[dict] = field(default_factory=list)
 
     @property
     def n_steps(self) -> int:

@@ -189,6 +189,7 @@ def metrics_dict(result: ClosedLoopResult) -> dict:
         "crash_reason": result.crash_reason,
         "exit": str(result.exit),
         "saturated_fraction": saturated_fraction(result.u, result.u_min, result.u_max),
+        "range_excess": list(result.range_excess),
     }
     if result.segments:
         steps = step_metrics(result.t_s, x, result.segments)
