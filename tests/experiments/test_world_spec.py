@@ -169,3 +169,30 @@ def test_a_flight_beyond_its_models_training_range_is_recorded_and_warned(fakes)
     metrics = {"paths": {"steps": {name: metrics_dict(r) for name, r in res.items()}}}
     (line,) = range_warnings(metrics)
     assert line.startswith("narrow on ") and "the flight's states leave the model's training range: speed 0.." in line
+
+
+def test_a_reference_that_starts_moving_is_joined_on_the_move(tmp_path, fakes, monkeypatch):
+    """``start_on``: the first position, yaw and velocity of the reference, level; a reference at rest gives
+    ``hover_at``'s state (negative control), and the track task's runs start there."""
+    from dkmpc.experiments.common import start_on
+    from dkmpc.experiments.track import fly_references
+    from dkmpc.sim.references import from_csv
+
+    t = np.arange(0.0, 2.0, 0.02)
+    path = tmp_path / "moving.csv"
+    rows = "\n".join(f"{ti:.2f},{3.0 * ti:.6f},{-1.0 + 0.5 * ti:.6f},1.5" for ti in t)
+    path.write_text("t_s,px,py,pz\n" + rows + "\n")
+    ref = from_csv(path)
+    x0 = start_on(ref)
+    np.testing.assert_allclose(x0[6:9], [3.0, 0.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(x0[:3], [0.0, -1.0, 1.5], atol=1e-9)
+    assert np.all(x0[3:5] == 0.0) and np.all(x0[9:] == 0.0)
+    still = circle(duration_s=3.0)  # the built-in paths ramp up from rest
+    np.testing.assert_array_equal(start_on(still), hover_at(still))
+    import dkmpc.experiments.track as track_module
+
+    starts = []
+    monkeypatch.setattr(track_module, "start_on", lambda r: starts.append(start_on(r)) or starts[-1])
+    ctrl = {"pd": lambda h: fakes.pilot(fakes.FakePD(horizon=h))}
+    fly_references(ctrl, World(fakes.FakePlant, SignalChain()), {"moving": ref}, tmp_path, horizon=2, seed=0)
+    assert len(starts) == 1 and np.allclose(starts[0][6:9], [3.0, 0.5, 0.0], atol=1e-6)

@@ -31,7 +31,7 @@ from dkmpc.sim.metrics import metrics_dict
 from dkmpc.sim.obstacles import ObstacleSet
 from dkmpc.sim.references import Reference
 from dkmpc.sim.world import SignalChain
-from dkmpc.state import NX, POS, YAW
+from dkmpc.state import NX, POS, VEL, YAW
 
 ControllerFactory = Callable[[int], Pilot]
 PlantFactory = Callable[[], Plant]
@@ -66,6 +66,15 @@ def hover_at(reference: Reference, offset_m: tuple[float, float, float] = (0.0, 
     first = reference.states(1)[0]
     x0[POS] = first[POS] + np.asarray(offset_m, float)
     x0[YAW] = first[YAW]
+    return x0
+
+
+def start_on(reference: Reference) -> np.ndarray:
+    """``(12,)`` level state at the reference's first position, yaw and velocity: a reference that starts
+    moving is joined on the move, as a vehicle flying onto it would (one that starts at rest:
+    :func:`hover_at`)."""
+    x0 = hover_at(reference)
+    x0[VEL] = reference.states(1)[0][VEL]
     return x0
 
 

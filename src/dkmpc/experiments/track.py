@@ -11,10 +11,10 @@ from dkmpc.experiments.common import (
     ControllerFactory,
     PlantFactory,
     fly_all,
-    hover_at,
     per_controller_metrics,
     prepare_out,
     save_figure,
+    start_on,
     write_metrics,
 )
 from dkmpc.plots.closed_loop_plots import plot_path_3d, plot_tracking
@@ -92,7 +92,8 @@ def fly_references(
     prefix: str = "track",
     arena: Arena | None = None,
 ) -> tuple[dict[str, dict], list[str]]:
-    """Fly every controller along each reference from hover at its start, for its whole duration.
+    """Fly every controller along each reference from its start (:func:`start_on`: at rest for a reference
+    that starts at rest, on the move for one that starts moving), for its whole duration.
 
     Writes ``{prefix}_<name>.png`` (x, y, z, roll vs time) and ``{prefix}_<name>_3d.png`` per reference
     into ``out``; returns ``({name: {controller: metrics}}, figure files)``.
@@ -103,7 +104,7 @@ def fly_references(
             controllers,
             plant_factory,
             ref,
-            hover_at(ref),
+            start_on(ref),
             horizon=horizon,
             duration_s=ref.duration_s,
             seed=seed,
