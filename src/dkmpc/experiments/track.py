@@ -131,7 +131,7 @@ def track(
     seed: int = 0,
     progress: bool = False,
 ) -> dict:
-    """Fly every controller along each path, from hover at the path's start.
+    """Fly every controller along each path, from its start (:func:`~dkmpc.experiments.common.start_on`).
 
     Writes ``metrics.json`` and per path ``track_<path>.png`` (x, y, z, roll vs
     time) and ``track_<path>_3d.png``.
