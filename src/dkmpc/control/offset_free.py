@@ -142,7 +142,6 @@ class IntegralAction(ControllerWrapper):
         self._lo_tol, self._hi_tol = (self._lo + tol).tolist(), (self._hi - tol).tolist()
         self._axes = list(gains.axes)
         self._integral = np.zeros(3)
-        self._shift = np.zeros(3)  # k_i I, what the references are moved by
         self._paused = False
         self._kernel = _integrate_compiled if compiled else None
         self._axes_i = np.asarray(self._axes, dtype=np.int64)
@@ -171,7 +170,6 @@ class IntegralAction(ControllerWrapper):
     def reset(self) -> None:
         """Forget the integral and reset the inner controller."""
         self._integral[:] = 0.0
-        self._shift[:] = 0.0
         self._paused = False
         self.inner.reset()
 
@@ -188,9 +186,8 @@ class IntegralAction(ControllerWrapper):
                 for a in self._axes:
                     integral[a] = min(lim, max(-lim, integral[a] + k * (xs[a] - r0[a])))
                 self._integral[:] = integral
-            np.multiply(self._integral, g.k_i_per_s, out=self._shift)
             shifted = np.array(ref, dtype=float)
-            shifted[:, :3] -= self._shift
+            shifted[:, :3] -= g.k_i_per_s * self._integral
         res = self.inner.compute(x, shifted, obstacles)
         u = np.asarray(res.u, dtype=float).tolist()
         saturated = any(a <= b for a, b in zip(u, self._lo_tol)) or any(a >= b for a, b in zip(u, self._hi_tol))
