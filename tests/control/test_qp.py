@@ -74,3 +74,19 @@ def test_bad_inputs_raise():
         FixedHessianQP(np.eye(2), -np.ones(2), np.ones(2), solver="cplex")
     with pytest.raises(SolverError, match="positive definite"):
         FixedHessianQP(-np.eye(2), -np.ones(2), np.ones(2))
+
+
+def test_reset_forgets_the_working_set():
+    # min 1/2 x'x + f'x with x >= 0 and f = 1: the solution has every x on its lower bound 0
+    n = 6
+    qp = FixedHessianQP(np.eye(n), np.zeros(n), np.full(n, INF))
+    f = np.ones(n)
+    cold = qp.solve(f)
+    warm = qp.solve(f)  # the working set of the first solve is already the solution's
+    qp.reset()
+    again = qp.solve(f)
+    for r in (cold, warm, again):
+        assert r.ok
+        np.testing.assert_allclose(r.x, 0.0, atol=1e-12)
+    assert cold.iterations >= n and warm.iterations < cold.iterations  # the warm start is real
+    assert again.iterations == cold.iterations  # and reset gives the cold solve back

@@ -8,19 +8,17 @@ Cost (``z`` latent, ``r`` encoded reference, ``u`` scaled inputs)::
   + sum_{k=0}^{H-1} (u_k - u_bar)' R (u_k - u_bar) + (u_k - u_{k-1})' S (u_k - u_{k-1})
   + rho s^2 + w s   per slack s >= 0
 
-``W = C' diag(s_half^2 q) C`` with ``C`` the linear state read-out (exact for a
-state-inclusive encoder, the decoder's Jacobian at hover otherwise), or a
-latent diagonal given directly; ``P`` the latent DARE solution (default), ``W``
-or 0; ``u_bar`` the hover input (``input_penalty="deviation"``) or 0
-(``"absolute"``, the paper's u'Ru); ``u_{-1}`` the previous command.
+``W = C' diag(s_half^2 q) C`` with ``C`` the linear state read-out (exact for a state-inclusive
+encoder, the decoder's Jacobian at hover otherwise), or a latent diagonal given directly; ``P`` the
+latent DARE solution (default), ``W`` or 0; ``u_bar`` the hover input (``input_penalty="deviation"``)
+or 0 (``"absolute"``, the paper's u'Ru); ``u_{-1}`` the previous command.
 
 A step is composed of small parts, each testable on its own:
 
 1. reference shaping (:mod:`dkmpc.control.shaping`): the reference governor,
    then, with obstacles, their deflection of the reference;
-2. the heading frame (:class:`~dkmpc.control.frame.HeadingFrame`) of a
-   heading-frame model: the state, the references, the obstacles and the path
-   the keep-out is linearised about go into the frame of the current state;
+2. the heading frame (:class:`~dkmpc.control.frame.HeadingFrame`) of a heading-frame model: the state,
+   the references, the obstacles and the path the keep-out is linearised about go into the current state's frame;
 3. the condensed problem (:class:`~dkmpc.control.condensed.CondensedProblem`):
    one encoder call and one matrix-vector product give the QP's linear term;
 4. the constraint objects (:mod:`dkmpc.control.constraints`) give their rows;
@@ -184,7 +182,9 @@ class LatentMPC:
         return self._box
 
     def reset(self) -> None:
-        """Forget the previous plan, command and reference encodings (start at hover)."""
+        """Forget the previous plan, command, reference encodings and the QP solver's working set (start at hover)."""
+        for lay in self._layouts.values():
+            lay.qp.reset()
         self._plan: np.ndarray | None = None  # (H, 4) scaled inputs
         self._plan_age = 0
         #: (H+1, 3) last predicted positions [m], world frame, or the fused step's prediction (not computed yet)

@@ -116,6 +116,10 @@ class WhitenedQP:
         self.H = h
         self._fy = np.zeros(n)
 
+    def reset(self) -> None:
+        """Forget what earlier solves left in the solver (its working set)."""
+        self.qp.reset()
+
     def white_rows(self, G: np.ndarray) -> np.ndarray:
         """``(k, n)`` rows of the original coordinates in the whitened ones."""
         return self.whitening.rows(G)

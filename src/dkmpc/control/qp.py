@@ -141,6 +141,13 @@ class FixedHessianQP:
         """``(m, n)`` the rows handed to the solver, live: change them in place, then pass this as ``G``."""
         return self._G
 
+    def reset(self) -> None:
+        """Forget what earlier solves left in the solver (DAQP's working set, OSQP's warm start)."""
+        if self.solver == "daqp":
+            self._setup_daqp()
+        else:
+            self._setup_osqp()
+
     # ------------------------------------------------------------------ set-up
     def _setup_daqp(self) -> None:
         import daqp
