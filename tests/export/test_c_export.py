@@ -19,12 +19,13 @@ import pytest
 
 from dkmpc.cli import main
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
+from dkmpc.control.qp import FixedHessianQP
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export import daqp_source
 from dkmpc.export.c_export import export_c
 from dkmpc.export.daqp_source import ExportError, daqp_sources
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import _stack, build, compare, compiler, replay_c, replay_python
+from dkmpc.export.verify import _stack, build, compare, compiler, over_rounds, replay_c, replay_python
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -86,6 +87,31 @@ def test_c_controller_equals_the_python_pilot_on_recorded_states(model, built, s
         ]
         > 1e-3
     )
+
+
+def test_a_reset_pilot_replays_as_a_fresh_one(model, built, states, monkeypatch):
+    xs, refs = states
+    pilot = dkmpc_pilot(model, built[2], PELICAN.motor_tau_s)
+    first = replay_python(pilot, xs, refs)["u"]
+    np.testing.assert_array_equal(replay_python(pilot, xs, refs)["u"], first)  # reset inside the replay
+    # negative control: a reset that keeps DAQP's working set replays the constrained steps otherwise
+    monkeypatch.setattr(FixedHessianQP, "reset", lambda self: None)
+    assert np.abs(replay_python(pilot, xs, refs)["u"] - first).max() > 0.0
+
+
+def test_verify_rounds_report_the_median_of_each_time():
+    base = {"states": 10, "max_abs_diff_rad_s": 1e-9, "c_median_unconstrained_us": None, "c_median_qp_us": 5.0}
+    times = dict.fromkeys(("c_p99_us", "c_max_us", "python_p99_us", "python_max_us"), 0.0)
+    times.update(c_cpu_p99_us=0.0, python_cpu_p99_us=0.0)
+    rounds = [
+        {**base, **times, "c_median_us": c, "python_median_us": p, "python_over_c": p / c}
+        for c, p in ((10.0, 40.0), (30.0, 50.0), (20.0, 90.0))
+    ]
+    out = over_rounds(rounds)
+    assert (out["c_median_us"], out["python_median_us"], out["rounds"]) == (20.0, 50.0, 3)
+    assert out["python_over_c"] == 2.5 and out["c_median_unconstrained_us"] is None
+    with pytest.raises(ExportError, match="max_abs_diff_rad_s"):
+        over_rounds([rounds[0], {**rounds[1], "max_abs_diff_rad_s": 2e-9}])
 
 
 def test_example_program_builds_and_runs(built):

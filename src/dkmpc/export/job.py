@@ -13,7 +13,18 @@ from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
 from dkmpc.export.c_export import COVERS, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, daqp_sources
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import VERIFY_SCENARIOS, _stack, build, compare, compiler, host_cflags, replay_c, replay_python
+from dkmpc.export.verify import (
+    VERIFY_ROUNDS,
+    VERIFY_SCENARIOS,
+    _stack,
+    build,
+    compare,
+    compiler,
+    host_cflags,
+    over_rounds,
+    replay_c,
+    replay_python,
+)
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -60,15 +71,19 @@ def run_export(
     with threadpool_limits(limits=1):  # one BLAS thread: what the control hot path runs with
         flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]
         xs, refs = _stack(flights, horizon)
-        c = replay_c(lib, xs, refs)
-        py = replay_python(dkmpc_pilot(model, cfg, tau), xs, refs)
+        pilot = dkmpc_pilot(model, cfg, tau)
         # the NumPy reference of the Python step (no compiled kernel), timed on the same states
-        numpy_step = replay_python(dkmpc_pilot(model, replace(cfg, compiled_step=False), tau), xs, refs)
-    ctrl = recorder.controller
-    assert isinstance(ctrl, LatentMPC)
+        numpy_pilot = dkmpc_pilot(model, replace(cfg, compiled_step=False), tau)
+        ctrl = recorder.controller
+        assert isinstance(ctrl, LatentMPC)
+        rounds, ref_rounds = [], []
+        for _ in range(VERIFY_ROUNDS):  # in turn, so that a slow phase of the machine falls on all three
+            c = replay_c(lib, xs, refs)
+            rounds.append(compare(c, replay_python(pilot, xs, refs), ctrl.u_min, ctrl.u_max))
+            ref_rounds.append(compare(c, replay_python(numpy_pilot, xs, refs), ctrl.u_min, ctrl.u_max))
     report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler(), "cflags": host_cflags()}
-    report["verify"].update(compare(c, py, ctrl.u_min, ctrl.u_max))
-    ref = compare(c, numpy_step, ctrl.u_min, ctrl.u_max)
+    report["verify"].update(over_rounds(rounds))
+    ref = over_rounds(ref_rounds)
     report["verify"]["python_numpy_median_us"] = ref["python_median_us"]
     report["verify"]["python_numpy_over_c"] = ref["python_over_c"]
     return report

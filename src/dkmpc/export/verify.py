@@ -30,6 +30,24 @@ from dkmpc.export.replay import RecordedFlight
 
 #: The scenarios ``--verify`` replays (:data:`dkmpc.export.replay.SCENARIOS`).
 VERIFY_SCENARIOS = ("raw_steps", "fast_circle")
+#: Rounds of the timed replays (C, Python, the NumPy reference, in turn): each time the report gives is
+#: the median over the rounds of that round's number, so a slow phase of a shared machine moves one
+#: round, not the ratio.
+VERIFY_ROUNDS = 5
+#: The report's timing numbers (the rest, but for ``python_over_c``, is the same in every round: the
+#: controllers are deterministic).
+TIMING_KEYS = (
+    "c_median_us",
+    "c_p99_us",
+    "c_max_us",
+    "c_median_unconstrained_us",
+    "c_median_qp_us",
+    "python_median_us",
+    "python_p99_us",
+    "python_max_us",
+    "c_cpu_p99_us",
+    "python_cpu_p99_us",
+)
 #: The C controller's statuses, as the Python ones.
 C_STATUS = {0: "ok", 1: "fallback_shifted_plan", 2: "fallback_hover"}
 
@@ -182,3 +200,26 @@ def compare(c: dict, py: dict, u_min: np.ndarray, u_max: np.ndarray, warmup: int
         "python_cpu_p99_us": float(np.percentile(np.asarray(py["cpu_s"])[warmup:] * 1e6, 99)),
         "step_heap_allocations": int(c["allocations"]),
     }
+
+
+def over_rounds(reports: list[dict]) -> dict:
+    """One report of several :func:`compare` rounds of the same steps: each timing the median over the rounds
+    (``python_over_c`` the ratio of the two medians).
+
+    The rest (differences, statuses, iterations, allocations) must agree between the rounds, or the
+    replays were not deterministic: :class:`ExportError`.
+    """
+    if not reports:
+        raise ExportError("no verify rounds to report")
+    first = reports[0]
+    for r in reports[1:]:
+        changed = [k for k in first if k not in (*TIMING_KEYS, "python_over_c") and r[k] != first[k]]
+        if changed:
+            raise ExportError(f"the verify replays differ between rounds in {changed}: not deterministic")
+    out = dict(first)
+    for k in TIMING_KEYS:
+        vals = [r[k] for r in reports if r[k] is not None]
+        out[k] = float(np.median(vals)) if vals else None
+    out["python_over_c"] = out["python_median_us"] / out["c_median_us"]
+    out["rounds"] = len(reports)
+    return out

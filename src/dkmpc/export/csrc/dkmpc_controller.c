@@ -25,15 +25,55 @@
 #define NP (DKMPC_N + DKMPC_NU) /* columns of the prediction rows: [z0, U] */
 
 #if DKMPC_NLAYERS > 1
-static double activation(double a) {
+#include <stdint.h>
+
 #if DKMPC_ACT == 0
-    /* tanh through expm1 (faster than libm's tanh, as accurate: no cancellation near 0) */
-    double e;
-    if (a > 20.0) return 1.0;
-    if (a < -20.0) return -1.0;
-    e = expm1(2.0 * a);
-    return e / (e + 2.0);
-#elif DKMPC_ACT == 1
+/*
+ * tanh of n values in place, in a loop the compiler vectorises (no calls, no branches):
+ * tanh a = sign(a) (1 - e) / (1 + e) with e = exp(-2 |a|), |a| clamped to 20 (tanh 20 = 1 in double).
+ * exp y = 2^k exp(r): k the nearest integer to y / ln 2 (the round-to-nearest of adding 1.5 2^52),
+ * r = y - k ln 2 in two parts (|r| <= ln 2 / 2), exp r by its Taylor series to r^13 (truncation below
+ * 1e-17 relative), 2^k built from its exponent bits. The absolute error of a value is a few 1e-16.
+ */
+static void activate(double *restrict g, int n) {
+    const double shifter = 6755399441055744.0; /* 1.5 2^52 */
+    const double log2e = 1.4426950408889634, ln2_hi = 0.6931471803691238, ln2_lo = 1.9082149292705877e-10;
+    uint64_t shifter_bits;
+    int i;
+    memcpy(&shifter_bits, &shifter, sizeof shifter_bits);
+    for (i = 0; i < n; i++) {
+        double a = g[i], m = a < 0.0 ? -a : a, y, kd, t, r, p, e, two_k;
+        uint64_t bits;
+        m = m < 20.0 ? m : 20.0;
+        y = -2.0 * m;
+        t = y * log2e + shifter;
+        kd = t - shifter;
+        r = (y - kd * ln2_hi) - kd * ln2_lo;
+        p = 1.0 / 6227020800.0;
+        p = p * r + 1.0 / 479001600.0;
+        p = p * r + 1.0 / 39916800.0;
+        p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0;
+        p = p * r + 1.0 / 40320.0;
+        p = p * r + 1.0 / 5040.0;
+        p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0;
+        p = p * r + 1.0 / 24.0;
+        p = p * r + 1.0 / 6.0;
+        p = p * r + 0.5;
+        p = p * r + 1.0;
+        p = p * r + 1.0;
+        memcpy(&bits, &t, sizeof bits);
+        bits = (bits - shifter_bits + 1023u) << 52;
+        memcpy(&two_k, &bits, sizeof two_k);
+        e = p * two_k;
+        t = (1.0 - e) / (1.0 + e);
+        g[i] = a < 0.0 ? -t : t;
+    }
+}
+#else
+static double activation(double a) {
+#if DKMPC_ACT == 1
     return a > 0.0 ? a : 0.0;
 #elif DKMPC_ACT == 2
     return a > 0.0 ? a : expm1(a);
@@ -41,30 +81,57 @@ static double activation(double a) {
     return 0.5 * a * (1.0 + tanh(0.7978845608028654 * (a + 0.044715 * a * a * a)));
 #endif
 }
+
+/* the activation of n values in place */
+static void activate(double *g, int n) {
+    int i;
+    for (i = 0; i < n; i++) g[i] = activation(g[i]);
+}
+#endif
 #endif
 
-/* a . x over n entries, eight partial sums (independent chains: no reassociation flag needed) */
-static double dot(const double *a, const double *x, int n) {
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
-    int j = 0;
-    for (; j + 8 <= n; j += 8) {
-        s0 += a[j] * x[j];
-        s1 += a[j + 1] * x[j + 1];
-        s2 += a[j + 2] * x[j + 2];
-        s3 += a[j + 3] * x[j + 3];
-        s4 += a[j + 4] * x[j + 4];
-        s5 += a[j + 5] * x[j + 5];
-        s6 += a[j + 6] * x[j + 6];
-        s7 += a[j + 7] * x[j + 7];
+/*
+ * y (rows) = A x, with A stored column by column (At: cols x rows, row-major, that is A's transpose):
+ * y accumulates x[j] times column j, in order of j, four columns per pass over y (one load and one
+ * store of y per four columns). The rows are independent, so the compiler vectorises them without a
+ * reassociation flag, and A is read once, in order.
+ */
+static void matvec_t(const double *restrict At, const double *restrict x, int rows, int cols,
+                     double *restrict y) {
+    int i, j;
+    for (i = 0; i < rows; i++) y[i] = 0.0;
+    for (j = 0; j + 4 <= cols; j += 4) {
+        const double a0 = x[j], a1 = x[j + 1], a2 = x[j + 2], a3 = x[j + 3];
+        const double *c0 = At + (long)j * rows, *c1 = c0 + rows, *c2 = c1 + rows, *c3 = c2 + rows;
+        for (i = 0; i < rows; i++) y[i] = y[i] + a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
     }
-    for (; j < n; j++) s0 += a[j] * x[j];
-    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7));
+    for (; j < cols; j++) {
+        const double a = x[j], *c0 = At + (long)j * rows;
+        for (i = 0; i < rows; i++) y[i] += a * c0[i];
+    }
 }
 
-/* y (rows) = A (rows x cols, row-major) x */
-static void matvec(const double *A, const double *x, int rows, int cols, double *y) {
-    int i;
-    for (i = 0; i < rows; i++) y[i] = dot(A + (long)i * cols, x, cols);
+/* y0 = A x0 and y1 = A x1 (At as in matvec_t), in one pass over A (each column read once, for both) */
+static void matvec2_t(const double *restrict At, const double *restrict x0, const double *restrict x1,
+                      int rows, int cols, double *restrict y0, double *restrict y1) {
+    int i, j;
+    for (i = 0; i < rows; i++) y0[i] = y1[i] = 0.0;
+    for (j = 0; j + 4 <= cols; j += 4) {
+        const double a0 = x0[j], a1 = x0[j + 1], a2 = x0[j + 2], a3 = x0[j + 3];
+        const double b0 = x1[j], b1 = x1[j + 1], b2 = x1[j + 2], b3 = x1[j + 3];
+        const double *c0 = At + (long)j * rows, *c1 = c0 + rows, *c2 = c1 + rows, *c3 = c2 + rows;
+        for (i = 0; i < rows; i++) {
+            y0[i] = y0[i] + a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
+            y1[i] = y1[i] + b0 * c0[i] + b1 * c1[i] + b2 * c2[i] + b3 * c3[i];
+        }
+    }
+    for (; j < cols; j++) {
+        const double a = x0[j], b = x1[j], *c0 = At + (long)j * rows;
+        for (i = 0; i < rows; i++) {
+            y0[i] += a * c0[i];
+            y1[i] += b * c0[i];
+        }
+    }
 }
 
 #if DKMPC_THRUST
@@ -93,17 +160,6 @@ static void thrust_observables(const double *s, double *out) {
     }
 }
 #endif
-
-/* y0 = A x0 and y1 = A x1 in one pass over A (each row read once, for both) */
-static void matvec2(const double *A, const double *x0, const double *x1, int rows, int cols, double *y0,
-                    double *y1) {
-    int i;
-    for (i = 0; i < rows; i++) {
-        const double *a = A + (long)i * cols;
-        y0[i] = dot(a, x0, cols);
-        y1[i] = dot(a, x1, cols);
-    }
-}
 
 /* the encoder input [s_sc, sin(s[trig]), cos(s[trig])] of the model state s */
 static void encoder_input(const double *s, double *h) {
@@ -145,17 +201,17 @@ static void encode2(dkmpc_t *c, const double *s0, const double *s1, double *z0, 
         int i, l, width = DKMPC_DI, off_w = 0, off_b = 0;
         for (l = 0; l < DKMPC_NLAYERS; l++) {
             int out = dk_layer_dims[l + 1];
-            matvec2(dk_enc_w + off_w, h0, h1, out, width, g0, g1);
+            matvec2_t(dk_enc_wt + off_w, h0, h1, out, width, g0, g1);
             for (i = 0; i < out; i++) {
                 g0[i] += dk_enc_b[off_b + i];
                 g1[i] += dk_enc_b[off_b + i];
-#if DKMPC_NLAYERS > 1
-                if (l < DKMPC_NLAYERS - 1) {
-                    g0[i] = activation(g0[i]);
-                    g1[i] = activation(g1[i]);
-                }
-#endif
             }
+#if DKMPC_NLAYERS > 1
+            if (l < DKMPC_NLAYERS - 1) {
+                activate(g0, out);
+                activate(g1, out);
+            }
+#endif
             off_w += out * width;
             off_b += out;
             width = out;
@@ -254,10 +310,11 @@ static int solve_qp(dkmpc_t *c, const double *z0, double *U) {
     int i;
     double ff = 0.0;
     DAQPResult res;
-    matvec(dk_M, c->v, DKMPC_NU, DKMPC_NVEC, c->f);
+    matvec_t(dk_Mt, c->v, DKMPC_NU, DKMPC_NVEC, c->f);
     for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
+    matvec_t(dk_Et, z0, DKMPC_M, DKMPC_N, c->rowval);
     for (i = 0; i < DKMPC_M; i++) {
-        c->bu[DKMPC_NV + i] = dk_b0[i] - dot(dk_E + (long)i * DKMPC_N, z0, DKMPC_N);
+        c->bu[DKMPC_NV + i] = dk_b0[i] - c->rowval[i];
         if (!isfinite(c->bu[DKMPC_NV + i])) return 0;
     }
     if (!isfinite(ff)) return 0;
@@ -337,11 +394,12 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
     memcpy(z0, v, sizeof(double) * DKMPC_N);
     memcpy(c->z0, v, sizeof(double) * DKMPC_N);
     c->z0_ok = 1;
-    matvec(dk_K, v, DKMPC_NU, DKMPC_NVEC, U);
+    matvec_t(dk_Kt, v, DKMPC_NU, DKMPC_NVEC, U);
     feasible = 1;
     for (i = 0; i < DKMPC_NU && feasible; i++) feasible = fabs(U[i] - dk_u_mid[i % 4]) <= dk_u_rad[i % 4];
+    if (feasible && DKMPC_NBOX > 0) matvec_t(dk_pboxt, c->zu, DKMPC_NBOX, NP, c->rowval);
     for (i = 0; i < DKMPC_NBOX && feasible; i++) {
-        double acc = dot(dk_pbox + (long)i * NP, c->zu, NP) + dk_pbox_off[i];
+        double acc = c->rowval[i] + dk_pbox_off[i];
         feasible = acc <= dk_box_hi[i] && acc >= dk_box_lo[i];
     }
     c->qp_iterations = 0;
@@ -389,7 +447,7 @@ void dkmpc_predict(const dkmpc_t *c, double *pred) {
     for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = c->has_plan ? c->plan[i] : 0.0;
     if (!c->has_plan)
         for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = (dk_u_hover[i % 4] - dk_u_center[i % 4]) / dk_u_half[i % 4];
-    matvec(dk_pred, zu, (DKMPC_H + 1) * 12, NP, pred);
+    matvec_t(dk_predt, zu, (DKMPC_H + 1) * 12, NP, pred);
     for (i = 0; i < (DKMPC_H + 1) * 12; i++) pred[i] += dk_pred_off[i];
     cs = cos(c->origin[2]);
     sn = sin(c->origin[2]);

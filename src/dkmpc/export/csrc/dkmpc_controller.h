@@ -44,6 +44,7 @@ typedef struct {
     double x_qp[DKMPC_NV];
     double lam[DKMPC_NV + DKMPC_M];
     int sense[DKMPC_NV + DKMPC_M];
+    double rowval[DKMPC_M + DKMPC_NBOX + 1]; /* E z0 or the box rows' predictions */
     double h0[2][DKMPC_WMAX];
     double h1[2][DKMPC_WMAX];
     double z0[DKMPC_N];          /* the last step's latent */
