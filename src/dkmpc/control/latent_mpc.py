@@ -44,11 +44,12 @@ from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread
 from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.encoder import FastEncoder, WindowEncodings
 from dkmpc.control.frame import HeadingFrame, yaw_vector
+from dkmpc.control.general_kernels import StepKernels
 from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
 from dkmpc.control.lean_step import LeanStep
 from dkmpc.control.lqr import dare
 from dkmpc.control.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
-from dkmpc.control.shaping import ReferenceGovernor, deflect_reference, govern_reference
+from dkmpc.control.shaping import ReferenceGovernor
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import NU, NX, STATE_NAMES
@@ -120,17 +121,13 @@ class LatentMPC:
         self._keep_out_rows = self.keep_out.position_rows(self.problem, self._vel) if quad else np.zeros((0, 3, NU * H))
         self._keep_out_free = self.keep_out.free_rows(self.problem, self._vel) if quad else None
         self._keep_out_dist = self.keep_out.free_dist_rows(self.problem, self._vel) if quad else None
-        self.governor = (
-            None
-            if cfg.governor_distance_m is None
-            else ReferenceGovernor(
-                cfg.governor_distance_m, cfg.governor_speed_m_s, cfg.governor_yaw_rad, cfg.governor_yaw_rate_rad_s
-            )
-        )
+        d, gov = cfg.governor_distance_m, (cfg.governor_speed_m_s, cfg.governor_yaw_rad, cfg.governor_yaw_rate_rad_s)
+        self.governor = None if d is None else ReferenceGovernor(d, *gov)
         self._gov_limits = None if self.governor is None else self.governor.limits(H, self.dt_s)
         self.frame = HeadingFrame(ds) if model.heading_frame else None
         self._enc = FastEncoder(model, max_rows=H + 2)
         self._ref_codes = WindowEncodings(self._enc)
+        self._kernels = StepKernels(self._enc, cfg.compiled_step)  # the general path's calls, compiled or NumPy
         self._z2, self._s2 = np.empty((2, n)), np.empty((2, ds))
         nU = NU * H
         self._zu = np.empty(n + nU)
@@ -253,9 +250,9 @@ class LatentMPC:
             res.solve_time_s = time.perf_counter() - t0
             return res
         if self._gov_limits is not None:
-            ref = govern_reference(x, ref, self._gov_limits)
+            ref = self._kernels.govern(x, ref, self._gov_limits)
         if obstacles is not None and self.config.deflect_reference:
-            ref = deflect_reference(ref, obstacles.centers_m, obstacles.radii_m, self.config.obstacle_margin_m)
+            ref = self._kernels.deflect(ref, obstacles.centers_m, obstacles.radii_m, self.config.obstacle_margin_m)
         ref = ref[:, :ds]  # a 12-state model takes the 12 states of a 16-column reference
         path = self._path if obstacles is not None else None
         if path is not None and not isinstance(path, np.ndarray):  # the fused step's prediction, computed now
@@ -289,7 +286,7 @@ class LatentMPC:
             s2[1, : sr.shape[1]] = sr[-1]
             if sr.shape[1] < self.state_dim:  # 12-column references of a rotor-state model: rotors at hover
                 s2[1, sr.shape[1] :] = self.u_hover
-            z2 = self._enc.encode(s2, self._z2)
+            z2 = self._kernels.encode(s2, self._z2)
             m = pb.linear_map(sr.shape[1], self.u_hover)
             v = np.empty(m.shape[1])
             v[: 2 * n] = z2.reshape(-1)
@@ -335,9 +332,9 @@ class LatentMPC:
             if self._box is not None:
                 self._box.bounds(z0, lay.ub[: lay.n_box], self._d)
             if obstacles is not None and n_obs and s0 is not None:
-                ko, free, kd = self.keep_out, self._keep_out_free, self._keep_out_dist
+                ko, free, kd, kn = self.keep_out, self._keep_out_free, self._keep_out_dist, self._kernels.normals
                 shift = None if self._d is None or kd is None else kd @ self._d
-                nrm, lay.ub[lay.n_box :] = ko.normals(self.problem, self._vel, z0, obstacles, path, s0[:3], free, shift)
+                nrm, lay.ub[lay.n_box :] = kn(ko, self.problem, self._vel, z0, obstacles, path, s0[:3], free, shift)
         ok = math.isfinite(float(f @ f)) and (lay.m == 0 or bool(np.isfinite(lay.ub).all()))
         U = self._solve(lay, f, shortcut, nrm) if ok else None
         return self._finish(U, z0, ok)

@@ -33,11 +33,9 @@ if TYPE_CHECKING:
 _ACT = {"tanh": 0, "relu": 1}
 
 
-def _core(
-    cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
-    v, n, K, zu, nU, dist0, nd, U, u_mid, u_rad, box_p, box_off, box_hi, box_lo,
-):  # fmt: skip
-    """Encode the two rows of ``cat`` into ``v[:2n]``, then ``U = K v`` and its feasibility."""
+def _encode2(cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust):  # fmt: skip
+    """The latents ``(2, n)`` of the two model states in ``cat[:, :ds]`` (the encoder's two-row buffer
+    ``[s, trig, 1, h_last, 1]``, filled here but for ``s``), as :meth:`FastEncoder.encode_inputs`."""
     di = ds + 2 * t
     for r in range(2):  # trig inputs
         for j in range(t):
@@ -67,6 +65,15 @@ def _core(
                     p *= cat[r, mono[m, k]]
                 for q in range(n_thrust):
                     z[r, ds + q] += p * mono_coef[m, q]
+    return z
+
+
+def _core(
+    cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust,
+    v, n, K, zu, nU, dist0, nd, U, u_mid, u_rad, box_p, box_off, box_hi, box_lo,
+):  # fmt: skip
+    """Encode the two rows of ``cat`` into ``v[:2n]``, then ``U = K v`` and its feasibility."""
+    z = _encode2_c(cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thrust)  # pyright: ignore[reportOptionalCall]
     for r in range(2):
         for c in range(n):
             v[r * n + c] = z[r, c]
@@ -139,14 +146,54 @@ def _full(
 
 _compiled = None
 _core_c = None
+_encode2_c = None
 
 
 def _kernel():
-    global _compiled, _core_c
+    global _compiled, _core_c, _encode2_c
     if _compiled is None:
+        _encode2_c = njit(_encode2, fastmath=True)
         _core_c = njit(_core, fastmath=True)
         _compiled = njit(_full, fastmath=True)
     return _compiled
+
+
+class TwoRowEncoder:
+    """The two-row encoding of a :class:`~dkmpc.control.encoder.FastEncoder` as one compiled call.
+
+    The general path encodes two rows a step (the state and the window's last row); this gives the same
+    latents as :meth:`FastEncoder.encode` up to round-off. Use :func:`two_row_encoder`, which gives
+    ``None`` where the kernel does not apply.
+    """
+
+    def __init__(self, enc: FastEncoder) -> None:
+        self.cat = enc._cat[2]
+        self._ds = enc.ds
+        nt = enc._thrust_fast
+        mono = enc._mono_idx.astype(np.int64) if nt else np.zeros((0, 1), dtype=np.int64)
+        mono_coef = enc._mono_coef if nt else np.zeros((0, 1))
+        #: the encoder's arguments of the kernels, after ``cat``
+        self.args = (
+            enc.ds, len(enc._trig), np.asarray(enc._trig, dtype=np.int64),
+            tuple(np.ascontiguousarray(w) for w in enc._hidden), _ACT[enc.model.activation], enc._final,
+            mono, mono_coef, enc._quarter_w2 if nt else np.zeros(4), mono_coef.shape[1] if nt else 0,
+        )  # fmt: skip
+
+    def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Encode ``s (2, state_dim)`` into ``out (2, n)``; returns ``out``."""
+        self.cat[:, : self._ds] = s
+        out[:] = _encode2_c(self.cat, *self.args)  # pyright: ignore[reportOptionalCall] (compiled in _kernel)
+        return out
+
+
+def two_row_encoder(enc: FastEncoder) -> TwoRowEncoder | None:
+    """The compiled two-row encoder of ``enc``, or ``None`` (no numba, an activation or thrust
+    observables the kernel does not cover)."""
+    if _kernel() is None or enc.model.activation not in _ACT or not enc._hidden:
+        return None
+    if enc._thrust_w2 and not enc._thrust_fast:
+        return None
+    return TwoRowEncoder(enc)
 
 
 class LeanKernel:
@@ -155,19 +202,9 @@ class LeanKernel:
     Use :func:`for_step`, which gives ``None`` where the kernel does not apply.
     """
 
-    def __init__(self, enc: FastEncoder, step: LeanStep, kernel) -> None:
+    def __init__(self, enc: TwoRowEncoder, step: LeanStep, kernel) -> None:
         self._f = kernel
-        self.cat = enc._cat[2]
-        self._ds, self._t = enc.ds, len(enc._trig)
-        self._trig = np.asarray(enc._trig, dtype=np.int64)
-        self._hid = tuple(np.ascontiguousarray(w) for w in enc._hidden)
-        self._act = _ACT[enc.model.activation]
-        self._final = enc._final
-        nt = enc._thrust_fast
-        self._mono = enc._mono_idx.astype(np.int64) if nt else np.zeros((0, 1), dtype=np.int64)
-        self._mono_coef = enc._mono_coef if nt else np.zeros((0, 1))
-        self._quarter = enc._quarter_w2 if nt else np.zeros(4)
-        self._n_thrust = self._mono_coef.shape[1] if nt else 0
+        self._enc = enc
         self._step = step
         self._U = np.empty(step.nU)
         if step._box_idx is not None:
@@ -195,20 +232,13 @@ class LeanKernel:
         lim_p, lim_y = self._no_gov if gov is None else gov
         ok = self._f(
             x, ref, lim_p, lim_y, gov is not None, st.frame, mpc.u_hover, mpc._u_prev, st._up.start,
-            st._vst, self._tpos,
-            self.cat, self._ds, self._t, self._trig, self._hid, self._act, self._final, self._mono,
-            self._mono_coef, self._quarter, self._n_thrust, st.v, st.n, st.K, st._zu,
+            st._vst, self._tpos, self._enc.cat, *self._enc.args, st.v, st.n, st.K, st._zu,
             st.nU, self._dist0, self._nd, self._U, mpc._u_mid, mpc._u_rad, *self._box,
         )  # fmt: skip
         return bool(ok), self._U
 
 
 def for_step(enc: FastEncoder, step: LeanStep) -> LeanKernel | None:
-    """The kernel for ``step``, or ``None`` where it does not apply (no numba, an activation it does not
-    implement, thrust observables it does not cover)."""
-    kernel = _kernel()
-    if kernel is None or enc.model.activation not in _ACT or not enc._hidden:
-        return None
-    if enc._thrust_w2 and not enc._thrust_fast:
-        return None
-    return LeanKernel(enc, step, kernel)
+    """The kernel for ``step``, or ``None`` where it does not apply (as :func:`two_row_encoder`)."""
+    two = two_row_encoder(enc)
+    return None if two is None else LeanKernel(two, step, _kernel())
