@@ -107,8 +107,9 @@ class LatentMPCConfig:
             applies (no obstacles, 12-column references, state stage cost, the
             shortcut on); ``False``: always the general path, the reference.
         compiled_step: the fused step's arithmetic as one compiled call
-            (:mod:`dkmpc.control.lean_kernel`, numba) where it applies; ``False``: the fused
-            step in NumPy.
+            (:mod:`dkmpc.control.lean_kernel`, numba) where it applies, and the general path's
+            governor, deflection, keep-out normals and two-row encoding as compiled calls
+            (:mod:`dkmpc.control.general_kernels`); ``False``: NumPy throughout (the reference).
     """
 
     horizon: int = 10
