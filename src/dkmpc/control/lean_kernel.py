@@ -46,7 +46,14 @@ def _encode2(cat, ds, t, trig, hid, act, final, mono, mono_coef, quarter, n_thru
     nh = len(hid)
     for L in range(nh):  # h = act([h_prev, 1] @ W_L)
         y = np.dot(h, hid[L])
-        y = np.tanh(y) if act == 0 else np.maximum(y, 0.0)
+        for r in range(2):
+            for j in range(y.shape[1]):
+                a = y[r, j]
+                if act == 0:  # tanh a = sign(a) (1 - e) / (1 + e), e = exp(-2|a|): faster than libm's tanh
+                    e = math.exp(-2.0 * min(abs(a), 20.0))
+                    y[r, j] = (1.0 - e) / (1.0 + e) if a >= 0 else (e - 1.0) / (1.0 + e)
+                else:
+                    y[r, j] = max(a, 0.0)
         if nh - 1 == L:
             cat[:, di + 1 : di + 1 + y.shape[1]] = y
         else:
