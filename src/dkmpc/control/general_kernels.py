@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dkmpc.control.base import ObstacleWindow
 from dkmpc.control.jit import njit
 from dkmpc.control.lean_kernel import two_row_encoder
 from dkmpc.control.shaping import deflect_reference, govern_reference
@@ -24,7 +25,6 @@ from dkmpc.control.shaping import deflect_reference, govern_reference
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from dkmpc.control.base import ObstacleWindow
     from dkmpc.control.condensed import CondensedProblem
     from dkmpc.control.constraints import ObstacleKeepOut
     from dkmpc.control.encoder import FastEncoder
@@ -133,6 +133,22 @@ class StepKernels:
         self._enc = enc
         self._two = two_row_encoder(enc) if self.compiled else None
         self._no_path = np.zeros((2, 3))
+
+    def warm_up(
+        self, keep_out: ObstacleKeepOut | None, problem: CondensedProblem, velocity_index: Sequence[int]
+    ) -> None:
+        """One call of each on a state at rest, so that loading (or compiling) them falls into the set-up,
+        not into a flight's first step with obstacles. It leaves nothing behind that a step reads."""
+        if not self.compiled:
+            return
+        H1, x = problem.horizon + 1, np.zeros(12)
+        ref, lim = np.zeros((H1, 12)), (np.ones(H1), np.ones(H1))
+        self.govern(x, ref, lim)
+        self.deflect(ref, np.ones((H1, 1, 3)), np.ones(1), 0.1)
+        self.encode(np.zeros((2, self._enc.ds)), np.empty((2, problem.n)))
+        if keep_out is not None:
+            obs = ObstacleWindow(np.ones((H1, 1, 3)), np.ones(1))
+            self.normals(keep_out, problem, velocity_index, np.zeros(problem.n), obs, None, x[:3])
 
     def govern(self, x: np.ndarray, ref: np.ndarray, limits: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """:func:`~dkmpc.control.shaping.govern_reference`."""

@@ -156,6 +156,7 @@ class LatentMPC:
         self.reset()
         if self._lean is not None and self._lean.kernel is not None:
             self._lean.kernel.warm_up()  # the compiled kernel loaded now, not in the first step
+        self._kernels.warm_up(self.keep_out if quad else None, self.problem, self._vel)  # and the general path's
 
     # ---------------------------------------------------------------- set-up
     def layout(self, n_obstacle_rows: int) -> QPLayout:
