@@ -178,7 +178,8 @@ class DisturbanceRejection(ControllerWrapper):
         self.inner = inner
         self.prediction = prediction
         self.observer = observer
-        self._v_next: list[float] | None = None  # the velocity the last plan predicted for this step [m/s]
+        #: the velocity the last plan predicted for this step [m/s] (an array for the kernel, floats for Python)
+        self._v_next: np.ndarray | list[float] | None = None
         self._kernel = _observe_compiled if compiled else None
         if self._kernel is not None:  # compiled (or loaded) now, not in a flight's first step
             self._kernel(np.zeros(9), np.ones(9), np.zeros(3), np.zeros(3), 1.0, 1.0, 0.5, 0.5)
@@ -201,16 +202,23 @@ class DisturbanceRejection(ControllerWrapper):
         x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
         if self._v_next is not None and self._kernel is not None:
             o = self.observer
-            v_next, r0 = np.array(self._v_next), np.ascontiguousarray(ref[0])
+            r0 = np.ascontiguousarray(ref[0])
             if self._kernel(
-                np.ascontiguousarray(x), r0, v_next, o._a, o._rate, g.max_accel_m_s2, g.error_band_m, g.speed_band_m_s
+                np.ascontiguousarray(x),
+                r0,
+                self._v_next,
+                o._a,
+                o._rate,
+                g.max_accel_m_s2,
+                g.error_band_m,
+                g.speed_band_m_s,
             ):
                 self.prediction.set_disturbance(o._a)
         elif self._v_next is not None:
             xs = x[:9].tolist()
             if near_reference(xs, ref[0, :9].tolist(), _AXES, g.error_band_m, g.speed_band_m_s):
-                self.prediction.set_disturbance(self.observer.correct(xs[6:9], self._v_next))
+                self.prediction.set_disturbance(self.observer.correct(xs[6:9], list(self._v_next)))
         res = self.inner.compute(x, ref, obstacles)
         p = res.predicted_state(1) if res.status == Status.OK else None
-        self._v_next = None if p is None else p[_V].tolist()
+        self._v_next = None if p is None else (p[_V].copy() if self._kernel is not None else p[_V].tolist())
         return res
