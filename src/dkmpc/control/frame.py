@@ -19,8 +19,6 @@ import math
 
 import numpy as np
 
-from dkmpc.koopman.numpy_model import heading_positions
-
 
 class HeadingFrame:
     """States and positions into and out of the heading frame of an origin state.
@@ -34,12 +32,11 @@ class HeadingFrame:
         self._maps = ((np.eye(state_dim), np.zeros(state_dim)), (np.eye(state_dim), np.zeros(state_dim)))
         widths = {12, state_dim}
         self._views = {w: tuple((m[:w, :w], b[:w]) for m, b in self._maps) for w in widths}
-        self._origin = np.zeros(state_dim)
+        self._views[3] = tuple((m[:3, :3], b[:3]) for m, b in self._maps)  # the positions' block
 
     def at(self, origin: np.ndarray) -> HeadingFrame:
         """Set the frame to the heading frame of ``origin`` (``(>=12,)``: its px, py and yaw); returns ``self``."""
         x0, y0, yaw0 = float(origin[0]), float(origin[1]), float(origin[5])
-        self._origin[:12] = origin[:12]
         c, si = math.cos(yaw0), math.sin(yaw0)
         (mf, bf), (mi, bi) = self._maps
         for m, sg in ((mf, 1.0), (mi, -1.0)):
@@ -56,7 +53,8 @@ class HeadingFrame:
         return self._views[width][int(inverse)]
 
     def states(self, a: np.ndarray, inverse: bool = False) -> np.ndarray:
-        """States ``(..., 12 or state_dim)`` into (``inverse``: out of) the frame (a new array)."""
+        """States ``(..., 12 or state_dim)``, or positions ``(..., 3)``, into (``inverse``: out of) the frame
+        (a new array)."""
         m, b = self.affine(a.shape[-1], inverse)
         out = a @ m
         out += b
@@ -64,7 +62,7 @@ class HeadingFrame:
 
     def positions(self, p: np.ndarray, inverse: bool = False) -> np.ndarray:
         """World positions ``(..., 3)`` into (``inverse``: out of) the frame (a new array)."""
-        return heading_positions(p, self._origin, inverse=inverse)
+        return self.states(np.asarray(p, dtype=float), inverse)
 
 
 def yaw_vector(a: np.ndarray, yaw_rad: float, out: np.ndarray) -> np.ndarray:
