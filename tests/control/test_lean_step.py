@@ -101,7 +101,11 @@ def test_a_fused_step_predicts_its_rows_when_read_and_each_row_alone(model):
     for ra, rb in zip(a, b):
         rows = [ra.predicted_state(k) for k in (0, 1, H)]
         assert ra.rollout is not None and ra.predicted_state(H + 1) is None  # nothing computed in full yet
+        assert rb.rollout is not None  # the general path leaves its prediction to be read too
+        pos_a, pos_b = ra.rollout.positions(), rb.rollout.positions()  # the path alone, from its rows
         full = ra.predicted_x
+        np.testing.assert_allclose(pos_a, full[:, :3], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(pos_b, rb.predicted_x[:, :3], rtol=1e-12, atol=1e-12)
         assert ra.rollout is None and full is not None and full.shape == (H + 1, 12)
         for k, row in zip((0, 1, H), rows):
             np.testing.assert_allclose(row, full[k], rtol=1e-12, atol=1e-12)

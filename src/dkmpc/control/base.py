@@ -51,6 +51,10 @@ class Rollout(Protocol):
         """``(12,)`` the predicted state ``k`` steps ahead, or ``None`` beyond the horizon."""
         ...
 
+    def positions(self) -> np.ndarray:
+        """``(H+1, 3)`` the predicted positions [m], world frame (a new array)."""
+        ...
+
 
 class ControlResult:
     """What a controller returns each step.

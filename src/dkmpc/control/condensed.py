@@ -166,6 +166,11 @@ class CondensedProblem:
         #: the prediction's map on ``[z_0, U, d]`` (``pred_matrix`` with ``dist_pred``'s columns, if any)
         dp = self.dist_pred
         self.pred_full = self.pred_matrix if dp is None else np.ascontiguousarray(np.hstack([self.pred_matrix, dp]))
+        #: the positions' rows of ``pred_full`` and ``pred_offset`` (a plan's path without the rest of its prediction)
+        self.pred_pos: tuple[np.ndarray, np.ndarray] | None = None
+        if keep == NX:
+            rows = (np.arange(H + 1)[:, None] * NX + np.arange(3)).reshape(-1)
+            self.pred_pos = (np.ascontiguousarray(self.pred_full[rows]), self.pred_offset[rows].copy())
 
     def stage_width(self) -> int:
         """Columns of one stage reference in :meth:`linear_map`'s full layout: ds (states) or n (latents)."""
@@ -210,7 +215,7 @@ class CondensedProblem:
     def rollout(self, z0: np.ndarray, U: np.ndarray, d: np.ndarray | None = None) -> PlanRollout:
         """:meth:`predict`'s prediction along ``U`` from ``z0`` (with ``d``), computed when read (model frame)."""
         parts = [z0, U] if self.dist_pred is None else [z0, U, np.zeros(self.dist_pred.shape[1]) if d is None else d]
-        return PlanRollout(self.pred_full, self.pred_offset, np.concatenate(parts), None)
+        return PlanRollout(self.pred_full, self.pred_offset, np.concatenate(parts), None, self.pred_pos)
 
     def latents(self, z0: np.ndarray, U: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
         """``(H+1, n)`` predicted latents (for a model read out by a decoder), with the disturbance ``d``."""
@@ -229,12 +234,38 @@ class PlanRollout:
         zu: ``(m,)`` the step's ``[z_0, U, d]`` (kept: pass a copy).
         origin: ``(12,)`` the state whose heading frame the plan was made in (kept: pass a copy), or
             ``None`` (the states as predicted); settable until the prediction is read.
+        pos: the positions' rows of ``pred_matrix`` and ``offset`` (:attr:`CondensedProblem.pred_pos`), or
+            ``None`` (:meth:`positions` from the whole prediction).
     """
 
-    __slots__ = ("_P", "_off", "_zu", "origin")
+    __slots__ = ("_P", "_off", "_pos", "_zu", "origin")
 
-    def __init__(self, pred_matrix: np.ndarray, offset: np.ndarray, zu: np.ndarray, origin: np.ndarray | None) -> None:
-        self._P, self._off, self._zu, self.origin = pred_matrix, offset, zu, origin
+    def __init__(
+        self,
+        pred_matrix: np.ndarray,
+        offset: np.ndarray,
+        zu: np.ndarray,
+        origin: np.ndarray | None,
+        pos: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        self._P, self._off, self._zu, self.origin, self._pos = pred_matrix, offset, zu, origin, pos
+
+    def positions(self) -> np.ndarray:
+        """``(H+1, 3)`` the predicted positions (world frame where :attr:`origin` is set), from their rows alone."""
+        if self._pos is None:
+            return self.states()[:, :3].copy()
+        P, off = self._pos
+        p = P @ self._zu
+        p += off
+        p = p.reshape(-1, 3)
+        o = self.origin
+        if o is None:
+            return p
+        x0, y0, yaw0 = float(o[0]), float(o[1]), float(o[5])
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        px, py = p[:, 0].copy(), p[:, 1]
+        p[:, 0], p[:, 1] = heading_columns(px, py, 0.0, 0.0, 0.0, x0, y0, yaw0, c, s, True)[:2]
+        return p
 
     def states(self) -> np.ndarray:
         """``(H+1, 12)`` the predicted states (world frame where :attr:`origin` is set)."""

@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Rollout, Status
-from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input
+from dkmpc.control.condensed import CondensedProblem, PlanRollout, StageCost, acceleration_input
 from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.encoder import FastEncoder, WindowEncodings
@@ -229,9 +229,8 @@ class LatentMPC:
             obstacles: keep-out spheres over the horizon, or ``None``.
 
         Returns:
-            The first input of the plan, clipped to the bounds; a failed or
-            non-finite solve gives the shifted previous plan or hover.
-            ``predicted_x`` is ``(H+1, 12)`` (world frame).
+            The first input of the plan, clipped to the bounds; a failed or non-finite solve gives the
+            shifted previous plan or hover. ``predicted_x`` is ``(H+1, 12)`` (world frame).
         """
         t0 = time.perf_counter()
         x, ref = np.asarray(x, float), np.asarray(ref, float)
@@ -256,20 +255,23 @@ class LatentMPC:
             ref = self._kernels.deflect(ref, obstacles.centers_m, obstacles.radii_m, self.config.obstacle_margin_m)
         ref = ref[:, :ds]  # a 12-state model takes the 12 states of a 16-column reference
         path = self._path if obstacles is not None else None
-        if path is not None and not isinstance(path, np.ndarray):  # the fused step's prediction, computed now
-            path = self._path = path.states()[:, :3].copy()
+        if path is not None and not isinstance(path, np.ndarray):  # the last plan's positions, computed now
+            path = self._path = path.positions()
         if self.frame is not None:
             fr = self.frame.at(x)
             if obstacles is not None:
                 obstacles = ObstacleWindow(fr.positions(obstacles.centers_m), obstacles.radii_m)
                 path = None if path is None else fr.positions(path)
             res = self._step(fr.states(x), fr.states(ref), obstacles, path)
-            if res.predicted_x is not None:
+            if isinstance(res.rollout, PlanRollout):  # the prediction, computed when read, in the world frame
+                res.rollout.origin = np.array(x[:NX], dtype=float)
+            elif res.predicted_x is not None:
                 res.predicted_x = fr.states(res.predicted_x, inverse=True)
         else:
             res = self._step(x, ref, obstacles, path)
-        if res.predicted_x is not None:
-            self._path = res.predicted_x[:, :3].copy()
+        p = res.rollout or res.predicted_x  # the plan's path (the last one kept while there is none)
+        if p is not None:
+            self._path = p[:, :3].copy() if isinstance(p, np.ndarray) else p
         res.solve_time_s = time.perf_counter() - t0
         return res
 

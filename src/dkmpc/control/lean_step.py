@@ -174,7 +174,7 @@ class LeanStep:
         origin = np.array(x[:NX], dtype=float) if self.frame else None
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
-            rollout = PlanRollout(self._pred_m, self._pred_off, self._zu.copy(), origin)
+            rollout = PlanRollout(self._pred_m, self._pred_off, self._zu.copy(), origin, self.mpc.problem.pred_pos)
             res = mpc._finish(U, v[:n], True, rollout)
             mpc._path = rollout
             return res
