@@ -263,8 +263,7 @@ class PlanRollout:
             return p
         x0, y0, yaw0 = float(o[0]), float(o[1]), float(o[5])
         c, s = math.cos(yaw0), math.sin(yaw0)
-        px, py = p[:, 0].copy(), p[:, 1]
-        p[:, 0], p[:, 1] = heading_columns(px, py, 0.0, 0.0, 0.0, x0, y0, yaw0, c, s, True)[:2]
+        p[:, 0], p[:, 1] = heading_columns(p[:, 0], p[:, 1], 0.0, 0.0, 0.0, x0, y0, yaw0, c, s, True)[:2]
         return p
 
     def states(self) -> np.ndarray:
