@@ -180,13 +180,19 @@ def test_c_controller_through_ctypes_flies_as_a_pilot(model, built, states):
         ctrl.compute(xs[0], refs[0][:-1])
 
 
-def test_a_world_frame_12_state_model_exports_too(tmp_path, daqp_root):
-    """The other branches of the C step: no observer, no heading frame, no thrust observables, one tanh layer."""
+@pytest.mark.parametrize("activation", ["tanh", "relu", "elu"])
+def test_a_world_frame_12_state_model_exports_too(tmp_path, daqp_root, activation):
+    """The other branches of the C step: no observer, no heading frame, no thrust observables, one hidden
+    layer of each activation the C step has (tanh vectorised, the others one call per unit)."""
     if compiler() is None or shutil.which("make") is None:
         pytest.skip("no C compiler or make on this machine")
+    from dataclasses import replace
+
     from dkmpc.koopman.linearized import linearized_koopman
 
-    small = linearized_koopman(PELICAN, rotor_states=False, n_features=4, hidden=(8,), seed=1)
+    small = replace(
+        linearized_koopman(PELICAN, rotor_states=False, n_features=4, hidden=(8,), seed=1), activation=activation
+    )
     assert not small.heading_frame and small.state_dim == 12
     cfg = dkmpc_config(small, 4, "default")
     export_c(small, cfg, PELICAN.motor_tau_s, tmp_path, daqp_root)

@@ -17,6 +17,7 @@
 #include "dkmpc_controller.h"
 
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #include "api.h"
@@ -25,8 +26,6 @@
 #define NP (DKMPC_N + DKMPC_NU) /* columns of the prediction rows: [z0, U] */
 
 #if DKMPC_NLAYERS > 1
-#include <stdint.h>
-
 #if DKMPC_ACT == 0
 /*
  * tanh of n values in place, in a loop the compiler vectorises (no calls, no branches):
