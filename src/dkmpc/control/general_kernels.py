@@ -154,14 +154,15 @@ class StepKernels:
         """:func:`~dkmpc.control.shaping.govern_reference`."""
         if not self.compiled:
             return govern_reference(x, ref, limits)
-        return _govern_c(x, np.ascontiguousarray(ref), limits[0], limits[1])  # pyright: ignore[reportOptionalCall]
+        x, ref = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(ref, dtype=float)
+        return _govern_c(x, ref, limits[0], limits[1])  # pyright: ignore[reportOptionalCall]
 
     def deflect(self, ref: np.ndarray, centers: np.ndarray, radii: np.ndarray, keep_m: float) -> np.ndarray:
         """:func:`~dkmpc.control.shaping.deflect_reference`."""
         if not self.compiled:
             return deflect_reference(ref, centers, radii, keep_m)
-        r, c = np.ascontiguousarray(ref), np.ascontiguousarray(centers)
-        return _deflect_c(r, c, np.asarray(radii, float), float(keep_m))  # pyright: ignore[reportOptionalCall]
+        r, c = np.ascontiguousarray(ref, dtype=float), np.ascontiguousarray(centers, dtype=float)
+        return _deflect_c(r, c, np.ascontiguousarray(radii, dtype=float), float(keep_m))  # pyright: ignore[reportOptionalCall]
 
     def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
         """:meth:`~dkmpc.control.encoder.FastEncoder.encode` (two rows compiled, any other count NumPy)."""
@@ -185,10 +186,13 @@ class StepKernels:
         if not self.compiled:
             return keep_out.normals(problem, velocity_index, z0, obstacles, path_m, position_m, free, free_shift)
         P, off = keep_out.free_rows(problem, velocity_index) if free is None else free
-        shift = np.zeros(off.shape[0]) if free_shift is None else free_shift
+        # every array C-contiguous float64 (the indices int64): one compiled signature, loaded at warm-up
+        c64 = np.ascontiguousarray
+        shift = np.zeros(off.shape[0]) if free_shift is None else c64(free_shift, dtype=float)
         has_path = path_m is not None
+        path = c64(path_m, dtype=float) if path_m is not None else self._no_path
         return _normals_c(  # pyright: ignore[reportOptionalCall]
-            P, off, shift, z0, obstacles.centers_m, obstacles.radii_m, float(keep_out.margin_m),
-            float(keep_out.tau_s), float(keep_out.dt_s), keep_out._steps, keep_out._lin_steps,
-            path_m if has_path else self._no_path, has_path, np.asarray(position_m, float),
+            P, off, shift, c64(z0, dtype=float), c64(obstacles.centers_m, dtype=float),
+            c64(obstacles.radii_m, dtype=float), float(keep_out.margin_m), float(keep_out.tau_s),
+            float(keep_out.dt_s), keep_out._steps, keep_out._lin_steps, path, has_path, c64(position_m, dtype=float),
         )  # fmt: skip
