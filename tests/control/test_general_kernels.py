@@ -108,3 +108,17 @@ def test_an_avoid_flight_replays_the_same_through_both(model, pilots, scenario):
         out.append((np.array(us), dict(p.controller.solve_counts)))
     assert out[0][1]["qp"] > 50  # the obstacle rows bound: DAQP ran on the general path
     np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-6)
+
+
+def test_flights_meet_only_the_signatures_the_warm_up_loaded(model, pilots):
+    from dkmpc.control import general_kernels as gk
+
+    fast = pilots[0]
+    before = {f: len(f.signatures) for f in (gk._govern_c, gk._deflect_c, gk._normals_c)}  # type: ignore[union-attr]
+    flight = record_flight("avoid_head_on", fast, PELICAN, max_steps=120)  # obstacles in view: all four run
+    for j in range(flight.steps):  # a window of another memory layout: the wrappers hand over the same types
+        win = flight.obstacles(j, H)
+        odd = ObstacleWindow(np.asfortranarray(win.centers_m), win.radii_m) if win is not None else None
+        x = fast.estimator.estimate(Measurement(flight.x[j]))
+        fast.estimator.update(fast.controller.compute(x, np.asfortranarray(flight.window(j, H)), odd).u)
+    assert {f: len(f.signatures) for f in before} == before and all(n == 1 for n in before.values())
