@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dkmpc.control.lqr import prediction_matrices
-from dkmpc.koopman.numpy_model import heading_columns, to_heading_frame
+from dkmpc.koopman.numpy_model import heading_columns, heading_positions, to_heading_frame
 from dkmpc.state import NU, NX
 
 
@@ -258,13 +258,7 @@ class PlanRollout:
         p = P @ self._zu
         p += off
         p = p.reshape(-1, 3)
-        o = self.origin
-        if o is None:
-            return p
-        x0, y0, yaw0 = float(o[0]), float(o[1]), float(o[5])
-        c, s = math.cos(yaw0), math.sin(yaw0)
-        p[:, 0], p[:, 1] = heading_columns(p[:, 0], p[:, 1], 0.0, 0.0, 0.0, x0, y0, yaw0, c, s, True)[:2]
-        return p
+        return p if self.origin is None else heading_positions(p, self.origin, inverse=True)
 
     def states(self) -> np.ndarray:
         """``(H+1, 12)`` the predicted states (world frame where :attr:`origin` is set)."""
