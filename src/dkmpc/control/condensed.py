@@ -25,12 +25,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dkmpc.control.lqr import prediction_matrices
 from dkmpc.koopman.numpy_model import heading_columns, heading_positions, to_heading_frame
 from dkmpc.state import NU, NX
+
+if TYPE_CHECKING:
+    from dkmpc.control.base import ControlResult
+    from dkmpc.control.frame import HeadingFrame
 
 
 def acceleration_step(dt_s: float, state_dim: int = NX) -> np.ndarray:
@@ -281,3 +286,23 @@ class PlanRollout:
         c, s = math.cos(yaw0), math.sin(yaw0)
         r[0], r[1], r[5], r[6], r[7] = heading_columns(r[0], r[1], r[5], r[6], r[7], x0, y0, yaw0, c, s, True)
         return np.array(r)
+
+
+def plan_in_world(res: ControlResult, x: np.ndarray, frame: HeadingFrame | None) -> np.ndarray | PlanRollout | None:
+    """Put ``res``, a plan made in the heading frame of ``x`` (or in the world frame, ``frame`` ``None``), into
+    the world frame: its rollout's origin set (computed when read), or its given prediction turned.
+
+    Returns:
+        The plan's path for the next step's keep-out: the rollout, or ``(H+1, 3)`` predicted positions;
+        ``None`` without a prediction.
+    """
+    r = res.rollout
+    if isinstance(r, PlanRollout):
+        r.origin = None if frame is None else np.array(x[:NX], dtype=float)
+        return r
+    p = res.predicted_x
+    if p is None:
+        return None
+    if frame is not None:
+        res.predicted_x = p = frame.at(x).states(p, inverse=True)
+    return p[:, :3].copy()

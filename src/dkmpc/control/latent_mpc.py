@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Rollout, Status
-from dkmpc.control.condensed import CondensedProblem, PlanRollout, StageCost, acceleration_input
+from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input, plan_in_world
 from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.encoder import FastEncoder, WindowEncodings
@@ -263,15 +263,10 @@ class LatentMPC:
                 obstacles = ObstacleWindow(fr.positions(obstacles.centers_m), obstacles.radii_m)
                 path = None if path is None else fr.positions(path)
             res = self._step(fr.states(x), fr.states(ref), obstacles, path)
-            if isinstance(res.rollout, PlanRollout):  # the prediction, computed when read, in the world frame
-                res.rollout.origin = np.array(x[:NX], dtype=float)
-            elif res.predicted_x is not None:
-                res.predicted_x = fr.states(res.predicted_x, inverse=True)
         else:
             res = self._step(x, ref, obstacles, path)
-        p = res.rollout or res.predicted_x  # the plan's path (the last one kept while there is none)
-        if p is not None:
-            self._path = p[:, :3].copy() if isinstance(p, np.ndarray) else p
+        p = plan_in_world(res, x, self.frame)
+        self._path = self._path if p is None else p  # the plan's path (the last one kept while there is none)
         res.solve_time_s = time.perf_counter() - t0
         return res
 

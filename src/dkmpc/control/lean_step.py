@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dkmpc.control.condensed import PlanRollout
+from dkmpc.control.condensed import PlanRollout, plan_in_world
 from dkmpc.control.lean_kernel import for_step
 from dkmpc.control.shaping import govern_reference
 from dkmpc.state import NU, NX
@@ -171,22 +171,14 @@ class LeanStep:
         (its prediction a :class:`~dkmpc.control.condensed.PlanRollout`), else the QP; the prediction in the
         world frame."""
         mpc, v, n = self.mpc, self.v, self.n
-        origin = np.array(x[:NX], dtype=float) if self.frame else None
         if feasible:
             mpc.solve_counts["unconstrained"] += 1
+            origin = np.array(x[:NX], dtype=float) if self.frame else None
             rollout = PlanRollout(self._pred_m, self._pred_off, self._zu.copy(), origin, self.mpc.problem.pred_pos)
             res = mpc._finish(U, v[:n], True, rollout)
             mpc._path = rollout
             return res
         res = mpc._solve_and_finish(self.M @ v, v[:n].copy(), None, None, None, shortcut=False)
-        r = res.rollout
-        if isinstance(r, PlanRollout):  # the QP's plan, predicted when read: in the world frame then
-            r.origin = origin
-            mpc._path = r
-            return res
-        p = res.predicted_x
-        if p is not None:
-            if mpc.frame is not None:
-                res.predicted_x = p = mpc.frame.at(x).states(p, inverse=True)
-            mpc._path = p[:, :3].copy()
+        p = plan_in_world(res, x, mpc.frame)  # the QP's plan: predicted when read, in the world frame then
+        mpc._path = mpc._path if p is None else p
         return res
