@@ -136,7 +136,7 @@ def cmd_task(args: argparse.Namespace) -> int:
         m = _track(args, ctrl, plant, out, dur, common)
         if "dkmpc" in ctrl:
             _warn_beyond_envelope(m["demand"], vehicle)
-        _warn_range(m)
+        warn_range(m)
         if args.json and len(ctrl) == 1 and len(m["paths"]) == 1:
             # one controller on one path: print that run's metrics object
             (only,) = m["paths"].values()
@@ -162,11 +162,11 @@ def cmd_task(args: argparse.Namespace) -> int:
             **common,
         )
     if args.command != "track":
-        _warn_range(m)
+        warn_range(m)
     return _emit(args, m)
 
 
-def _warn_range(m: dict) -> None:
+def warn_range(m: dict) -> None:
     """One line on stderr per run that flew beyond its model's training range."""
     from dkmpc.experiments.common import range_warnings
 

@@ -17,7 +17,8 @@ PATH_NAMES = ("hover", "circle", "figure_eight")
 
 
 def _realflight(args: argparse.Namespace) -> int:
-    from dkmpc.experiments.common import jsonable, range_warnings
+    from dkmpc.cli.experiments import warn_range
+    from dkmpc.experiments.common import jsonable
     from dkmpc.experiments.realflights import fly_real_model
 
     out = claim_output(args.out, inputs=[args.model], force=args.force, folder_patterns=PATTERNS)
@@ -30,8 +31,7 @@ def _realflight(args: argparse.Namespace) -> int:
         se3=not args.no_se3,
         progress=not args.json,
     )
-    for line in range_warnings(m):
-        print(f"warning: {line}", file=sys.stderr)
+    warn_range(m)
     if args.json:
         print(json.dumps(jsonable(m)))
         return 0
