@@ -151,9 +151,9 @@ class LatentMPC:
         ):
             lean = LeanStep(self)
             self._lean = lean if lean.usable else None
+        self.reset()  # before the QPs are set up: nothing of a solve to forget yet
         for m in range(cfg.max_obstacles + 1):  # set up now, not in the first step a limit or a sphere binds
             self.layout(self.keep_out.row_count(m) if quad else 0)
-        self.reset()
         if self._lean is not None and self._lean.kernel is not None:
             self._lean.kernel.warm_up()  # the compiled kernel loaded now, not in the first step
         self._kernels.warm_up(self.keep_out if quad else None, self.problem, self._vel)  # and the general path's
