@@ -63,20 +63,32 @@ def compiler() -> str | None:
 #: The flags of a build tuned for the machine it runs on (``build(host_tuned=True)``): the exported
 #: Makefile's own flags stay portable, for the target.
 HOST_CFLAGS = "-std=c99 -O3 -march=native -ffp-contract=fast -Wall"
+#: Tried first: x86 compilers keep to 256-bit vectors on AVX-512 machines unless asked (the C step's panels
+#: are 512-bit vectors; docs/CONTROL.md, "C export", has what it measured).
+HOST_CFLAGS_WIDE = HOST_CFLAGS + " -mprefer-vector-width=512"
 
 
 def host_cflags() -> str | None:
-    """:data:`HOST_CFLAGS` where the compiler takes them, else ``None``; ``$CFLAGS`` wins where it is set."""
+    """The first of :data:`HOST_CFLAGS_WIDE`, :data:`HOST_CFLAGS` the compiler takes, else ``None``;
+    ``$CFLAGS`` wins where it is set."""
     if os.environ.get("CFLAGS"):
         return os.environ["CFLAGS"]
     cc = compiler()
     if cc is None:
         return None
-    try:
-        probe = subprocess.run([cc, *HOST_CFLAGS.split(), "-E", "-x", "c", os.devnull], capture_output=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return HOST_CFLAGS if probe.returncode == 0 else None
+    for flags in (HOST_CFLAGS_WIDE, HOST_CFLAGS):
+        try:
+            probe = subprocess.run(
+                [cc, *flags.split(), "-Werror", "-c", "-x", "c", "-o", os.devnull, "-"],
+                input=b"int dkmpc_probe;\n",
+                capture_output=True,
+                timeout=30,
+            )
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        if probe.returncode == 0:
+            return flags
+    return None
 
 
 def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0, host_tuned: bool = False) -> Path:
