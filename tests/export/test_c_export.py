@@ -22,7 +22,7 @@ from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
 from dkmpc.control.qp import FixedHessianQP
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export import daqp_source
-from dkmpc.export.c_export import export_c
+from dkmpc.export.c_export import PANEL_BLOCKS, controller_arrays, export_c, panels, row_starts
 from dkmpc.export.daqp_source import ExportError, daqp_sources
 from dkmpc.export.replay import record_flight
 from dkmpc.export.verify import _stack, build, compare, compiler, over_rounds, replay_c, replay_python
@@ -112,6 +112,55 @@ def test_verify_rounds_report_the_median_of_each_time():
     assert out["python_over_c"] == 2.5 and out["c_median_unconstrained_us"] is None
     with pytest.raises(ExportError, match="max_abs_diff_rad_s"):
         over_rounds([rounds[0], {**rounds[1], "max_abs_diff_rad_s": 2e-9}])
+
+
+def test_panels_hold_each_block_of_eight_rows_column_after_column():
+    a = np.arange(1.0, 1.0 + 70 * 3).reshape(70, 3)  # 9 blocks of 8 rows (the last padded): panels of 4, 4, 1
+    p = panels(a)
+    assert PANEL_BLOCKS == 4 and p.size == 72 * 3
+    np.testing.assert_array_equal(p[:32], a[:32, 0])  # the first panel's first column: rows 0..31
+    np.testing.assert_array_equal(p[32:64], a[:32, 1])
+    np.testing.assert_array_equal(p[96:128], a[32:64, 0])  # the second panel
+    np.testing.assert_array_equal(p[192:200], [*a[64:70, 0], 0.0, 0.0])  # the last: one block, zero padded
+    np.testing.assert_array_equal(p[208:216], [*a[64:70, 2], 0.0, 0.0])
+    assert set(p[p != 0.0]) == set(a.reshape(-1))  # every number once, nothing else but the padding
+
+
+def test_row_starts_give_the_first_row_a_group_of_columns_reaches():
+    a = np.zeros((6, 9))
+    a[5, 0] = a[2, 3] = 1.0  # group 0 (columns 0..3): from row 2
+    a[4, 6] = 1.0  # group 1 (4..7): row 4; group 2 (column 8): none, so all rows are skipped
+    np.testing.assert_array_equal(row_starts(a), [2, 4, 6])
+    np.testing.assert_array_equal(row_starts(np.ones((3, 4))), [0])
+
+
+def test_k_and_m_keep_only_the_entries_of_v_they_read(model):
+    """The shipped preset weighs no roll or pitch reference and no previous input: K's and M's columns for
+    them are zero, and the export leaves them (and the disturbance's) out of the products."""
+    ctrl = dkmpc_pilot(model, dkmpc_config(model, H, "default"), PELICAN.motor_tau_s).controller
+    consts, arrays = controller_arrays(ctrl, PELICAN.motor_tau_s)  # type: ignore[arg-type]
+    lean = ctrl._lean  # type: ignore[attr-defined]
+    vcols = arrays["dk_vcols"][0]
+    dist = np.arange(lean.K.shape[1])[lean._dist]
+    assert dist.size > 0 and not np.intersect1d(dist, vcols).size  # the disturbance's: the C step has none
+    dropped = np.setdiff1d(np.setdiff1d(np.arange(lean.K.shape[1]), vcols), dist)
+    assert consts["DKMPC_NVC"] == vcols.size and dropped.size >= 2 * (H - 1)  # roll and pitch at every stage
+    assert not np.any(lean.K[:, dropped]) and not np.any(lean.M[:, dropped])
+    assert np.all(np.any(lean.K[:, vcols] != 0.0, axis=0) | np.any(lean.M[:, vcols] != 0.0, axis=0))
+    np.testing.assert_array_equal(arrays["dk_K"][0], panels(lean.K[:, vcols]))
+
+
+def test_the_portable_c_step_equals_the_vector_one(model, built, states, tmp_path, monkeypatch):
+    """Built with -DDKMPC_PORTABLE (plain loops, for compilers without GCC's vector extension), the step
+    gives the same commands to rounding."""
+    out, lib, _ = built
+    xs, refs = states
+    shutil.copytree(out, tmp_path / "p", ignore=shutil.ignore_patterns("*.o", "*.a", "*.so", "example"))
+    monkeypatch.setenv("CFLAGS", "-std=c99 -O2 -Wall -DDKMPC_PORTABLE")
+    portable = replay_c(build(tmp_path / "p", "replay", host_tuned=True), xs, refs)
+    vector = replay_c(lib, xs, refs)
+    assert np.abs(portable["u"] - vector["u"]).max() <= 1e-7
+    np.testing.assert_array_equal(portable["status"], vector["status"])
 
 
 def test_example_program_builds_and_runs(built):
@@ -222,14 +271,17 @@ def test_unreachable_pypi_is_one_clear_line(tmp_path, monkeypatch, capsys):
 
 
 def test_host_flags_come_from_cflags_where_it_is_set(monkeypatch):
-    from dkmpc.export.verify import HOST_CFLAGS, compiler, host_cflags
+    from dkmpc.export.verify import HOST_CFLAGS, HOST_CFLAGS_WIDE, compiler, host_cflags
 
     monkeypatch.setenv("CFLAGS", "-std=c99 -O1")
     assert host_cflags() == "-std=c99 -O1"
     monkeypatch.delenv("CFLAGS")
     if compiler() is None:
         pytest.skip("no C compiler")
-    assert host_cflags() in (HOST_CFLAGS, None)  # None only where the compiler refuses -march=native
+    assert host_cflags() in (HOST_CFLAGS_WIDE, HOST_CFLAGS, None)  # None only where it refuses -march=native
+    # a flag the compiler refuses is not handed on
+    monkeypatch.setattr("dkmpc.export.verify.HOST_CFLAGS_WIDE", HOST_CFLAGS + " -mno-such-flag-dkmpc")
+    assert host_cflags() in (HOST_CFLAGS, None)
 
 
 def test_cli_export_verify_reports_the_differences_and_both_python_steps(tmp_path, daqp_root):

@@ -133,11 +133,41 @@ def _array(name: str, a, ctype: str = "double") -> str:
             line = ""
         line += tok + ", "
     lines.append(line)
-    return f"const {ctype} {name}[{flat.size}] = {{\n  " + "\n  ".join(lines) + "\n};\n"
+    align = "DKMPC_ALIGN " if ctype == "double" else ""
+    return f"{align}const {ctype} {name}[{flat.size}] = {{\n  " + "\n  ".join(lines) + "\n};\n"
 
 
-def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, float | int], dict[str, tuple]]:
-    """The C controller's switches and sizes, and its arrays ``name -> (values, ctype)``.
+#: Blocks of 8 rows per panel (``DK_PB`` in the C step).
+PANEL_BLOCKS = 4
+
+
+def panels(a: np.ndarray) -> np.ndarray:
+    """``a (rows, cols)`` as the C step's panels (``matvec_p``), flat: the rows padded with zeros to a multiple
+    of 8, cut into panels of up to :data:`PANEL_BLOCKS` blocks of 8 rows; each panel holds its columns one
+    after the other. Size ``ceil(rows / 8) * 8 * cols``."""
+    a = np.asarray(a, float)
+    rows, cols = a.shape
+    nvec = -(-rows // 8)
+    padded = np.zeros((nvec * 8, cols))
+    padded[:rows] = a
+    parts = [padded[8 * p : 8 * min(p + PANEL_BLOCKS, nvec)].T.reshape(-1) for p in range(0, nvec, PANEL_BLOCKS)]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def row_starts(a: np.ndarray) -> np.ndarray:
+    """For the C step's ``matvec_from_t``: of each group of four columns of ``a`` (rows x cols; the last group
+    the columns left), the first row that is not zero in any of them (``rows`` where all are zero)."""
+    a = np.asarray(a)
+    rows, cols = a.shape
+    starts = []
+    for j in range(0, max(cols, 1), 4):
+        nz = np.flatnonzero(np.any(a[:, j : j + 4] != 0.0, axis=1))
+        starts.append(int(nz[0]) if nz.size else rows)
+    return np.array(starts, int)
+
+
+def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, float | int | str], dict[str, tuple]]:
+    """The C controller's switches, sizes and macros (a string: its body), and its arrays ``name -> (values, ctype)``.
 
     Raises:
         ExportError: a controller the C export does not cover (see :data:`COVERS`).
@@ -163,6 +193,12 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
     trig = list(model.trig_inputs)
     di = ds + 2 * len(trig)
     dims = [di] + [w.shape[0] for w, _ in layers]
+    calls, enc_w, w_off, b_off = [], [], 0, 0
+    for lay_i, (w, _) in enumerate(layers):
+        act = int(lay_i < len(layers) - 1)
+        calls.append(f"X({lay_i}, {dims[lay_i]}, {dims[lay_i + 1]}, {w_off}, {b_off}, {act})")
+        enc_w.append(panels(w))
+        w_off, b_off = w_off + enc_w[-1].size, b_off + w.shape[0]
     box = ctrl.box
     if box is not None:
         idx = lean._box_idx
@@ -173,7 +209,13 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         pbox = pbox_off = hi = lo = np.zeros(0)
         E, b0 = np.zeros((0, n)), np.zeros(0)
     gov = ctrl._gov_limits or (np.zeros(H + 1), np.zeros(H + 1))
-    consts: dict[str, float | int] = {
+    # the entries of v that K and M read: not the columns that are zero in both, nor the disturbance's (the C
+    # step runs no disturbance observer: they stay zero)
+    live = np.any(lean.K != 0.0, axis=0) | np.any(lean.M != 0.0, axis=0)
+    if lean._dist is not None:
+        live[lean._dist] = False
+    vcols = np.flatnonzero(live)
+    consts: dict[str, float | int | str] = {
         "DKMPC_H": H,
         "DKMPC_N": n,
         "DKMPC_DS": ds,
@@ -183,6 +225,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "DKMPC_NSLACK": lay.n_slack,
         "DKMPC_NBOX": int(pbox_off.size),
         "DKMPC_NVEC": lean.M.shape[1],
+        "DKMPC_NVC": int(vcols.size),
         "DKMPC_DI": di,
         "DKMPC_NLAYERS": len(layers),
         "DKMPC_WMAX": max(dims + [ds]),
@@ -197,6 +240,8 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "DKMPC_THRUST_W2": float(model.thrust_w2) if thrust else 1.0,
         "DKMPC_ROT2": float(model.rotation2_scale),
         "DKMPC_ALPHA": 1.0 - math.exp(-ctrl.dt_s / motor_tau_s),
+        # X(layer, in, out, weight offset, bias offset, activation?) for each layer of the encoder
+        "DKMPC_ENC_LAYERS(X)": " ".join(calls),
     }
     nU = NU * H
     arrays: dict[str, tuple] = {
@@ -204,8 +249,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "dk_s_half": (model.s_half, "double"),
         "dk_z_offset": (model.z_offset, "double"),
         "dk_trig": (np.array(trig, int), "int"),
-        "dk_layer_dims": (np.array(dims, int), "int"),
-        "dk_enc_wt": (np.concatenate([w.T.reshape(-1) for w, _ in layers]) if layers else np.zeros(0), "double"),
+        "dk_enc_w": (np.concatenate(enc_w) if enc_w else np.zeros(0), "double"),
         "dk_enc_b": (np.concatenate([b for _, b in layers]) if layers else np.zeros(0), "double"),
         "dk_u_hover": (ctrl.u_hover, "double"),
         "dk_u_center": (model.u_center, "double"),
@@ -216,9 +260,11 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "dk_ub_sc": (ctrl.ub_u, "double"),
         "dk_u_mid": (ctrl._u_mid[:NU], "double"),
         "dk_u_rad": (ctrl._u_rad[:NU], "double"),
-        "dk_Kt": (lean.K.T, "double"),
-        "dk_Mt": (lean.M.T, "double"),
+        "dk_vcols": (vcols, "int"),
+        "dk_K": (panels(lean.K[:, vcols]), "double"),
+        "dk_M": (panels(lean.M[:, vcols]), "double"),
         "dk_pboxt": (pbox.T, "double"),
+        "dk_pbox_from": (row_starts(pbox), "int"),
         "dk_pbox_off": (pbox_off, "double"),
         "dk_box_hi": (hi, "double"),
         "dk_box_lo": (lo, "double"),
@@ -232,6 +278,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "dk_gov_p": (gov[0], "double"),
         "dk_gov_y": (gov[1], "double"),
         "dk_predt": (pb.pred_matrix.T, "double"),
+        "dk_pred_from": (row_starts(pb.pred_matrix), "int"),
         "dk_pred_off": (pb.pred_offset, "double"),
     }
     return consts, arrays
@@ -245,8 +292,20 @@ def _params_header(consts: dict, arrays: dict, what: str) -> str:
         "#define DKMPC_PARAMS_H",
         "",
     ]
+    out += [
+        "/* the numbers' alignment: one cache line, where the compiler has a way to ask for it */",
+        "#if defined(__GNUC__) || defined(__clang__)",
+        "#define DKMPC_ALIGN __attribute__((aligned(64)))",
+        "#elif defined(__STDC_VERSION__) && __STDC_VERSION__ >= 201112L",
+        "#define DKMPC_ALIGN _Alignas(64)",
+        "#else",
+        "#define DKMPC_ALIGN",
+        "#endif",
+        "",
+    ]
     for k, v in consts.items():
-        out.append(f"#define {k} {repr(float(v)) if isinstance(v, float) else int(v)}")
+        text = v if isinstance(v, str) else repr(float(v)) if isinstance(v, float) else int(v)
+        out.append(f"#define {k} {text}")
     out.append("")
     for name, (a, ctype) in arrays.items():
         out.append(f"extern const {ctype} {name}[{max(1, int(np.asarray(a).size))}];")

@@ -8,7 +8,8 @@
  *   3. the heading frame of the current state: the state, the last reference row (encoded) and the
  *      stage rows (rotated into v; the translation enters through three columns of K and M);
  *   4. the encoder lifts the two rows: z = [s_sc, thrust observables, mlp(s_sc, sin, cos)] - z_offset;
- *   5. U = K v, the unconstrained minimiser; if it keeps the input bounds and every soft limit on the
+ *   5. U = K v, the unconstrained minimiser (K and M keep only the entries of v they read, dk_vcols);
+ *      if it keeps the input bounds and every soft limit on the
  *      predicted states, it is the QP's solution; else DAQP solves the QP with f = M v and the
  *      limit rows' bounds b0 - E z0 (its working set kept from the solve before);
  *   6. a failed solve flies the shifted previous plan, then hover; the command is clipped to the
@@ -110,34 +111,154 @@ static void matvec_t(const double *restrict At, const double *restrict x, int ro
     }
 }
 
-/* y0 = A x0 and y1 = A x1 (At as in matvec_t), in one pass over A (each column read once, for both) */
-static void matvec2_t(const double *restrict At, const double *restrict x0, const double *restrict x1,
-                      int rows, int cols, double *restrict y0, double *restrict y1) {
-    int i, j;
-    for (i = 0; i < rows; i++) y0[i] = y1[i] = 0.0;
-    for (j = 0; j + 4 <= cols; j += 4) {
-        const double a0 = x0[j], a1 = x0[j + 1], a2 = x0[j + 2], a3 = x0[j + 3];
-        const double b0 = x1[j], b1 = x1[j + 1], b2 = x1[j + 2], b3 = x1[j + 3];
+/*
+ * y = A x as matvec_t, for an A whose columns are zero above a row: from[g] is the first row of the
+ * four columns 4g .. 4g + 3 (the last group: the columns left) that is not zero in any of them, so the
+ * pass over those columns starts there (the rows of a state-box prediction come stage by stage, and an
+ * input reaches only the stages after its own). The sum of each row is the same as matvec_t's.
+ */
+static void matvec_from_t(const double *restrict At, const double *restrict x, int rows, int cols,
+                          const int *restrict from, double *restrict y) {
+    int i, j, g = 0;
+    for (i = 0; i < rows; i++) y[i] = 0.0;
+    for (j = 0; j + 4 <= cols; j += 4, g++) {
+        const double a0 = x[j], a1 = x[j + 1], a2 = x[j + 2], a3 = x[j + 3];
         const double *c0 = At + (long)j * rows, *c1 = c0 + rows, *c2 = c1 + rows, *c3 = c2 + rows;
-        for (i = 0; i < rows; i++) {
-            y0[i] = y0[i] + a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
-            y1[i] = y1[i] + b0 * c0[i] + b1 * c1[i] + b2 * c2[i] + b3 * c3[i];
-        }
+        for (i = from[g]; i < rows; i++) y[i] = y[i] + a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
     }
     for (; j < cols; j++) {
-        const double a = x0[j], b = x1[j], *c0 = At + (long)j * rows;
-        for (i = 0; i < rows; i++) {
-            y0[i] += a * c0[i];
-            y1[i] += b * c0[i];
+        const double a = x[j], *c0 = At + (long)j * rows;
+        for (i = from[g]; i < rows; i++) y[i] += a * c0[i];
+    }
+}
+
+/*
+ * Panels: the large products (K v, M v, the encoder's layers) read their matrix as panels of up to DK_PB
+ * blocks of 8 rows (the rows padded with zeros to a multiple of 8); a panel of nb blocks holds its columns
+ * one after the other, nb * 8 numbers each (dkmpc.export.c_export.panels writes them). Each row of a panel
+ * is summed in a register over all the columns (even and odd columns apart, added last: twice the
+ * independent sums), and the panel is read once, in order, in runs of 64 bytes.
+ * With GCC or Clang a block is one vector of the compiler's vector extension (8 doubles: one AVX-512
+ * register, two AVX ones, four of NEON); elsewhere, or with -DDKMPC_PORTABLE, plain loops compute the same
+ * sums in the same order.
+ */
+#define DK_PB 4 /* blocks per panel (matvec_p and matvec2_p name the counts 1 to 4) */
+#if (defined(__GNUC__) || defined(__clang__)) && !defined(DKMPC_PORTABLE)
+typedef double dk_v8 __attribute__((vector_size(64), aligned(8)));
+#define DK_INLINE static inline __attribute__((always_inline))
+
+/* y (nb * 8) = the panel P (cols columns of nb blocks) times x */
+DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
+    dk_v8 a[DK_PB], b[DK_PB];
+    const dk_v8 *c = (const dk_v8 *)P;
+    int j, k;
+    for (k = 0; k < nb; k++) a[k] = b[k] = (dk_v8){0.0};
+    for (j = 0; j + 2 <= cols; j += 2, c += 2 * nb) {
+        const double u = x[j], w = x[j + 1];
+        for (k = 0; k < nb; k++) {
+            a[k] += u * c[k];
+            b[k] += w * c[nb + k];
         }
+    }
+    if (j < cols)
+        for (k = 0; k < nb; k++) a[k] += x[j] * c[k];
+    for (k = 0; k < nb; k++) {
+        a[k] += b[k];
+        memcpy(y + 8 * k, &a[k], sizeof a[k]);
+    }
+}
+
+/* y0 = P x0 and y1 = P x1 (nb * 8 each), in one pass over the panel */
+DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
+                      int nb, double *restrict y0, double *restrict y1) {
+    dk_v8 a[DK_PB], b[DK_PB];
+    const dk_v8 *c = (const dk_v8 *)P;
+    int j, k;
+    for (k = 0; k < nb; k++) a[k] = b[k] = (dk_v8){0.0};
+    for (j = 0; j < cols; j++, c += nb) {
+        const double u = x0[j], w = x1[j];
+        for (k = 0; k < nb; k++) {
+            a[k] += u * c[k];
+            b[k] += w * c[k];
+        }
+    }
+    for (k = 0; k < nb; k++) {
+        memcpy(y0 + 8 * k, &a[k], sizeof a[k]);
+        memcpy(y1 + 8 * k, &b[k], sizeof b[k]);
+    }
+}
+#else
+#define DK_INLINE static
+DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
+    double a[8 * DK_PB], b[8 * DK_PB];
+    int i, j, n = 8 * nb;
+    for (i = 0; i < n; i++) a[i] = b[i] = 0.0;
+    for (j = 0; j + 2 <= cols; j += 2, P += 2 * n) {
+        const double u = x[j], w = x[j + 1];
+        for (i = 0; i < n; i++) {
+            a[i] += u * P[i];
+            b[i] += w * P[n + i];
+        }
+    }
+    if (j < cols)
+        for (i = 0; i < n; i++) a[i] += x[j] * P[i];
+    for (i = 0; i < n; i++) y[i] = a[i] + b[i];
+}
+
+DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
+                      int nb, double *restrict y0, double *restrict y1) {
+    int i, j, n = 8 * nb;
+    for (i = 0; i < n; i++) y0[i] = y1[i] = 0.0;
+    for (j = 0; j < cols; j++, P += n) {
+        const double u = x0[j], w = x1[j];
+        for (i = 0; i < n; i++) {
+            y0[i] += u * P[i];
+            y1[i] += w * P[i];
+        }
+    }
+}
+#endif
+
+/* y (rows) = A x, A (rows x cols) as panels; the block counts as constants, so each sum stays in registers */
+static void matvec_p(const double *restrict P, const double *restrict x, int rows, int cols, double *restrict y) {
+    double t[8 * DK_PB];
+    int p, nb, nvec = (rows + 7) / 8;
+    for (p = 0; p < nvec; p += nb, P += (long)cols * nb * 8) {
+        nb = nvec - p < DK_PB ? nvec - p : DK_PB;
+        switch (nb) {
+        case 4: panel1(P, x, cols, 4, t); break;
+        case 3: panel1(P, x, cols, 3, t); break;
+        case 2: panel1(P, x, cols, 2, t); break;
+        default: panel1(P, x, cols, 1, t);
+        }
+        memcpy(y + 8 * p, t, sizeof(double) * (size_t)(rows - 8 * p < 8 * nb ? rows - 8 * p : 8 * nb));
+    }
+}
+
+/* y0 = A x0 and y1 = A x1, A as panels, in one pass over A */
+static void matvec2_p(const double *restrict P, const double *restrict x0, const double *restrict x1, int rows,
+                      int cols, double *restrict y0, double *restrict y1) {
+    double t0[8 * DK_PB], t1[8 * DK_PB];
+    int p, nb, n, nvec = (rows + 7) / 8;
+    for (p = 0; p < nvec; p += nb, P += (long)cols * nb * 8) {
+        nb = nvec - p < DK_PB ? nvec - p : DK_PB;
+        switch (nb) {
+        case 4: panel2(P, x0, x1, cols, 4, t0, t1); break;
+        case 3: panel2(P, x0, x1, cols, 3, t0, t1); break;
+        case 2: panel2(P, x0, x1, cols, 2, t0, t1); break;
+        default: panel2(P, x0, x1, cols, 1, t0, t1);
+        }
+        n = rows - 8 * p < 8 * nb ? rows - 8 * p : 8 * nb;
+        memcpy(y0 + 8 * p, t0, sizeof(double) * (size_t)n);
+        memcpy(y1 + 8 * p, t1, sizeof(double) * (size_t)n);
     }
 }
 
 #if DKMPC_THRUST
-/* The 12 thrust observables of a 16-state s (dkmpc.koopman.numpy_model.thrust_terms). */
-static void thrust_observables(const double *s, double *out) {
-    double sr = sin(s[3]), sp = sin(s[4]), sy = sin(s[5]);
-    double cr = cos(s[3]), cp = cos(s[4]), cy = cos(s[5]);
+/* The 12 thrust observables of a 16-state s (dkmpc.koopman.numpy_model.thrust_terms); sn, cs: attitude_trig */
+static void thrust_observables(const double *s, const double *sn, const double *cs, double *out) {
+    double sr = sn[0], sp = sn[1], sy = sn[2];
+    double cr = cs[0], cp = cs[1], cy = cs[2];
     double p = s[9], q = s[10], r = s[11];
     double t = 0.25 * (s[12] * s[12] + s[13] * s[13] + s[14] * s[14] + s[15] * s[15]) / DKMPC_THRUST_W2;
     double e3[3], e1[3], e2[3], kt = DKMPC_ROT2 * t, pq2 = p * p + q * q;
@@ -160,71 +281,96 @@ static void thrust_observables(const double *s, double *out) {
 }
 #endif
 
-/* the encoder input [s_sc, sin(s[trig]), cos(s[trig])] of the model state s */
-static void encoder_input(const double *s, double *h) {
+#if DKMPC_THRUST || DKMPC_NTRIG > 0
+/* sin and cos of the attitude s[3..5] (roll, pitch, yaw), computed once for the encoder input and the thrust */
+static void attitude_trig(const double *s, double *sn, double *cs) {
+    int i;
+    for (i = 0; i < 3; i++) {
+        sn[i] = sin(s[3 + i]);
+        cs[i] = cos(s[3 + i]);
+    }
+}
+#endif
+
+/* the encoder input [s_sc, sin(s[trig]), cos(s[trig])] of the model state s (sn, cs: attitude_trig) */
+static void encoder_input(const double *s, const double *sn, const double *cs, double *h) {
     int i;
     for (i = 0; i < DKMPC_DS; i++) h[i] = (s[i] - dk_s_center[i]) / dk_s_half[i];
 #if DKMPC_NTRIG > 0
     for (i = 0; i < DKMPC_NTRIG; i++) {
-        h[DKMPC_DS + i] = sin(s[dk_trig[i]]);
-        h[DKMPC_DS + DKMPC_NTRIG + i] = cos(s[dk_trig[i]]);
+        int k = dk_trig[i], att = k >= 3 && k <= 5;
+        h[DKMPC_DS + i] = att ? sn[k - 3] : sin(s[k]);
+        h[DKMPC_DS + DKMPC_NTRIG + i] = att ? cs[k - 3] : cos(s[k]);
     }
+#else
+    (void)sn;
+    (void)cs;
 #endif
 }
 
 /* z = [s_sc, thrust observables, mlp] - z_offset (or mlp - z_offset) from the MLP's output h */
-static void latent(const double *s, const double *h, double *z) {
+static void latent(const double *s, const double *sn, const double *cs, const double *h, double *z) {
     int i;
 #if DKMPC_STATE_INCLUSIVE
     int k = 0;
     for (i = 0; i < DKMPC_DS; i++) z[k++] = (s[i] - dk_s_center[i]) / dk_s_half[i];
 #if DKMPC_THRUST
-    thrust_observables(s, z + k);
+    thrust_observables(s, sn, cs, z + k);
     k += 12;
+#else
+    (void)sn;
+    (void)cs;
 #endif
     for (i = 0; k < DKMPC_N; i++) z[k++] = h[i];
 #else
+    (void)sn;
+    (void)cs;
     for (i = 0; i < DKMPC_N; i++) z[i] = h[i];
 #endif
     for (i = 0; i < DKMPC_N; i++) z[i] -= dk_z_offset[i];
 }
 
+/*
+ * One layer of the encoder on both rows: y = W x + b (W from w_off in dk_enc_w, as panels;
+ * b from b_off in dk_enc_b), then the activation where act is 1. DKMPC_ENC_LAYERS (dkmpc_params.h) calls it
+ * once per layer with the layer's sizes as constants, so the compiler specialises each call to its sizes.
+ */
+static inline void enc_layer(const double *x0, const double *x1, int in, int out, int w_off, int b_off, int act,
+                             double *y0, double *y1) {
+    int i;
+    matvec2_p(dk_enc_w + w_off, x0, x1, out, in, y0, y1);
+    for (i = 0; i < out; i++) {
+        y0[i] += dk_enc_b[b_off + i];
+        y1[i] += dk_enc_b[b_off + i];
+    }
+#if DKMPC_NLAYERS > 1
+    if (act) {
+        activate(y0, out);
+        activate(y1, out);
+    }
+#else
+    (void)act;
+#endif
+}
+
+/* layer l reads the buffers of its parity and writes the others' (c->h0 are the input's) */
+#define DK_BUF_IN(l) ((l) % 2 ? c->h1 : c->h0)
+#define DK_BUF_OUT(l) ((l) % 2 ? c->h0 : c->h1)
+#define DK_LAYER(l, in, out, w_off, b_off, act) \
+    enc_layer(DK_BUF_IN(l)[0], DK_BUF_IN(l)[1], in, out, w_off, b_off, act, DK_BUF_OUT(l)[0], DK_BUF_OUT(l)[1]);
+
 /* z0, z1 (N) of the model states s0, s1 (DS, in the model's frame): both rows in one pass over the weights */
 static void encode2(dkmpc_t *c, const double *s0, const double *s1, double *z0, double *z1) {
-    double *h0 = c->h0[0], *h1 = c->h0[1];
-    encoder_input(s0, h0);
-    encoder_input(s1, h1);
-#if DKMPC_NLAYERS > 0
-    {
-        double *g0 = c->h1[0], *g1 = c->h1[1], *tmp;
-        int i, l, width = DKMPC_DI, off_w = 0, off_b = 0;
-        for (l = 0; l < DKMPC_NLAYERS; l++) {
-            int out = dk_layer_dims[l + 1];
-            matvec2_t(dk_enc_wt + off_w, h0, h1, out, width, g0, g1);
-            for (i = 0; i < out; i++) {
-                g0[i] += dk_enc_b[off_b + i];
-                g1[i] += dk_enc_b[off_b + i];
-            }
-#if DKMPC_NLAYERS > 1
-            if (l < DKMPC_NLAYERS - 1) {
-                activate(g0, out);
-                activate(g1, out);
-            }
+    double sn[2][3] = {{0.0}}, cs[2][3] = {{0.0}};
+#if DKMPC_THRUST || DKMPC_NTRIG > 0
+    attitude_trig(s0, sn[0], cs[0]);
+    attitude_trig(s1, sn[1], cs[1]);
 #endif
-            off_w += out * width;
-            off_b += out;
-            width = out;
-            tmp = h0;
-            h0 = g0;
-            g0 = tmp;
-            tmp = h1;
-            h1 = g1;
-            g1 = tmp;
-        }
-    }
-#endif
-    latent(s0, h0, z0);
-    latent(s1, h1, z1);
+    encoder_input(s0, sn[0], cs[0], c->h0[0]);
+    encoder_input(s1, sn[1], cs[1], c->h0[1]);
+    DKMPC_ENC_LAYERS(DK_LAYER)
+    latent(s0, sn[0], cs[0], DK_BUF_IN(DKMPC_NLAYERS)[0], z0);
+    latent(s1, sn[1], cs[1], DK_BUF_IN(DKMPC_NLAYERS)[1], z1);
 }
 
 static void governor(dkmpc_t *c, const double *s, const double *ref) {
@@ -309,7 +455,7 @@ static int solve_qp(dkmpc_t *c, const double *z0, double *U) {
     int i;
     double ff = 0.0;
     DAQPResult res;
-    matvec_t(dk_Mt, c->v, DKMPC_NU, DKMPC_NVEC, c->f);
+    matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
     for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
     matvec_t(dk_Et, z0, DKMPC_M, DKMPC_N, c->rowval);
     for (i = 0; i < DKMPC_M; i++) {
@@ -393,10 +539,11 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
     memcpy(z0, v, sizeof(double) * DKMPC_N);
     memcpy(c->z0, v, sizeof(double) * DKMPC_N);
     c->z0_ok = 1;
-    matvec_t(dk_Kt, v, DKMPC_NU, DKMPC_NVEC, U);
+    for (i = 0; i < DKMPC_NVC; i++) c->vc[i] = v[dk_vcols[i]];
+    matvec_p(dk_K, c->vc, DKMPC_NU, DKMPC_NVC, U);
     feasible = 1;
     for (i = 0; i < DKMPC_NU && feasible; i++) feasible = fabs(U[i] - dk_u_mid[i % 4]) <= dk_u_rad[i % 4];
-    if (feasible && DKMPC_NBOX > 0) matvec_t(dk_pboxt, c->zu, DKMPC_NBOX, NP, c->rowval);
+    if (feasible && DKMPC_NBOX > 0) matvec_from_t(dk_pboxt, c->zu, DKMPC_NBOX, NP, dk_pbox_from, c->rowval);
     for (i = 0; i < DKMPC_NBOX && feasible; i++) {
         double acc = c->rowval[i] + dk_pbox_off[i];
         feasible = acc <= dk_box_hi[i] && acc >= dk_box_lo[i];
@@ -446,7 +593,7 @@ void dkmpc_predict(const dkmpc_t *c, double *pred) {
     for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = c->has_plan ? c->plan[i] : 0.0;
     if (!c->has_plan)
         for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = (dk_u_hover[i % 4] - dk_u_center[i % 4]) / dk_u_half[i % 4];
-    matvec_t(dk_predt, zu, (DKMPC_H + 1) * 12, NP, pred);
+    matvec_from_t(dk_predt, zu, (DKMPC_H + 1) * 12, NP, dk_pred_from, pred);
     for (i = 0; i < (DKMPC_H + 1) * 12; i++) pred[i] += dk_pred_off[i];
     cs = cos(c->origin[2]);
     sn = sin(c->origin[2]);

@@ -37,6 +37,7 @@ typedef struct {
     double s[DKMPC_DS];
     double gref[(DKMPC_H + 1) * 12];
     double v[DKMPC_NVEC];
+    double vc[DKMPC_NVC];        /* the entries of v that K and M read (dk_vcols) */
     double zu[DKMPC_N + DKMPC_NU];
     double f[DKMPC_NV];
     double bu[DKMPC_NV + DKMPC_M];
