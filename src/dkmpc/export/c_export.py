@@ -268,7 +268,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "dk_pbox_off": (pbox_off, "double"),
         "dk_box_hi": (hi, "double"),
         "dk_box_lo": (lo, "double"),
-        "dk_Et": (E.T, "double"),
+        "dk_E": (panels(E), "double"),
         "dk_b0": (b0, "double"),
         "dk_hess": (qp.H, "double"),
         "dk_G": (qp.rows, "double"),

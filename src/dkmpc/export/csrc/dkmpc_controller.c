@@ -91,31 +91,11 @@ static void activate(double *g, int n) {
 #endif
 
 /*
- * y (rows) = A x, with A stored column by column (At: cols x rows, row-major, that is A's transpose):
- * y accumulates x[j] times column j, in order of j, four columns per pass over y (one load and one
- * store of y per four columns). The rows are independent, so the compiler vectorises them without a
- * reassociation flag, and A is read once, in order.
- */
-static void matvec_t(const double *restrict At, const double *restrict x, int rows, int cols,
-                     double *restrict y) {
-    int i, j;
-    for (i = 0; i < rows; i++) y[i] = 0.0;
-    for (j = 0; j + 4 <= cols; j += 4) {
-        const double a0 = x[j], a1 = x[j + 1], a2 = x[j + 2], a3 = x[j + 3];
-        const double *c0 = At + (long)j * rows, *c1 = c0 + rows, *c2 = c1 + rows, *c3 = c2 + rows;
-        for (i = 0; i < rows; i++) y[i] = y[i] + a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
-    }
-    for (; j < cols; j++) {
-        const double a = x[j], *c0 = At + (long)j * rows;
-        for (i = 0; i < rows; i++) y[i] += a * c0[i];
-    }
-}
-
-/*
- * y = A x as matvec_t, for an A whose columns are zero above a row: from[g] is the first row of the
- * four columns 4g .. 4g + 3 (the last group: the columns left) that is not zero in any of them, so the
- * pass over those columns starts there (the rows of a state-box prediction come stage by stage, and an
- * input reaches only the stages after its own). The sum of each row is the same as matvec_t's.
+ * y (rows) = A x, with A stored column by column (At: cols x rows, row-major, that is A's transpose), for
+ * an A whose columns are zero above a row: from[g] is the first row of the four columns 4g .. 4g + 3 (the
+ * last group: the columns left) that is not zero in any of them, so the pass over those columns starts
+ * there (the rows of a state-box prediction come stage by stage, and an input reaches only the stages
+ * after its own). y accumulates x[j] times column j, in order of j, four columns per pass over y.
  */
 static void matvec_from_t(const double *restrict At, const double *restrict x, int rows, int cols,
                           const int *restrict from, double *restrict y) {
@@ -146,22 +126,25 @@ static void matvec_from_t(const double *restrict At, const double *restrict x, i
 #if (defined(__GNUC__) || defined(__clang__)) && !defined(DKMPC_PORTABLE)
 typedef double dk_v8 __attribute__((vector_size(64), aligned(8)));
 #define DK_INLINE static inline __attribute__((always_inline))
+#define DK_SPLAT(s) {(s), (s), (s), (s), (s), (s), (s), (s)} /* explicit: no scalar-vector mixing */
 
 /* y (nb * 8) = the panel P (cols columns of nb blocks) times x */
 DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
+    const dk_v8 zero = DK_SPLAT(0.0), *c = (const dk_v8 *)P;
     dk_v8 a[DK_PB], b[DK_PB];
-    const dk_v8 *c = (const dk_v8 *)P;
     int j, k;
-    for (k = 0; k < nb; k++) a[k] = b[k] = (dk_v8){0.0};
+    for (k = 0; k < nb; k++) a[k] = b[k] = zero;
     for (j = 0; j + 2 <= cols; j += 2, c += 2 * nb) {
-        const double u = x[j], w = x[j + 1];
+        const dk_v8 u = DK_SPLAT(x[j]), w = DK_SPLAT(x[j + 1]);
         for (k = 0; k < nb; k++) {
             a[k] += u * c[k];
             b[k] += w * c[nb + k];
         }
     }
-    if (j < cols)
-        for (k = 0; k < nb; k++) a[k] += x[j] * c[k];
+    if (j < cols) {
+        const dk_v8 u = DK_SPLAT(x[j]);
+        for (k = 0; k < nb; k++) a[k] += u * c[k];
+    }
     for (k = 0; k < nb; k++) {
         a[k] += b[k];
         memcpy(y + 8 * k, &a[k], sizeof a[k]);
@@ -171,12 +154,12 @@ DK_INLINE void panel1(const double *restrict P, const double *restrict x, int co
 /* y0 = P x0 and y1 = P x1 (nb * 8 each), in one pass over the panel */
 DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
                       int nb, double *restrict y0, double *restrict y1) {
+    const dk_v8 zero = DK_SPLAT(0.0), *c = (const dk_v8 *)P;
     dk_v8 a[DK_PB], b[DK_PB];
-    const dk_v8 *c = (const dk_v8 *)P;
     int j, k;
-    for (k = 0; k < nb; k++) a[k] = b[k] = (dk_v8){0.0};
+    for (k = 0; k < nb; k++) a[k] = b[k] = zero;
     for (j = 0; j < cols; j++, c += nb) {
-        const double u = x0[j], w = x1[j];
+        const dk_v8 u = DK_SPLAT(x0[j]), w = DK_SPLAT(x1[j]);
         for (k = 0; k < nb; k++) {
             a[k] += u * c[k];
             b[k] += w * c[k];
@@ -457,7 +440,7 @@ static int solve_qp(dkmpc_t *c, const double *z0, double *U) {
     DAQPResult res;
     matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
     for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
-    matvec_t(dk_Et, z0, DKMPC_M, DKMPC_N, c->rowval);
+    matvec_p(dk_E, z0, DKMPC_M, DKMPC_N, c->rowval);
     for (i = 0; i < DKMPC_M; i++) {
         c->bu[DKMPC_NV + i] = dk_b0[i] - c->rowval[i];
         if (!isfinite(c->bu[DKMPC_NV + i])) return 0;
