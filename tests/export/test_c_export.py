@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from dkmpc.cli import main
+from dkmpc.control.base import Measurement
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
 from dkmpc.control.qp import FixedHessianQP
 from dkmpc.experiments.setup import shipped_model_path
@@ -221,6 +222,26 @@ def test_c_controller_through_ctypes_flies_as_a_pilot(model, built, states):
     c = replay_c(lib, xs, refs)
     py = replay_python(Pilot(ctrl), xs, refs)
     np.testing.assert_array_equal(py["u"], c["u"])  # the same compiled step, called from Python
+    # the C step's prediction is the Python controller's, on the steps both solved (negative control: the
+    # prediction of the step before is not)
+    ctrl.reset()
+    pilot = dkmpc_pilot(model, built[2], PELICAN.motor_tau_s)
+    pilot.controller.reset()
+    pilot.estimator.reset()
+    compared, previous = 0, None
+    for k in range(120):
+        res = pilot.controller.compute(pilot.estimator.estimate(Measurement(xs[k])), refs[k])
+        pilot.estimator.update(res.u)
+        c_res = ctrl.compute(xs[k], refs[k])
+        pred = ctrl.predicted_x()
+        assert pred.shape == (H + 1, 12)
+        if str(res.status) == str(c_res.status) == "ok":
+            np.testing.assert_allclose(pred, res.predicted_x, rtol=0, atol=1e-9)
+            if previous is not None and k % 20 == 0:
+                assert np.abs(previous - res.predicted_x).max() > 1e-6
+            compared += 1
+        previous = pred
+    assert compared >= 100
     ctrl.reset()
     a = ctrl.compute(xs[0], refs[0]).u
     ctrl.reset()

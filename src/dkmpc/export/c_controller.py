@@ -4,8 +4,9 @@ The C step runs its own rotor observer, so it takes the 12-state measurement:
 fly it as ``Pilot(CController(...))`` (the default :class:`~dkmpc.control.base.StateOnly`
 estimator). The library is an export's ``libdkmpc.so`` (``make -C DIR libdkmpc.so``,
 or :func:`load`, which builds it). Each ``compute`` is one foreign call on
-buffers owned here; the plan's prediction is not returned (``predicted_x`` is
-``None``: the C step computes none).
+buffers owned here; the plan's prediction is not in its result (``predicted_x`` is
+``None``: the C step computes none), but :meth:`CController.predicted_x` asks the C
+side for the last step's (``dkmpc_predict``).
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ class CController:
         self._x = np.zeros(NX)
         self._u = np.zeros(NU)
         self._step = lib.dkmpc_step
+        lib.dkmpc_predict.argtypes = [ctypes.c_void_p] * 2
+        self._pred = np.zeros((self._h + 1, NX))
 
     @property
     def dt_s(self) -> float:
@@ -82,6 +85,12 @@ class CController:
             raise ConfigError(f"compute got ref {r.shape}; expected ({self._h + 1}, {NX})")
         status = self._step(self._ptr, self._x.ctypes.data, r.ctypes.data, self._u.ctypes.data)
         return ControlResult(self._u.copy(), _STATUS[int(status)], time.perf_counter() - t0, None)
+
+    def predicted_x(self) -> np.ndarray:
+        """The last step's predicted states ``(H+1, 12)`` [physical units, world frame]: the plan it chose (or
+        the one it fell back on; hover inputs without one) rolled through the model from that step's state."""
+        self._lib.dkmpc_predict(ctypes.c_void_p(self._ptr), self._pred.ctypes.data)
+        return self._pred.copy()
 
     def __del__(self) -> None:
         lib = getattr(self, "_lib", None)

@@ -214,7 +214,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
     live = np.any(lean.K != 0.0, axis=0) | np.any(lean.M != 0.0, axis=0)
     if lean._dist is not None:
         live[lean._dist] = False
-    vcols = np.flatnonzero(live)
+    vcols = np.flatnonzero(live) if live.any() else np.zeros(1, int)  # C99 has no empty arrays
     consts: dict[str, float | int | str] = {
         "DKMPC_H": H,
         "DKMPC_N": n,
