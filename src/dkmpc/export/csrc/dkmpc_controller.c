@@ -202,6 +202,9 @@ DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const
 }
 #endif
 
+/* the rows of A in the panel of nb blocks from block p (the last panel's padding left out) */
+static int panel_rows(int rows, int p, int nb) { return rows - 8 * p < 8 * nb ? rows - 8 * p : 8 * nb; }
+
 /* y (rows) = A x, A (rows x cols) as panels; the block counts as constants, so each sum stays in registers */
 static void matvec_p(const double *restrict P, const double *restrict x, int rows, int cols, double *restrict y) {
     double t[8 * DK_PB];
@@ -214,7 +217,7 @@ static void matvec_p(const double *restrict P, const double *restrict x, int row
         case 2: panel1(P, x, cols, 2, t); break;
         default: panel1(P, x, cols, 1, t);
         }
-        memcpy(y + 8 * p, t, sizeof(double) * (size_t)(rows - 8 * p < 8 * nb ? rows - 8 * p : 8 * nb));
+        memcpy(y + 8 * p, t, sizeof(double) * (size_t)panel_rows(rows, p, nb));
     }
 }
 
@@ -231,7 +234,7 @@ static void matvec2_p(const double *restrict P, const double *restrict x0, const
         case 2: panel2(P, x0, x1, cols, 2, t0, t1); break;
         default: panel2(P, x0, x1, cols, 1, t0, t1);
         }
-        n = rows - 8 * p < 8 * nb ? rows - 8 * p : 8 * nb;
+        n = panel_rows(rows, p, nb);
         memcpy(y0 + 8 * p, t0, sizeof(double) * (size_t)n);
         memcpy(y1 + 8 * p, t1, sizeof(double) * (size_t)n);
     }
