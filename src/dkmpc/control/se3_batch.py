@@ -20,15 +20,9 @@ from rotorpy.controllers.quadrotor_control import SE3Control
 from dkmpc.errors import ConfigError
 from dkmpc.plant.batch_plant import quat_to_rotmat_batch
 from dkmpc.plant.profiles import PELICAN
+from dkmpc.plant.rowwise import RowwiseMatrix, cross_rows, dot_rows, matmul_rows, norm_rows
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NX, euler_to_quat
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of ``(B, 3)`` arrays."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
 
 
 class BatchSE3:
@@ -71,8 +65,8 @@ class BatchSE3:
         self.kd_att = float(ctrl.kd_att if kd_att is None else kd_att)
         self._mass = float(ctrl.mass)
         self._g = float(ctrl.g)
-        self._inertia_t = np.asarray(ctrl.inertia, dtype=float).T.copy()
-        self._tm_to_f_t = np.asarray(ctrl.TM_to_f, dtype=float).T.copy()
+        self._inertia_t = RowwiseMatrix(np.asarray(ctrl.inertia, dtype=float).T)
+        self._tm_to_f_t = RowwiseMatrix(np.asarray(ctrl.TM_to_f, dtype=float).T)
         self._k_eta = float(ctrl.k_eta)
         self._u_min = vehicle.u_min
         self._u_max = vehicle.u_max
@@ -120,20 +114,20 @@ class BatchSE3:
             -self.kp_pos * (x[:, 0:3] - r0[:, 0:3]) - self.kd_pos * (x[:, 6:9] - r0[:, 6:9]) + acc + [0.0, 0.0, self._g]
         )
         rot = quat_to_rotmat_batch(euler_to_quat(x[:, 3:6]))
-        u1 = (f_des * rot[:, :, 2]).sum(axis=1)  # thrust: F_des projected on b3
+        u1 = dot_rows(f_des, rot[:, :, 2])  # thrust: F_des projected on b3
         with np.errstate(invalid="ignore", divide="ignore"):
-            b3_des = f_des / np.sqrt((f_des * f_des).sum(axis=1))[:, None]
+            b3_des = f_des / norm_rows(f_des)[:, None]
             c1_des = np.stack([np.cos(yaw_des), np.sin(yaw_des), np.zeros(b)], axis=1)
-            b2_des = _cross(b3_des, c1_des)
-            b2_des /= np.sqrt((b2_des * b2_des).sum(axis=1))[:, None]
-            b1_des = _cross(b2_des, b3_des)
+            b2_des = cross_rows(b3_des, c1_des)
+            b2_des /= norm_rows(b2_des)[:, None]
+            b1_des = cross_rows(b2_des, b3_des)
             r_des = np.stack([b1_des, b2_des, b3_des], axis=2)
-            s_err = 0.5 * (r_des.transpose(0, 2, 1) @ rot - rot.transpose(0, 2, 1) @ r_des)
+            s_err = 0.5 * (matmul_rows(r_des.transpose(0, 2, 1), rot) - matmul_rows(rot.transpose(0, 2, 1), r_des))
             att_err = np.stack([-s_err[:, 1, 2], s_err[:, 0, 2], -s_err[:, 0, 1]], axis=1)
             w_err = w.copy()
             w_err[:, 2] -= yaw_dot
-            u2 = (-self.kp_att * att_err - self.kd_att * w_err) @ self._inertia_t + _cross(w, w @ self._inertia_t)
-            thrusts = np.concatenate([u1[:, None], u2], axis=1) @ self._tm_to_f_t
+            u2 = self._inertia_t(-self.kp_att * att_err - self.kd_att * w_err) + cross_rows(w, self._inertia_t(w))
+            thrusts = self._tm_to_f_t(np.concatenate([u1[:, None], u2], axis=1))
             speeds = thrusts / self._k_eta
             u = np.sign(speeds) * np.sqrt(np.abs(speeds))
         bad = ~np.all(np.isfinite(u), axis=1)

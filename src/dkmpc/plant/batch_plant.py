@@ -35,6 +35,7 @@ from rotorpy.vehicles.multirotor import Multirotor
 
 from dkmpc.errors import PlantError
 from dkmpc.plant.profiles import PELICAN
+from dkmpc.plant.rowwise import RowwiseMatrix, matvec_rows, norm_rows, vecmat_rows
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NU, NX, euler_to_quat, quat_to_euler, wrap_angle
 
@@ -62,32 +63,36 @@ def _bilinear(n_a: int, n_b: int, terms: list[dict[tuple[int, int], float]]) -> 
 
 
 #: q q^T (q = [x, y, z, w]) -> |q|^2 R(q / |q|) row-major (SciPy's ``as_matrix`` formula), then |q|^2.
-_QQ_TO_R = _bilinear(
-    4,
-    4,
-    [
-        {(0, 0): 1, (1, 1): -1, (2, 2): -1, (3, 3): 1},  # R00 = x2 - y2 - z2 + w2
-        {(0, 1): 2, (2, 3): -2},  # R01 = 2 (xy - zw)
-        {(0, 2): 2, (1, 3): 2},  # R02 = 2 (xz + yw)
-        {(0, 1): 2, (2, 3): 2},  # R10 = 2 (xy + zw)
-        {(0, 0): -1, (1, 1): 1, (2, 2): -1, (3, 3): 1},  # R11 = -x2 + y2 - z2 + w2
-        {(1, 2): 2, (0, 3): -2},  # R12 = 2 (yz - xw)
-        {(0, 2): 2, (1, 3): -2},  # R20 = 2 (xz - yw)
-        {(1, 2): 2, (0, 3): 2},  # R21 = 2 (yz + xw)
-        {(0, 0): -1, (1, 1): -1, (2, 2): 1, (3, 3): 1},  # R22 = -x2 - y2 + z2 + w2
-        {(0, 0): 1, (1, 1): 1, (2, 2): 1, (3, 3): 1},  # |q|^2
-    ],
+_QQ_TO_R = RowwiseMatrix(
+    _bilinear(
+        4,
+        4,
+        [
+            {(0, 0): 1, (1, 1): -1, (2, 2): -1, (3, 3): 1},  # R00 = x2 - y2 - z2 + w2
+            {(0, 1): 2, (2, 3): -2},  # R01 = 2 (xy - zw)
+            {(0, 2): 2, (1, 3): 2},  # R02 = 2 (xz + yw)
+            {(0, 1): 2, (2, 3): 2},  # R10 = 2 (xy + zw)
+            {(0, 0): -1, (1, 1): 1, (2, 2): -1, (3, 3): 1},  # R11 = -x2 + y2 - z2 + w2
+            {(1, 2): 2, (0, 3): -2},  # R12 = 2 (yz - xw)
+            {(0, 2): 2, (1, 3): -2},  # R20 = 2 (xz - yw)
+            {(1, 2): 2, (0, 3): 2},  # R21 = 2 (yz + xw)
+            {(0, 0): -1, (1, 1): -1, (2, 2): 1, (3, 3): 1},  # R22 = -x2 - y2 + z2 + w2
+            {(0, 0): 1, (1, 1): 1, (2, 2): 1, (3, 3): 1},  # |q|^2
+        ],
+    )
 )
 #: q w^T -> 0.5 G(q)^T w, RotorPy's ``quat_dot`` (G = [[q3, q2, -q1, -q0], [-q2, q3, q0, -q1], [q1, -q0, q3, -q2]]).
-_QW_TO_QDOT = _bilinear(
-    4,
-    3,
-    [
-        {(3, 0): 0.5, (2, 1): -0.5, (1, 2): 0.5},
-        {(2, 0): 0.5, (3, 1): 0.5, (0, 2): -0.5},
-        {(1, 0): -0.5, (0, 1): 0.5, (3, 2): 0.5},
-        {(0, 0): -0.5, (1, 1): -0.5, (2, 2): -0.5},
-    ],
+_QW_TO_QDOT = RowwiseMatrix(
+    _bilinear(
+        4,
+        3,
+        [
+            {(3, 0): 0.5, (2, 1): -0.5, (1, 2): 0.5},
+            {(2, 0): 0.5, (3, 1): 0.5, (0, 2): -0.5},
+            {(1, 0): -0.5, (0, 1): 0.5, (3, 2): 0.5},
+            {(0, 0): -0.5, (1, 1): -0.5, (2, 2): -0.5},
+        ],
+    )
 )
 #: a b^T -> a x b.
 _CROSS = _bilinear(3, 3, [{(1, 2): 1, (2, 1): -1}, {(2, 0): 1, (0, 2): -1}, {(0, 1): 1, (1, 0): -1}])
@@ -102,7 +107,7 @@ def quat_to_rotmat_batch(q: np.ndarray) -> np.ndarray:
     Returns:
         ``(B, 3, 3)`` rotation matrices.
     """
-    rn = (q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ _QQ_TO_R
+    rn = _QQ_TO_R((q[:, :, None] * q[:, None, :]).reshape(-1, 16))
     return (rn[:, :9] / rn[:, 9:]).reshape(-1, 3, 3)
 
 
@@ -167,7 +172,7 @@ class BatchRotorPyPlant:
             raise PlantError(f"RotorPy rotor geometry has shape {geom.shape}; expected ({NU}, 3)")
         hats = _hat_rows(geom)  # hat(r_k) a = r_k x a
         # hub airspeed l_k = va + w x r_k; as rows (w x r)^T = w^T hat(r): w (B, 3) @ (3, 12) -> (B, 4 * 3)
-        self._w_to_local = np.concatenate(list(hats), axis=1)
+        self._w_to_local = RowwiseMatrix(np.concatenate(list(hats), axis=1))
         kdiag = np.diag(np.asarray(mr.rotor_drag_matrix, dtype=float))  # (kd, kd, kz)
         wrench = np.zeros((5 * NU, 6))
         for k in range(NU):
@@ -179,11 +184,13 @@ class BatchRotorPyPlant:
             wrench[3 * NU + k, 2] = 1.0  # T_k e3
             wrench[3 * NU + k, 3:6] = hats[k][:, 2]  # r_k x T_k e3
             wrench[4 * NU + k, 5] = float(mr.rotor_dir[k]) * float(mr.k_m)  # yaw drag torque
-        self._wrench = wrench
+        self._wrench = RowwiseMatrix(wrench)
+        self._wrench_calm = RowwiseMatrix(wrench[3 * NU :])  # without aero: thrust and yaw drag only
         inertia = np.asarray(mr.inertia, dtype=float)
-        self._inertia_t = inertia.T.copy()
-        self._inv_inertia_t = np.asarray(mr.inv_inertia, dtype=float).T.copy()
-        self._cross_inv_inertia = _CROSS @ self._inv_inertia_t  # w (I w)^T -> I^-1 (w x I w)
+        inv_inertia_t = np.asarray(mr.inv_inertia, dtype=float).T
+        self._inertia_t = RowwiseMatrix(inertia.T)
+        self._inv_inertia_t = RowwiseMatrix(inv_inertia_t)
+        self._cross_inv_inertia = RowwiseMatrix(_CROSS @ inv_inertia_t)  # w (I w)^T -> I^-1 (w x I w)
         self._inv_mass = 1.0 / float(mr.mass)
         self._g = float(mr.g)
         self._inv_tau = 1.0 / float(mr.tau_m)
@@ -313,19 +320,19 @@ class BatchRotorPyPlant:
         rot = quat_to_rotmat_batch(q)  # (B, 3, 3) body to world
         om2 = om * om
         if self.aero:
-            va = ((v - s[:, _WIND])[:, None, :] @ rot)[:, 0]  # body airspeed R^T (v - wind)
-            local = va[:, None, :] + (w @ self._w_to_local).reshape(b, NU, 3)  # airspeed at each hub
+            va = vecmat_rows(v - s[:, _WIND], rot)  # body airspeed R^T (v - wind)
+            local = va[:, None, :] + self._w_to_local(w).reshape(b, NU, 3)  # airspeed at each hub
             thrust = self._k_eta * om2 + self._k_h * (local[:, :, 0] ** 2 + local[:, :, 1] ** 2)
             z = np.concatenate([(om[:, :, None] * local).reshape(b, 3 * NU), thrust, om2], axis=1)
-            fm = z @ self._wrench
-            fm[:, 0:3] -= np.sqrt((va * va).sum(axis=1))[:, None] * (self._cd * va)  # parasitic drag
+            fm = self._wrench(z)
+            fm[:, 0:3] -= norm_rows(va)[:, None] * (self._cd * va)  # parasitic drag
         else:
-            fm = np.concatenate([self._k_eta * om2, om2], axis=1) @ self._wrench[3 * NU :]
-        accel = (rot @ fm[:, 0:3, None])[:, :, 0] * self._inv_mass
+            fm = self._wrench_calm(np.concatenate([self._k_eta * om2, om2], axis=1))
+        accel = matvec_rows(rot, fm[:, 0:3]) * self._inv_mass
         accel[:, 2] -= self._g  # (weight + R F_body) / m, weight = (0, 0, -m g)
-        q_dot = (q[:, :, None] * w[:, None, :]).reshape(b, 12) @ _QW_TO_QDOT
-        gyro = (w[:, :, None] * (w @ self._inertia_t)[:, None, :]).reshape(b, 9) @ self._cross_inv_inertia
-        w_dot = fm[:, 3:6] @ self._inv_inertia_t - gyro  # I^-1 (M - w x I w)
+        q_dot = _QW_TO_QDOT((q[:, :, None] * w[:, None, :]).reshape(b, 12))
+        gyro = self._cross_inv_inertia((w[:, :, None] * self._inertia_t(w)[:, None, :]).reshape(b, 9))
+        w_dot = self._inv_inertia_t(fm[:, 3:6]) - gyro  # I^-1 (M - w x I w)
         return np.concatenate([v, accel, q_dot, w_dot, np.zeros((b, 3)), self._inv_tau * (cmd - om)], axis=1)
 
     # ------------------------------------------------------------- internals
@@ -339,7 +346,7 @@ class BatchRotorPyPlant:
             k3 = f(s + 0.5 * h * k2, cmd)
             k4 = f(s + h * k3, cmd)
             s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        s[:, _Q] /= np.sqrt(np.einsum("bi,bi->b", s[:, _Q], s[:, _Q]))[:, None]
+        s[:, _Q] /= norm_rows(s[:, _Q])[:, None]
         s[:, _ROT] = np.clip(s[:, _ROT], self._rotor_min, self._rotor_max)
         return s
 
