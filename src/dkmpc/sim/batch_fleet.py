@@ -13,11 +13,9 @@ A vehicle that crashes (the :class:`~dkmpc.sim.closed_loop.Arena` rule, the one 
 loop applies) is frozen from then on (``BatchRotorPyPlant.step``'s ``active``): its
 state is kept, its commands ignored, and a state gone non-finite cannot spread.
 
-Round-off: NumPy's matrix products go through OpenBLAS, which for a single row
-takes another kernel (``gemv``) than for several; a fleet of one vehicle is
-therefore stepped as two identical rows, so that a vehicle's trajectory is the
-same to the last bit whatever the batch size and its place in the batch
-(``tests/sim/test_batch_fleet.py`` checks it).
+Round-off: the plant forms its products row by row (:mod:`dkmpc.plant.rowwise`),
+so a vehicle's trajectory is the same to the last bit whatever the batch size and
+its place in the batch, on any CPU (``tests/sim/test_batch_fleet.py`` checks it).
 """
 
 from __future__ import annotations
@@ -82,18 +80,17 @@ class BatchPlantFleet:
         if len(self._winds) != n or not all(w is None or callable(w) for w in self._winds):
             raise ConfigError(f"winds: expected {n} wind profiles (callables or None); found {len(self._winds)}")
         self.n = int(n)
-        self._rows = max(self.n, 2)  # one vehicle runs as two identical rows (module docstring)
-        self._plant = BatchRotorPyPlant(vehicle, self._rows, dt_s=dt_s, aero=aero, rk4_substeps=rk4_substeps)
+        self._plant = BatchRotorPyPlant(vehicle, self.n, dt_s=dt_s, aero=aero, rk4_substeps=rk4_substeps)
         self.vehicle = vehicle
         self.dt_s = float(dt_s)
         self._arena = arena or Arena()
         self._windy = [i for i, w in enumerate(self._winds) if w is not None]
-        self._active = np.ones(self._rows, dtype=bool)
+        self._active = np.ones(self.n, dtype=bool)
 
     @property
     def active(self) -> np.ndarray:
         """``(B,)`` bools: the vehicles still flying (not frozen after a crash)."""
-        return self._active[: self.n].copy()
+        return self._active.copy()
 
     @property
     def t_s(self) -> float:
@@ -108,40 +105,35 @@ class BatchPlantFleet:
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (self.n, NX):
             raise ConfigError(f"x0 has shape {x0.shape}; expected ({self.n}, {NX})")
-        x = self._plant.reset(self._pad(x0), self._wind(0.0))
-        self._active = np.ones(self._rows, dtype=bool)
+        x = self._plant.reset(x0, self._wind(0.0))
+        self._active = np.ones(self.n, dtype=bool)
         self._freeze(x)
-        return x[: self.n]
+        return x
 
     def step(self, u: np.ndarray) -> np.ndarray:
         """Hold ``u`` (B, 4) [rad/s] for one step (frozen vehicles ignore theirs); returns x (B, 12)."""
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n, NU):
             raise ConfigError(f"u has shape {u.shape}; expected ({self.n}, {NU}) rad/s")
-        x = self._plant.step(self._pad(u), wind_m_s=self._wind(self._plant.t_s), active=self._active)
+        x = self._plant.step(u, wind_m_s=self._wind(self._plant.t_s), active=self._active)
         self._freeze(x)
-        return x[: self.n]
+        return x
 
     @property
     def rotor_speeds(self) -> np.ndarray:
         """``(B, 4)`` actual rotor speeds [rad/s]."""
-        return self._plant.rotor_speeds[: self.n]
-
-    def _pad(self, a: np.ndarray) -> np.ndarray:
-        return a if self._rows == self.n else np.concatenate([a, a[:1]])
+        return self._plant.rotor_speeds
 
     def _wind(self, t_s: float) -> np.ndarray | None:
         if not self._windy:
             return None
-        w = np.zeros((self._rows, 3))
+        w = np.zeros((self.n, 3))
         for i in self._windy:
             w[i] = self._winds[i](t_s)  # pyright: ignore[reportOptionalCall] (only the vehicles with a wind)
-        if self._rows != self.n:
-            w[self.n :] = w[0]
         return w
 
     def _freeze(self, x: np.ndarray) -> None:
-        """Freeze the vehicles whose state ``x`` (rows, 12) is a crash by ``Arena.check`` (the loop's rule)."""
+        """Freeze the vehicles whose state ``x`` (B, 12) is a crash by ``Arena.check`` (the loop's rule)."""
         for i in np.flatnonzero(self._active & outside_arena(self._arena, x)):
             if self._arena.check(x[i]) is not None:  # the batch test flags, the loop's own rule decides
                 self._active[i] = False
