@@ -93,7 +93,8 @@ def test_convert_mat_to_npz_and_csv_folder(tmp_path, capsys):
     assert back.fingerprint() == direct.fingerprint()
     assert back.meta["angle_unit_detected"] == "rad" and back[1].meta["name"] == "flight 2"
     assert main(["data", "convert", str(tmp_path / "p.npz"), str(tmp_path / "csv")]) == 0
-    assert sorted(p.name for p in (tmp_path / "csv").iterdir()) == ["flight_001.csv", "flight_002.csv"]
+    written = ["flight_001.csv", "flight_002.csv"]
+    assert sorted(p.name for p in (tmp_path / "csv").iterdir()) == [".dkmpc-manifest.json", *written]
     assert main(["data", "convert", str(tmp_path / "csv"), str(tmp_path / "q.npz")]) == 0
     assert FlightSet.load(tmp_path / "q.npz").fingerprint() == direct.fingerprint()
     assert main(["data", "convert", str(FIXTURE), str(tmp_path / "d.npz"), "--angle-unit", "deg"]) == 0
@@ -136,7 +137,7 @@ def test_broken_mat_via_subprocess(tmp_path):
 def test_plot_writes_pngs(tmp_path):
     assert main(["data", "plot", str(FIXTURE), "--out", str(tmp_path / "figs")]) == 0
     names = {"positions.png", "attitudes.png", "rotor_commands.png", "state_histograms.png"}
-    assert {p.name for p in (tmp_path / "figs").iterdir()} == names
+    assert {p.name for p in (tmp_path / "figs").iterdir()} == {*names, ".dkmpc-manifest.json"}
     for n in names:
         data = (tmp_path / "figs" / n).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000

@@ -107,8 +107,10 @@ def test_convert_into_a_folder_of_another_set_removes_its_stale_files_only_with_
     assert len(list(folder.glob("flight_*.csv"))) == 5
     assert main(["data", "convert", str(b), str(folder), "--force"]) == 0
     capsys.readouterr()
-    # the folder holds the new set only (and the user's own file)
-    assert sorted(p.name for p in folder.iterdir()) == ["flight_001.csv", "flight_002.csv", "notes.txt"]
+    # the folder holds the new set only (and the user's own file), and the list of what dkmpc wrote
+    names = ["flight_001.csv", "flight_002.csv", "notes.txt"]
+    assert sorted(p.name for p in folder.iterdir()) == [".dkmpc-manifest.json", *names]
+    assert json.loads((folder / ".dkmpc-manifest.json").read_text())["files"] == names[:2]
     assert main(["data", "info", str(folder), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["flights"] == 2
     # converting a folder into itself is refused

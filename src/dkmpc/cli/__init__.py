@@ -17,6 +17,7 @@ import sys
 
 from dkmpc import __version__
 from dkmpc.errors import DkmpcError
+from dkmpc.fileio import close_run_folders
 
 
 class Parser(argparse.ArgumentParser):
@@ -75,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
+    finally:
+        close_run_folders()  # the output folder's manifest and lock, whatever the outcome
 
 
 if __name__ == "__main__":

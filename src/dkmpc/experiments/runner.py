@@ -27,6 +27,7 @@ from typing import Any, TypeVar
 
 from dkmpc.errors import ConfigError, DkmpcError
 from dkmpc.progress import progress_bar
+from dkmpc.workers import die_with
 
 #: The backends :func:`run_jobs` knows.
 BACKENDS = ("local", "ray")
@@ -41,10 +42,16 @@ def default_workers() -> int:
 
 
 def _one_thread() -> None:
-    """A worker's start: one BLAS thread (small matrices; the workers share the cores)."""
+    """One BLAS thread (small matrices; the workers share the cores)."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
+
+
+def _worker_start(command_pid: int) -> None:
+    """A local worker's start: one BLAS thread, and an end of its own when the command is killed."""
+    _one_thread()
+    die_with(command_pid)
 
 
 def _call(fn: Callable[[Any], Any], job: Any) -> Any:
@@ -102,7 +109,8 @@ def run_jobs(
         # a fork server imports the job's module once; the workers fork from it (fresh of this process's threads)
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload([fn.__module__])
-        with ProcessPoolExecutor(min(n_workers, len(jobs)), mp_context=ctx, initializer=_one_thread) as pool:
+        start = {"initializer": _worker_start, "initargs": (os.getpid(),)}
+        with ProcessPoolExecutor(min(n_workers, len(jobs)), mp_context=ctx, **start) as pool:
             futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()

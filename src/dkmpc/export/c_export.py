@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -31,7 +30,7 @@ from dkmpc.control.latent_config import LatentMPCConfig
 from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.qp import FixedHessianQP
 from dkmpc.export.daqp_source import DAQP_VERSION, ExportError
-from dkmpc.fileio import write_text
+from dkmpc.fileio import copy_file, write_text
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import NU, NX
 
@@ -42,7 +41,7 @@ COVERS = (
     "observables, MLP), condensed QP with the soft state limits (unconstrained minimiser, else DAQP), "
     "fallbacks (shifted plan, then hover), bounds; not: obstacles (keep-out rows, reference deflection)"
 )
-#: The files an export writes into its folder (``--force`` removes exactly these).
+#: The files an export writes into its folder (what a build made there is left alone unless ``--verify`` built it).
 EXPORT_PATTERNS = (
     "dkmpc_controller.h",
     "dkmpc_controller.c",
@@ -52,11 +51,9 @@ EXPORT_PATTERNS = (
     "example.c",
     "Makefile",
     "export.json",
-    "daqp/**/*",
-    "*.o",
-    "*.a",
-    "*.so",
-    "example",
+    "daqp/**/*.c",
+    "daqp/**/*.h",
+    "daqp/LICENSE",
 )
 _ACTIVATIONS = {"tanh": 0, "relu": 1, "elu": 2, "gelu_tanh": 3}
 _TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "example.c")
@@ -358,10 +355,10 @@ def export_c(
         dst.mkdir(parents=True, exist_ok=True)
         for f in sorted((root / "csrc" / sub).iterdir()):
             if f.suffix in (".c", ".h"):
-                shutil.copyfile(f, dst / f.name)
+                copy_file(f, dst / f.name)
                 files.append(f"daqp/{sub}/{f.name}")
     if (root / "LICENSE").is_file():
-        shutil.copyfile(root / "LICENSE", out / "daqp" / "LICENSE")
+        copy_file(root / "LICENSE", out / "daqp" / "LICENSE")
         files.append("daqp/LICENSE")
     sizes = {k.removeprefix("DKMPC_").lower(): v for k, v in consts.items() if isinstance(v, int)}
     manifest = {**(description or {}), "daqp_version": DAQP_VERSION, "covers": COVERS, "sizes": sizes}

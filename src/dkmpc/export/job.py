@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from dkmpc.export.verify import (
     replay_c,
     replay_python,
 )
+from dkmpc.fileio import adopt_new_files
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -66,7 +68,9 @@ def run_export(
     }
     if not verify:
         return report
+    started_s = time.time()
     lib = build(out_dir, "replay", host_tuned=True)
+    adopt_new_files(out_dir, started_s)  # the objects and library the build made are this run's files
     recorder = dkmpc_pilot(model, cfg, tau)
     with threadpool_limits(limits=1):  # one BLAS thread: what the control hot path runs with
         flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]

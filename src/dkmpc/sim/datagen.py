@@ -45,6 +45,7 @@ from dkmpc.sim.closed_loop import Arena, ClosedLoopResult, run_fleet
 from dkmpc.sim.excitation import EPISODES, _unit, dither, excitation_path
 from dkmpc.sim.fleet import FleetPlant, FleetStep, PlantList
 from dkmpc.sim.references import Reference
+from dkmpc.workers import die_with
 
 #: Redraws of one flight before the simulation gives up on it.
 MAX_REDRAWS = 20
@@ -368,7 +369,8 @@ def _pool(workers: int):
     import multiprocessing as mp
 
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+    ctx = mp.get_context(method)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=die_with, initargs=(os.getpid(),))
 
 
 class _Inline:
