@@ -24,38 +24,46 @@ def _number(s: str, kind: type) -> float:
     return v
 
 
-def finite_float(s: str) -> float:
-    """Any finite number."""
-    return float(_number(s, float))
+def _bounded(parse: Callable[[str], float], lo: float, hi: float) -> Callable[[str], float]:
+    """Tag a parser with its bounds (``tests/test_cli_bounds.py`` checks every numeric flag has both)."""
+    parse.bounds = (lo, hi)  # type: ignore[attr-defined]
+    return parse
 
 
-def int_at_least(lo: int, hi: int | None = None) -> Callable[[str], int]:
-    """An integer in ``[lo, hi]``."""
+def int_at_least(lo: int, hi: int, unit: str = "") -> Callable[[str], int]:
+    """An integer in ``[lo, hi]`` (``unit`` for the message)."""
+    tail = f" {unit}" if unit else ""
 
     def parse(s: str) -> int:
         v = int(_number(s, int))
-        if v < lo or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"{v} is out of range; expected an integer in [{lo}, {hi or 'inf'}]")
+        if v < lo or v > hi:
+            raise argparse.ArgumentTypeError(f"{v} is out of range; expected an integer in [{lo}, {hi}]{tail}")
         return v
 
-    return parse
+    return _bounded(parse, lo, hi)  # type: ignore[return-value]
 
 
-def float_above(lo: float, inclusive: bool = False, hi: float | None = None) -> Callable[[str], float]:
-    """A finite number above ``lo`` (or at least ``lo``), at most ``hi``."""
+def float_above(lo: float, hi: float, inclusive: bool = False, unit: str = "") -> Callable[[str], float]:
+    """A finite number above ``lo`` (or at least ``lo``), at most ``hi`` (``unit`` for the message)."""
+    tail = f" {unit}" if unit else ""
 
     def parse(s: str) -> float:
         v = float(_number(s, float))
-        if (v < lo if inclusive else v <= lo) or (hi is not None and v > hi):
-            bound = f"{'>=' if inclusive else '>'} {lo:g}" + (f" and <= {hi:g}" if hi is not None else "")
-            raise argparse.ArgumentTypeError(f"{v:g} is out of range; expected a number {bound}")
+        if (v < lo if inclusive else v <= lo) or v > hi:
+            bound = f"{'>=' if inclusive else '>'} {lo:g} and <= {hi:g}"
+            raise argparse.ArgumentTypeError(f"{v:g} is out of range; expected a number {bound}{tail}")
         return v
 
-    return parse
+    return _bounded(parse, lo, hi)
 
 
-def number_list(item: Callable[[str], float], n: int | None = None) -> Callable[[str], list]:
-    """Comma-separated values of ``item`` (exactly ``n`` of them if given, at least one)."""
+def float_in(lo: float, hi: float, unit: str = "") -> Callable[[str], float]:
+    """A finite number in ``[lo, hi]``."""
+    return float_above(lo, hi, inclusive=True, unit=unit)
+
+
+def number_list(item: Callable[[str], float], n: int | None = None, max_items: int = 64) -> Callable[[str], list]:
+    """Comma-separated values of ``item`` (exactly ``n`` of them if given, else 1 to ``max_items``)."""
 
     def parse(s: str) -> list:
         parts = [p.strip() for p in s.split(",")]
@@ -63,8 +71,11 @@ def number_list(item: Callable[[str], float], n: int | None = None) -> Callable[
             raise argparse.ArgumentTypeError(f"{s!r} is not a comma-separated list of numbers")
         if n is not None and len(parts) != n:
             raise argparse.ArgumentTypeError(f"{s!r} has {len(parts)} values; expected {n}")
+        if len(parts) > max_items:
+            raise argparse.ArgumentTypeError(f"{s!r} has {len(parts)} values; expected at most {max_items}")
         return [item(p) for p in parts]
 
+    parse.bounds = getattr(item, "bounds", None)  # type: ignore[attr-defined]
     return parse
 
 
@@ -85,9 +96,13 @@ def name_list(choices: Sequence[str]) -> Callable[[str], list[str]]:
     return parse
 
 
-positive_int = int_at_least(1)
-horizon = int_at_least(1, MAX_HORIZON)
-seed = int_at_least(0)
-positive_float = float_above(0.0)
-nonnegative_float = float_above(0.0, inclusive=True)
-dpi = int_at_least(20, 1200)
+#: Most worker processes or Ray CPUs a command starts.
+MAX_WORKERS = 1024
+#: Longest run or flight a command simulates [s] (360 000 steps at 100 Hz).
+MAX_DURATION_S = 3600.0
+
+horizon = int_at_least(1, MAX_HORIZON, "steps")
+seed = int_at_least(0, 2**32 - 1)  # NumPy and PyTorch both take it (TrainConfig's MAX_SEED)
+workers = int_at_least(1, MAX_WORKERS, "processes")
+duration_s = float_above(0.0, MAX_DURATION_S, unit="s")
+dpi = int_at_least(20, 1200, "dots per inch")

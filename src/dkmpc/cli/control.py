@@ -140,6 +140,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--horizon", type=a.horizon, default=10, help="prediction horizon H [steps] (default 10)")
     p.add_argument("--preset", choices=PRESETS, default="default", help="DK-MPC settings (default: the experiments')")
     p.add_argument("--solver", choices=("daqp", "osqp"), default="daqp")
-    p.add_argument("--tilt-max-rad", type=a.positive_float, default=None, help="soft roll/pitch limit [rad]")
+    p.add_argument(
+        "--tilt-max-rad", type=a.float_above(0.0, 1.5, unit="rad"), default=None, help="soft roll/pitch limit [rad]"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_info)

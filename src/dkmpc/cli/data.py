@@ -11,10 +11,15 @@ from dkmpc.cli import args as a
 from dkmpc.cli.outputs import claim_output
 from dkmpc.data.loaders import flight_format, load_flights, save_flights
 from dkmpc.data.summary import summarize
-from dkmpc.errors import DataFormatError
+from dkmpc.errors import ConfigError, DataFormatError
 from dkmpc.fileio import save_figure
 
 #: What ``data convert`` writes into a folder, and ``data plot`` into its output folder.
+#: The most flights, and samples in all, ``data simulate`` writes (1e7 samples: about 2 GB in memory).
+MAX_SIM_FLIGHTS = 100_000
+MAX_SIM_SAMPLES = 10_000_000
+#: The strongest wind ``data simulate`` draws [m/s].
+MAX_WIND_M_S = 30.0
 CSV_PATTERNS = ("flight_*.csv",)
 PLOT_PATTERNS = ("*.png",)
 
@@ -63,8 +68,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from dkmpc.plant.profiles import vehicle_profile
     from dkmpc.sim.datagen import simulate_flights
 
+    samples = args.flights * round(args.duration_s / 0.01)
+    if samples > MAX_SIM_SAMPLES:
+        raise ConfigError(
+            f"--flights {args.flights} x --duration-s {args.duration_s:g} is {samples:.3g} samples at 100 Hz; "
+            f"expected at most {MAX_SIM_SAMPLES:.0e} (about 2 GB): write several files"
+        )
+    vehicle = vehicle_profile(args.vehicle)
     out = claim_output(args.out, force=args.force)
-    kwargs: dict[str, Any] = {"progress": True, "vehicle": vehicle_profile(args.vehicle)}
+    kwargs: dict[str, Any] = {"progress": True, "vehicle": vehicle}
     if args.wind_m_s is not None:
         kwargs["wind_max_m_s"] = args.wind_m_s
     if args.workers is not None:
@@ -162,17 +174,24 @@ def add_commands(subparsers) -> None:
     sub.required = True
 
     p = sub.add_parser("simulate", help="fly the true plant on random excitation paths and log flights")
-    p.add_argument("--flights", type=a.positive_int, required=True, help="number of flights written")
-    p.add_argument("--duration-s", type=a.float_above(0.02), required=True, help="duration of each flight [s]")
+    p.add_argument(
+        "--flights", type=a.int_at_least(1, MAX_SIM_FLIGHTS, "flights"), required=True, help="number of flights written"
+    )
+    p.add_argument(
+        "--duration-s",
+        type=a.float_above(0.02, a.MAX_DURATION_S, unit="s"),
+        required=True,
+        help="duration of each flight [s]",
+    )
     p.add_argument("--seed", type=a.seed, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument(
         "--vehicle", default="pelican", help="vehicle flown: a profile name or a .toml file (default pelican)"
     )
-    p.add_argument("--wind-m-s", type=a.nonnegative_float, default=None, help="maximum wind speed [m/s]")
     p.add_argument(
-        "--workers", type=a.positive_int, default=None, help="parallel worker processes (default min(2, CPUs))"
+        "--wind-m-s", type=a.float_in(0.0, MAX_WIND_M_S, "m/s"), default=None, help="maximum wind speed [m/s]"
     )
+    p.add_argument("--workers", type=a.workers, default=None, help="parallel worker processes (default min(2, CPUs))")
     p.add_argument(
         "--sequential",
         action="store_true",
@@ -201,7 +220,9 @@ def add_commands(subparsers) -> None:
     p = sub.add_parser("plot", help="write PNG figures of a flight log file")
     p.add_argument("file", help=".npz, .ulg, Crazyflie uSD log or folder, Pelican .mat, .csv or folder of .csv")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--max-flights", type=a.positive_int, default=3, help="flights in the time plots (default 3)")
+    p.add_argument(
+        "--max-flights", type=a.int_at_least(1, 100, "flights"), default=3, help="flights in the time plots (default 3)"
+    )
     p.add_argument("--dpi", type=a.dpi, default=110, help="figure resolution (20..1200, default 110)")
     _add_pelican_flags(p)
     _add_vehicle_flag(p)

@@ -12,20 +12,21 @@ from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
 from dkmpc.data.windows import SPLIT_RULES
 from dkmpc.errors import ConfigError
+from dkmpc.koopman import train_config as tc
 from dkmpc.koopman.config import PRESETS, KoopmanConfig, preset
 
 #: ``--flag`` -> (config field, argument type), for the overrides of ``dkmpc train``.
 OVERRIDES = {
-    "epochs": a.positive_int,
-    "lr": a.positive_float,
-    "batch_size": a.positive_int,
-    "latent_dim": a.positive_int,
+    "epochs": a.int_at_least(1, tc.MAX_EPOCHS, "epochs"),
+    "lr": a.float_above(0.0, tc.MAX_LR),
+    "batch_size": a.int_at_least(1, tc.MAX_BATCH_SIZE, "windows"),
+    "latent_dim": a.int_at_least(1, tc.MAX_LATENT_DIM),
     "seed": a.seed,
-    "multistep_len": a.positive_int,
-    "window_stride": a.positive_int,
-    "polish_iters": a.int_at_least(0),
-    "val_fraction": a.float_above(0.0, inclusive=True, hi=1.0),
-    "test_fraction": a.float_above(0.0, inclusive=True, hi=1.0),
+    "multistep_len": a.int_at_least(1, tc.MAX_MULTISTEP_LEN, "steps"),
+    "window_stride": a.int_at_least(1, tc.MAX_WINDOW_STRIDE, "steps"),
+    "polish_iters": a.int_at_least(0, tc.MAX_POLISH_ITERS),
+    "val_fraction": a.float_in(0.0, 1.0),
+    "test_fraction": a.float_in(0.0, 1.0),
 }
 #: What ``evaluate`` writes into its output folder.
 EVALUATE_PATTERNS = ("metrics.json", "*.png")
@@ -195,7 +196,10 @@ def add_commands(subparsers) -> None:
     for name, typ in OVERRIDES.items():
         p.add_argument("--" + name.replace("_", "-"), dest=name, type=typ, default=None, help=f"override {name}")
     p.add_argument(
-        "--hidden", type=a.number_list(a.positive_int), default=None, help="override hidden sizes, e.g. 128,128"
+        "--hidden",
+        type=a.number_list(a.int_at_least(1, tc.MAX_WIDTH), max_items=tc.MAX_LAYERS),
+        default=None,
+        help="override hidden sizes, e.g. 128,128",
     )
     p.add_argument(
         "--split",
@@ -238,7 +242,12 @@ def add_commands(subparsers) -> None:
         default=[1, 10, 25, 50, 100],
         help="comma-separated steps (default 1,10,25,50,100)",
     )
-    p.add_argument("--stride", type=a.positive_int, default=10, help="samples between prediction start points")
+    p.add_argument(
+        "--stride",
+        type=a.int_at_least(1, 100_000, "samples"),
+        default=10,
+        help="samples between prediction start points",
+    )
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     add_force(p)
     p.set_defaults(func=cmd_evaluate)

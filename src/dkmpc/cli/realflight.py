@@ -58,7 +58,7 @@ def add_commands(subparsers) -> None:
         default=list(PATH_NAMES),
         help=f"comma-separated subset of {','.join(PATH_NAMES)} (default all)",
     )
-    p.add_argument("--duration-s", type=a.positive_float, default=12.0, help="length of each path [s] (default 12)")
+    p.add_argument("--duration-s", type=a.duration_s, default=12.0, help="length of each path [s] (default 12)")
     p.add_argument("--no-se3", action="store_true", help="do not fly RotorPy's SE3 controller beside it")
     p.add_argument("--out", required=True, help="output folder for metrics.json and figures")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")

@@ -7,7 +7,7 @@ import argparse
 
 from dkmpc.cli import args as a
 from dkmpc.errors import ConfigError
-from dkmpc.experiments.setup import PlantSpec
+from dkmpc.experiments.setup import MAX_GUST_M_S, MAX_SCALE, MAX_WIND_M_S, MIN_SCALE, PlantSpec
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.sim.sensors import SensorModel
@@ -52,10 +52,15 @@ def plant_spec(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> PlantSpe
 def add_world_flags(p: argparse.ArgumentParser) -> None:
     """The flags that set the world a task flies in (PlantSpec)."""
     g = p.add_argument_group("the world (true plant, wind, sensors, delays; the controllers stay nominal)")
-    g.add_argument("--wind-m-s", type=a.number_list(a.finite_float, 3), default=None, help="mean wind vx,vy,vz [m/s]")
+    g.add_argument(
+        "--wind-m-s",
+        type=a.number_list(a.float_in(-MAX_WIND_M_S, MAX_WIND_M_S, "m/s"), 3),
+        default=None,
+        help="mean wind vx,vy,vz [m/s]",
+    )
     g.add_argument(
         "--gusts",
-        type=a.nonnegative_float,
+        type=a.float_in(0.0, MAX_GUST_M_S, "m/s"),
         default=0.0,
         metavar="SIGMA",
         help="Dryden gust intensity about the mean wind [m/s] (default 0: none)",
@@ -65,7 +70,7 @@ def add_world_flags(p: argparse.ArgumentParser) -> None:
         g.add_argument(
             flag,
             dest=field,
-            type=a.positive_float,
+            type=a.float_in(MIN_SCALE, MAX_SCALE),
             default=1.0,
             metavar="S",
             help=f"true {what} over nominal (default 1)",
@@ -78,7 +83,7 @@ def add_world_flags(p: argparse.ArgumentParser) -> None:
         help="sensor noise: none (default), nominal (1 cm, 0.5 deg, 2 cm/s, 1 deg/s) or the standard "
         "deviations p,att,v,rates[,rotors] in m, deg, m/s, deg/s, rad/s",
     )
-    delay = a.int_at_least(0, MAX_DELAY_STEPS)
+    delay = a.int_at_least(0, MAX_DELAY_STEPS, "steps")
     g.add_argument(
         "--delay-steps",
         type=delay,

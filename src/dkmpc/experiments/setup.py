@@ -46,6 +46,12 @@ def shipped_model_path() -> Path:
     return path
 
 
+#: The strongest mean wind per axis and gust intensity a :class:`PlantSpec` takes [m/s].
+MAX_WIND_M_S = 30.0
+MAX_GUST_M_S = 20.0
+#: The range of a :class:`PlantSpec`'s scales (true over nominal): beyond it the plant is another machine
+#: (a torque 1e12 times the nominal makes the motor equations too stiff to integrate).
+MIN_SCALE, MAX_SCALE = 0.1, 10.0
 #: The plant parameters a :class:`PlantSpec` scales, by the name of its scale.
 SCALED = {
     "mass_scale": ("mass_kg",),
@@ -97,14 +103,29 @@ class PlantSpec:
 
     def __post_init__(self) -> None:
         wind = tuple(float(v) for v in self.wind_m_s)
-        if len(wind) != 3 or not all(math.isfinite(v) for v in wind):
-            raise ConfigError(f"wind_m_s = {self.wind_m_s!r}; expected 3 finite numbers [m/s]")
+        if len(wind) != 3 or not all(math.isfinite(v) and abs(v) <= MAX_WIND_M_S for v in wind):
+            raise ConfigError(
+                f"wind_m_s = {self.wind_m_s!r}; expected 3 numbers in [-{MAX_WIND_M_S:g}, {MAX_WIND_M_S:g}] m/s"
+            )
         object.__setattr__(self, "wind_m_s", wind)
         for name in (*SCALED, "gusts_sigma_m_s", "motor_noise_std_rad_s", "dt_s"):
             v = getattr(self, name)
             positive = name in SCALED or name == "dt_s"
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v < 0
+                or (positive and v == 0)
+            ):
                 raise ConfigError(f"{name} = {v!r}; expected a finite number {'> 0' if positive else '>= 0'}")
+        for name in SCALED:
+            if not MIN_SCALE <= getattr(self, name) <= MAX_SCALE:
+                raise ConfigError(
+                    f"{name} = {getattr(self, name)!r}; expected a scale in [{MIN_SCALE:g}, {MAX_SCALE:g}]"
+                )
+        if self.gusts_sigma_m_s > MAX_GUST_M_S:
+            raise ConfigError(f"gusts_sigma_m_s = {self.gusts_sigma_m_s!r}; expected at most {MAX_GUST_M_S:g} m/s")
         self.signals()  # checks the delays
         try:
             self.true_vehicle()

@@ -44,8 +44,16 @@ from dkmpc.errors import ConfigError
 from dkmpc.koopman.activations import ACTIVATIONS
 from dkmpc.koopman.train_config import DEFAULT_PREDICTION_WEIGHTS as DEFAULT_PREDICTION_WEIGHTS
 from dkmpc.koopman.train_config import INITS as INITS
+from dkmpc.koopman.train_config import (
+    MAX_LATENT_DIM,
+    MAX_LAYERS,
+    MAX_WIDTH,
+    check_field,
+    check_types,
+    dataclass_from_dict,
+    dataclass_to_dict,
+)
 from dkmpc.koopman.train_config import TrainConfig as TrainConfig
-from dkmpc.koopman.train_config import check_field, dataclass_from_dict, dataclass_to_dict
 
 #: Fixed thrust observables of ``thrust_features`` (see dkmpc.koopman.numpy_model.thrust_observables).
 N_THRUST_FEATURES = 12
@@ -158,9 +166,11 @@ class ModelConfig:
     heading_frame: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        check_types(self)
         ds = self.state_dim
-        _check(isinstance(self.latent_dim, int) and self.latent_dim >= 1, "latent_dim", "an int >= 1", self.latent_dim)
+        _check(
+            1 <= self.latent_dim <= MAX_LATENT_DIM, "latent_dim", f"an int in [1, {MAX_LATENT_DIM}]", self.latent_dim
+        )
         if self.thrust_features and not (self.rotor_states and self.state_inclusive):
             raise ConfigError(
                 "thrust_features needs rotor_states and state_inclusive (they are observables of the "
@@ -201,7 +211,12 @@ class ModelConfig:
                     f"{name} needs state_inclusive and hover_origin (the integrated states and their rates "
                     "must be latent coordinates that vanish at hover)"
                 )
-        _check(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden", "widths >= 1", self.hidden)
+        _check(
+            1 <= len(self.hidden) <= MAX_LAYERS and all(1 <= h <= MAX_WIDTH for h in self.hidden),
+            "hidden",
+            f"1 to {MAX_LAYERS} widths in [1, {MAX_WIDTH}]",
+            self.hidden,
+        )
         _check(self.activation in ACTIVATIONS, "activation", f"one of {sorted(ACTIVATIONS)}", self.activation)
 
     @property

@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import typing
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from dkmpc.data.windows import SPLIT_RULES
 from dkmpc.errors import ConfigError
@@ -17,6 +21,62 @@ DEFAULT_PREDICTION_WEIGHTS = (300.0,) * 3 + (1.0,) * 3 + (3.0,) * 3 + (1.0,) * 7
 INITS = ("random", "near_stable", "lstsq")
 SCHEDULES = ("constant", "cosine")
 OPTIMIZERS = ("adam",)
+
+
+#: Upper bounds of the sizes and rates a config takes (its checks and the CLI flags share them).
+MAX_LATENT_DIM = 1024
+MAX_WIDTH = 4096
+MAX_LAYERS = 16
+MAX_LR = 1.0
+MAX_EPOCHS = 100_000
+MAX_BATCH_SIZE = 65_536
+MAX_MULTISTEP_LEN = 1000
+MAX_WINDOW_STRIDE = 10_000
+MAX_POLISH_ITERS = 10_000
+MAX_SEED = 2**32 - 1
+
+
+def _typed(value: Any, hint: Any) -> tuple[bool, Any]:
+    """``(ok, value converted)`` for a field of type ``hint`` (bool, int, float, str, tuples of them, ``| None``)."""
+    args = typing.get_args(hint)
+    if type(None) in args:
+        if value is None:
+            return True, None
+        (hint,) = [h for h in args if h is not type(None)]
+    if hint is bool:
+        return isinstance(value, (bool, np.bool_)), bool(value) if isinstance(value, (bool, np.bool_)) else value
+    if hint is int:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+        return ok, int(value) if ok else value
+    if hint is float:
+        ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+        return ok, float(value) if ok else value
+    if hint is str:
+        return isinstance(value, str), value
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, (list, tuple)):
+            return False, value
+        items = [_typed(v, typing.get_args(hint)[0]) for v in value]
+        return all(ok for ok, _ in items), tuple(v for _, v in items)
+    return True, value
+
+
+def check_types(obj: Any) -> None:
+    """Check (and normalise in place) every field of a frozen config dataclass against its annotation.
+
+    ``true`` is not an int, ``1`` is a float (converted), a list is a tuple (converted).
+
+    Raises:
+        ConfigError: a field of another type, named with what was found.
+    """
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        ok, converted = _typed(value, hints[f.name])
+        if not ok:
+            expected = str(hints[f.name]).replace("typing.", "").replace("<class '", "").replace("'>", "")
+            raise ConfigError(f"{f.name} is {value!r} ({type(value).__name__}); expected {expected}")
+        object.__setattr__(obj, f.name, converted)
 
 
 def check_field(ok: bool, name: str, expected: str, found: Any) -> None:
@@ -130,6 +190,7 @@ class TrainConfig:
     split_rule: str = "random"
 
     def __post_init__(self) -> None:
+        check_types(self)
         check_field(self.split_rule in SPLIT_RULES, "split_rule", f"one of {SPLIT_RULES}", self.split_rule)
         if self.prediction_channel_weights is not None:
             w = tuple(float(v) for v in self.prediction_channel_weights)
@@ -143,11 +204,17 @@ class TrainConfig:
         check_field(self.optimizer in OPTIMIZERS, "optimizer", f"one of {OPTIMIZERS}", self.optimizer)
         check_field(self.init in INITS, "init", f"one of {INITS}", self.init)
         check_field(self.lr_schedule in SCHEDULES, "lr_schedule", f"one of {SCHEDULES}", self.lr_schedule)
-        check_field(self.lr > 0 and math.isfinite(self.lr), "lr", "a finite value > 0", self.lr)
+        check_field(0 < self.lr <= MAX_LR, "lr", f"a value in (0, {MAX_LR:g}]", self.lr)
         check_field(self.dynamics_lr_scale > 0, "dynamics_lr_scale", "> 0", self.dynamics_lr_scale)
-        for name in ("batch_size", "epochs", "multistep_len", "window_stride"):
+        for name, hi in (
+            ("batch_size", MAX_BATCH_SIZE),
+            ("epochs", MAX_EPOCHS),
+            ("multistep_len", MAX_MULTISTEP_LEN),
+            ("window_stride", MAX_WINDOW_STRIDE),
+        ):
             v = getattr(self, name)
-            check_field(isinstance(v, int) and v >= 1, name, "an int >= 1", v)
+            check_field(1 <= v <= hi, name, f"an int in [1, {hi}]", v)
+        check_field(0 <= self.seed <= MAX_SEED, "seed", f"an int in [0, {MAX_SEED}]", self.seed)
         for name in ("recon_weight", "linear_weight", "stability_weight", "weight_decay", "prediction_weight", "ridge"):
             v = getattr(self, name)
             check_field(math.isfinite(v) and v >= 0, name, "a finite value >= 0", v)
@@ -159,9 +226,9 @@ class TrainConfig:
             self.linear_loss_steps,
         )
         check_field(
-            isinstance(self.polish_iters, int) and self.polish_iters >= 0,
+            0 <= self.polish_iters <= MAX_POLISH_ITERS,
             "polish_iters",
-            "an int >= 0",
+            f"an int in [0, {MAX_POLISH_ITERS}]",
             self.polish_iters,
         )
         check_field(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "None or > 0", self.grad_clip)
