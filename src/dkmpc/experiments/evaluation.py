@@ -121,7 +121,7 @@ def evaluate_model_file(
     model = load_model(model_path)
     info = read_model_file(model_path).info
     vehicle = model.vehicle.vehicle
-    fs = load_flights(data_path)
+    fs = load_flights(data_path, vehicle=vehicle)  # a file of another vehicle is refused
     split = model.meta.get("split", {})
     if model.meta.get("data_fingerprint") == fs.fingerprint() and split.get("test"):
         test, train_fs = fs.subset(split["test"]), fs.subset(split["train"])

@@ -21,7 +21,7 @@ from dkmpc.errors import ConfigError, DkmpcError
 from dkmpc.experiments.common import ControllerFactory, World
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.rotorpy_plant import RotorPyPlant
-from dkmpc.plant.vehicle import Vehicle
+from dkmpc.plant.vehicle import Vehicle, vehicle_differences
 from dkmpc.plant.wind import ConstantWind, DrydenGusts, WindField
 from dkmpc.sim.sensors import SensorModel
 from dkmpc.sim.world import SignalChain
@@ -289,10 +289,11 @@ class DkmpcFactory:
         self.preset = preset or ("obstacles" if obstacles else "default")
         self.model = load_numpy_model(self.model_path)
         own = model_vehicle(self.model)
-        if vehicle is not None and own is not None and own.name != vehicle.name:
+        diff = vehicle_differences(own, vehicle) if vehicle is not None and own is not None else []
+        if diff and own is not None and vehicle is not None:
             raise ConfigError(
-                f"{self.model_path}: a model of the {own.name!r} cannot fly the {vehicle.name!r}; "
-                f"fly it on its own vehicle (--vehicle {own.name})"
+                f"{self.model_path}: a model of the {own.name!r} cannot fly the {vehicle.name!r} "
+                f"({'; '.join(diff[:3])}, model vs flown); fly it on its own vehicle (--vehicle {own.name})"
             )
         self.vehicle = vehicle or own or PELICAN
 

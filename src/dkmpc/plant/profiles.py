@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 from dkmpc.errors import ConfigError
-from dkmpc.plant.vehicle import RPM_TO_RAD_S, CommandMap, Vehicle
+from dkmpc.plant.vehicle import RPM_TO_RAD_S, CommandMap, Vehicle, vehicle_differences
 
 
 def _plus_frame(arm_m: float) -> tuple[tuple[float, float, float], ...]:
@@ -152,7 +152,15 @@ def vehicle_profile(name_or_path: str | Path | Vehicle) -> Vehicle:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{path}: not a readable TOML file ({exc})") from None
     data.setdefault("name", path.stem)
-    return Vehicle.from_dict(data, where=str(path))
+    vehicle = Vehicle.from_dict(data, where=str(path))
+    if vehicle.name in VEHICLES:
+        diff = vehicle_differences(vehicle, VEHICLES[vehicle.name])
+        if diff:
+            raise ConfigError(
+                f"{path}: names itself {vehicle.name!r} but is not that profile ({'; '.join(diff[:3])}); "
+                "give it a name of its own"
+            )
+    return vehicle
 
 
 # ------------------------------------------------------------ Crazyflie 2.1

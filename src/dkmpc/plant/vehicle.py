@@ -83,6 +83,35 @@ class CommandMap:
         return {"unit": self.unit, "coeffs": list(self.coeffs), "lo": self.lo, "hi": self.hi}
 
 
+#: The largest condition number of the (normalised) allocation matrix a vehicle may have: beyond it two
+#: rotors sit (almost) in one place or all in a line, and no controller can set the four moments.
+MAX_ALLOCATION_COND = 1e6
+#: The relative tolerance within which two vehicles' facts count as the same (:func:`vehicle_differences`).
+FACTS_RTOL = 0.01
+#: The facts compared by :func:`vehicle_differences`.
+COMPARED_FACTS = ("mass_kg", "ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "k_thrust", "k_torque", "motor_tau_s",
+                  "rotor_speed_min_rad_s", "rotor_speed_max_rad_s")  # fmt: skip
+
+
+def vehicle_differences(a: Vehicle, b: Vehicle, rtol: float = FACTS_RTOL) -> list[str]:
+    """The facts in which ``a`` and ``b`` differ by more than ``rtol`` (names are not facts).
+
+    Compared: :data:`COMPARED_FACTS`, the rotor positions (to ``rtol`` of the larger arm) and the rotor
+    directions. Returns lines like ``"mass_kg 0.5 vs 1.0"``; empty when they are the same vehicle.
+    """
+    out = []
+    for name in COMPARED_FACTS:
+        va, vb = float(getattr(a, name)), float(getattr(b, name))
+        if abs(va - vb) > rtol * max(abs(va), abs(vb)):
+            out.append(f"{name} {va:.6g} vs {vb:.6g}")
+    arm = max(a.arm_length_m, b.arm_length_m)
+    if np.max(np.abs(a.rotor_positions - b.rotor_positions)) > rtol * arm:
+        out.append(f"rotor_positions_m {a.rotor_positions_m} vs {b.rotor_positions_m}")
+    if a.rotor_directions != b.rotor_directions:
+        out.append(f"rotor_directions {a.rotor_directions} vs {b.rotor_directions}")
+    return out
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """A quadrotor's physical constants (SI units).
@@ -161,6 +190,13 @@ class Vehicle:
             raise ConfigError(
                 f"Vehicle {self.name!r}: rotor speed range [{self.rotor_speed_min_rad_s}, "
                 f"{self.rotor_speed_max_rad_s}] rad/s is empty; expected min < max"
+            )
+        g = self.allocation_matrix() / np.array([[self.k_thrust], [self.k_thrust], [self.k_thrust], [self.k_torque]])
+        if np.linalg.cond(g) > MAX_ALLOCATION_COND:
+            raise ConfigError(
+                f"Vehicle {self.name!r}: its rotors cannot set thrust, roll, pitch and yaw independently "
+                f"(rotor_positions_m {self.rotor_positions_m}: co-located or in a line); expected four rotors "
+                "around the centre"
             )
         if self.hover_speed_rad_s >= self.rotor_speed_max_rad_s:
             raise ConfigError(
