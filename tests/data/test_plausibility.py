@@ -82,7 +82,13 @@ def test_mixed_rates_in_a_set_and_unsteady_sampling(tmp_path):
     write_flight_csv(flight(name="a"), folder / "a.csv")
     write_flight_csv(flight(dt=0.02, name="b"), folder / "b.csv")
     write_flight_csv(flight(name="c"), folder / "c.csv")
-    with pytest.raises(DataFormatError, match=r"mixed sample rates: flight 2 \(b\) at 50 Hz .* at 100 Hz"):
+    with pytest.raises(DataFormatError, match=r"mixed sample rates: flight 2 \(b\) from b.csv at 50 Hz .* at 100 Hz"):
+        load_flights(folder)
+    # the file is named even when the flights' names do not say it (CSVs written from another set)
+    for name in ("a", "b", "c"):
+        text = (folder / f"{name}.csv").read_text().replace(f'"name": "{name}"', '"name": "flight 1"')
+        (folder / f"{name}.csv").write_text(text)
+    with pytest.raises(DataFormatError, match=r"flight 2 \(flight 1\) from b.csv at 50 Hz"):
         load_flights(folder)
     f = flight()
     f.t_s[30:] += 0.05  # a hole: one interval of 0.06 s

@@ -73,7 +73,10 @@ def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     Returns the columns and the metadata found in a ``# meta:`` line (or ``{}``).
     """
     if not path.is_file():
-        raise DataFormatError(f"{path}: no such file")
+        what = (
+            "not a regular file (a FIFO, device or socket)" if path.exists() and not path.is_dir() else "no such file"
+        )
+        raise DataFormatError(f"{path}: {what}")
     try:
         text = path.read_text(encoding="utf-8")
     except (UnicodeDecodeError, OSError) as exc:

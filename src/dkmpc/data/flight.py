@@ -26,6 +26,14 @@ FORMAT_NAME = "dkmpc-flightset"
 FORMAT_VERSION = 1
 
 
+def _real_array(value: Any, key: str, name: str) -> np.ndarray:
+    """``value`` as a float array; complex, text or object values are refused (not cut to their real part)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise DataFormatError(f"{key} of {name} holds {arr.dtype} values; expected real numbers")
+    return arr.astype(float, copy=False)
+
+
 @dataclass
 class Flight:
     """One flight log at a fixed sample time.
@@ -46,10 +54,12 @@ class Flight:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.meta, dict):
+            raise DataFormatError(f"a flight's meta is a {type(self.meta).__name__}; expected a JSON object")
         name = self.meta.get("name", "flight")
-        self.t_s = np.asarray(self.t_s, dtype=float)
-        self.x = np.asarray(self.x, dtype=float)
-        self.u = np.asarray(self.u, dtype=float)
+        self.t_s = _real_array(self.t_s, "t_s", name)
+        self.x = _real_array(self.x, "x", name)
+        self.u = _real_array(self.u, "u", name)
         n = self.t_s.shape[0] if self.t_s.ndim == 1 else -1
         if self.t_s.ndim != 1 or n < 2:
             raise DataFormatError(f"t_s of {name} has shape {self.t_s.shape}; expected (T,) with T >= 2")
@@ -58,7 +68,7 @@ class Flight:
         if self.u.shape != (n, NU):
             raise DataFormatError(f"u of {name} has shape {self.u.shape}; expected ({n}, {NU})")
         if self.rotor_speeds is not None:
-            self.rotor_speeds = np.asarray(self.rotor_speeds, dtype=float)
+            self.rotor_speeds = _real_array(self.rotor_speeds, "rotor_speeds", name)
             if self.rotor_speeds.shape != (n, NU):
                 raise DataFormatError(
                     f"rotor_speeds of {name} has shape {self.rotor_speeds.shape}; expected ({n}, {NU})"
@@ -173,16 +183,7 @@ class FlightSet:
             raise DataFormatError(f"{path}: not a readable .npz file ({exc})") from None
         if "meta" not in data:
             raise DataFormatError(f"{path}: no 'meta' entry; expected a dkmpc flight set")
-        try:
-            meta = json.loads(str(data["meta"]))
-        except json.JSONDecodeError as exc:
-            raise DataFormatError(f"{path}: 'meta' is not JSON ({exc})") from None
-        if meta.get("format") != FORMAT_NAME:
-            raise DataFormatError(f"{path}: format {meta.get('format')!r}; expected {FORMAT_NAME!r}")
-        if int(meta.get("format_version", 0)) > FORMAT_VERSION:
-            raise DataFormatError(
-                f"{path}: format version {meta.get('format_version')}; this dkmpc reads up to {FORMAT_VERSION}"
-            )
+        meta = _read_meta(path, data["meta"])
         flights = []
         for i, fmeta in enumerate(meta["flights"]):
             try:
@@ -198,3 +199,28 @@ class FlightSet:
             except KeyError as exc:
                 raise DataFormatError(f"{path}: flight {i + 1} lacks array {exc}") from None
         return cls(flights, meta.get("set", {}))
+
+
+def _read_meta(path: Path, entry: np.ndarray) -> dict[str, Any]:
+    """The checked ``meta`` entry of a flight-set file: a JSON object of this format and version."""
+    if entry.dtype.kind != "U" or entry.ndim != 0:
+        raise DataFormatError(f"{path}: 'meta' is a {entry.dtype} array of shape {entry.shape}; expected a JSON text")
+    try:
+        meta = json.loads(str(entry))
+    except json.JSONDecodeError as exc:
+        raise DataFormatError(f"{path}: 'meta' is not JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise DataFormatError(f"{path}: 'meta' is a JSON {type(meta).__name__}; expected an object")
+    if meta.get("format") != FORMAT_NAME:
+        raise DataFormatError(f"{path}: format {meta.get('format')!r}; expected {FORMAT_NAME!r}")
+    version = meta.get("format_version", 0)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 0:
+        raise DataFormatError(f"{path}: format version {version!r}; expected an integer")
+    if version > FORMAT_VERSION:
+        raise DataFormatError(f"{path}: format version {version}; this dkmpc reads up to {FORMAT_VERSION}")
+    flights, set_meta = meta.get("flights"), meta.get("set", {})
+    if not isinstance(flights, list) or not all(isinstance(f, dict) for f in flights):
+        raise DataFormatError(f"{path}: 'meta' has no list of flight objects under 'flights'")
+    if not isinstance(set_meta, dict):
+        raise DataFormatError(f"{path}: 'meta' has a {type(set_meta).__name__} under 'set'; expected an object")
+    return meta

@@ -20,7 +20,7 @@ from dkmpc.data.rawlog import CleanupOptions
 from dkmpc.data.ulog import is_ulog, read_ulog
 from dkmpc.errors import ConfigError, DataFormatError
 from dkmpc.plant.profiles import vehicle_profile
-from dkmpc.plant.vehicle import Vehicle
+from dkmpc.plant.vehicle import Vehicle, vehicle_differences
 
 FORMATS = {".npz": "npz", ".mat": "pelican-mat", ".csv": "csv", ".ulg": "ulog"}
 #: Formats read through :mod:`dkmpc.data.cleanup` (they take ``cleanup=``).
@@ -71,6 +71,8 @@ def flight_format(path: str | os.PathLike) -> str:
         return "csv-folder"
     if not path.exists():
         raise DataFormatError(f"{path}: no such file or folder")
+    if not path.is_file():  # a FIFO would block the read of its first bytes
+        raise DataFormatError(f"{path}: not a regular file or folder (a FIFO, device or socket); give a file")
     fmt = _by_content(path) or FORMATS.get(path.suffix.lower())
     if fmt is None:
         raise DataFormatError(
@@ -139,17 +141,27 @@ def load_flights(
         fs = FlightSet([read_flight_csv(path)], {"format": "csv", "source": str(path)})
     else:
         fs = read_flight_csv_dir(path)
+    stored = fs.meta.get("vehicle")
+    # the file's own vehicle is checked whether or not one is given (``data info`` reads it as ``train`` does)
+    named = None if stored is None else _stored_vehicle(stored, path)
     if vehicle is not None and fmt not in ("ulog", "crazyflie-usd", "crazyflie-usd-folder"):
         given = vehicle_profile(vehicle)
-        stored = fs.meta.get("vehicle")
-        if stored is None:
+        if named is None:
             fs.meta["vehicle"] = given.to_dict()
-        else:
-            named = vehicle_profile(stored) if isinstance(stored, str) else Vehicle.from_dict(stored, where=str(path))
-            if named != given:
-                raise ConfigError(f"{path}: flown by {named.name!r}, not by {given.name!r} (--vehicle)")
+        elif vehicle_differences(named, given):
+            diff = "; ".join(vehicle_differences(named, given)[:3])
+            raise ConfigError(f"{path}: flown by {named.name!r}, not by {given.name!r} (--vehicle): {diff}")
     check_set(fs, source=str(path), expected_dt_s=expected_dt_s)
     return fs
+
+
+def _stored_vehicle(stored: Any, path: str | os.PathLike) -> Vehicle:
+    """The vehicle a file names (a profile name or a vehicle's facts), checked."""
+    if isinstance(stored, str):
+        return vehicle_profile(stored)
+    if not isinstance(stored, dict):
+        raise DataFormatError(f"{path}: its vehicle is a {type(stored).__name__}; expected a name or an object")
+    return Vehicle.from_dict(stored, where=str(path))
 
 
 def save_flights(fs: FlightSet, path: str | os.PathLike) -> Path:

@@ -10,6 +10,7 @@ the project's 100 Hz (:data:`SAMPLE_TIME_S`; :func:`check_rate`) unless a caller
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -31,13 +32,21 @@ BOUNDS: dict[str, tuple[float, float]] = {
     **dict.fromkeys(INPUT_NAMES, (0.0, 20000.0)),  # [rad/s], commanded rotor speeds
 }
 ROTOR_BOUNDS: tuple[float, float] = (0.0, 20000.0)
+#: The fastest the position may move from one sample to the next [m/s] (the velocity bound), and the slack on
+#: top of it [m]: a 100 m jump in 10 ms is a glitch or a unit mistake, not a flight.
+MAX_STEP_SPEED_M_S = 100.0
+JUMP_SLACK_M = 1.0
 #: Relative spread of the sample intervals allowed within one flight, and between flights.
 RATE_RTOL = 0.05
 
 
 def _where(source: str | None, flight: Flight, index: int) -> str:
+    """``"{source}, flight {i} ({name}) from {file}"``: the file only when the flight has one of its own."""
     name = flight.meta.get("name")
     label = f"flight {index + 1}" + (f" ({name})" if name and name != f"flight {index + 1}" else "")
+    own = flight.meta.get("source")
+    if isinstance(own, str) and own and own != source:
+        label += f" from {Path(own).name}"
     return f"{source}, {label}" if source else label
 
 
@@ -67,6 +76,14 @@ def check_flight(flight: Flight, *, source: str | None = None, index: int = 0) -
                 f"[{lo[c]:.6g}, {hi[c]:.6g}]{_unit(names[c])}"
             )
     dt = np.diff(flight.t_s)
+    step_m = np.sqrt((np.diff(flight.x[:, 0:3], axis=0) ** 2).sum(axis=1))
+    jump = step_m > MAX_STEP_SPEED_M_S * dt + JUMP_SLACK_M
+    if np.any(jump):
+        k = int(np.argmax(jump))
+        raise DataFormatError(
+            f"{where}, sample {k + 1}: the position jumps {step_m[k]:.6g} m in {dt[k]:.6g} s; expected at most "
+            f"{MAX_STEP_SPEED_M_S:g} m/s x dt + {JUMP_SLACK_M:g} m (a glitch or a unit mistake: split the flight there)"
+        )
     med = float(np.median(dt))
     off = np.abs(dt - med) > RATE_RTOL * med
     if np.any(off):
