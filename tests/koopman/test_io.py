@@ -11,7 +11,7 @@ from safetensors.torch import save_file
 from dkmpc.data.windows import make_windows
 from dkmpc.errors import ModelFileError
 from dkmpc.koopman.config import preset
-from dkmpc.koopman.io import load_model, load_numpy_model, model_info, read_model_file, save_model
+from dkmpc.koopman.io import load_model, load_numpy_model, model_info, read_model_file, save_model, weights_sha256
 from dkmpc.plant.profiles import PELICAN
 
 
@@ -39,7 +39,7 @@ def test_round_trip(saved, lin_fs):
     assert nk.meta["data_fingerprint"] == lin_fs.fingerprint()
     assert nk.vehicle == m.vehicle and nk.vehicle.motor_tau_s == PELICAN.motor_tau_s
     mf = read_model_file(path)
-    assert mf.version == 2 and mf.spec == m.spec and mf.training == preset("plain").train.to_dict() | mf.training
+    assert mf.version == 3 and mf.spec == m.spec and mf.training == preset("plain").train.to_dict() | mf.training
     assert mf.info["history"] == {"train_total": [1.0, 0.5]} and mf.info["package_version"]
     assert mf.spec.state_units[:3] == ("m", "m", "m") and mf.spec.input_units == ("rad/s",) * 4
     assert mf.spec.dt_s == 0.01
@@ -93,6 +93,44 @@ def test_non_finite_weights_are_refused(saved, tmp_path):
     save_file(tensors, str(bad), metadata=header)
     with pytest.raises(ModelFileError, match="NaN or inf"):
         model_info(bad)
+
+
+def test_weights_changed_after_writing_are_refused_and_a_version_2_file_still_loads(saved, tmp_path):
+    _, path = saved
+    with safe_open(str(path), framework="pt") as f:
+        header = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
+    assert header["weights_sha256"] == weights_sha256(tensors)
+    flipped = dict(tensors)
+    a = flipped["A.weight"].clone()
+    a.view(torch.int32)[0, 0] ^= 1  # one bit of one weight: still finite, still loadable without the checksum
+    flipped["A.weight"] = a
+    bad = tmp_path / "flipped.dkm"
+    save_file(flipped, str(bad), metadata=header)
+    with pytest.raises(ModelFileError, match="do not match their SHA-256"):
+        load_model(bad)
+    # a version-2 file (written before the checksum) has none and loads as it was
+    old = {k: v for k, v in header.items() if k != "weights_sha256"} | {"format_version": "2"}
+    v2 = tmp_path / "v2.dkm"
+    save_file(tensors, str(v2), metadata=old)
+    assert read_model_file(v2).version == 2
+    # but a version-3 file without one is not dkmpc's
+    v3 = tmp_path / "v3.dkm"
+    save_file(tensors, str(v3), metadata={k: v for k, v in header.items() if k != "weights_sha256"})
+    with pytest.raises(ModelFileError, match="no weights_sha256"):
+        read_model_file(v3)
+
+
+def test_info_that_is_not_an_object_is_refused(saved, tmp_path):
+    _, path = saved
+    with safe_open(str(path), framework="pt") as f:
+        header = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
+    for info in ("[]", '"text"', '{"meta": []}'):
+        bad = tmp_path / "info.dkm"
+        save_file(tensors, str(bad), metadata=header | {"info": info})
+        with pytest.raises(ModelFileError, match="broken metadata"):
+            model_info(bad)
 
 
 def test_missing_file(tmp_path):

@@ -4,7 +4,9 @@ Tensors: the model's ``state_dict`` (encoder/decoder layers, ``A.weight``,
 ``B.weight``, scaler and hover buffers), float32. The safetensors header
 metadata (string -> string) holds:
 
-* ``format`` = ``dkmpc-koopman-model``, ``format_version`` = ``2``;
+* ``format`` = ``dkmpc-koopman-model``, ``format_version`` = ``3``;
+* ``weights_sha256``: the SHA-256 of the weights (:func:`weights_sha256`), checked on load: a file whose
+  weights changed after it was written (a flipped bit, a careless edit) is refused;
 * ``spec``: the :class:`~dkmpc.koopman.spec.ModelSpec` as JSON: everything
   loading needs (architecture, names and units, ``dt_s``, the vehicle facts);
 * ``training``: the :class:`~dkmpc.koopman.config.TrainConfig` as JSON, for
@@ -13,13 +15,15 @@ metadata (string -> string) holds:
   states and inputs, physical units), ``meta`` (training data fingerprint,
   split, timings) and optionally the training ``history``.
 
-Files of format version 1 (one flat ``config``) still load: their model fields
+Files of format version 2 (the same, without the checksum) still load; files of version 1 (one flat
+``config``) too: their model fields
 become the spec, the vehicle is the Pelican (every version-1 model was trained
 on it) with the hover input the file recorded.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -41,7 +45,9 @@ from dkmpc.koopman.spec import ModelSpec, VehicleFacts
 from dkmpc.plant.profiles import PELICAN
 
 FORMAT_NAME = "dkmpc-koopman-model"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+#: The first format version whose files carry ``weights_sha256``.
+CHECKSUM_SINCE = 3
 #: Model fields added after version 1 (their defaults are what a version-1 model did).
 _AFTER_V1 = {"kinematic_attitude", "motor_rows", "physics_rows", "rate_rows", "rotor_source"}
 #: Version-1 names of training fields, by their current names (for provenance of old files).
@@ -70,6 +76,16 @@ class ModelFile:
     info: dict[str, Any]
     tensors: dict[str, torch.Tensor]
     version: int
+
+
+def weights_sha256(tensors: dict[str, torch.Tensor]) -> str:
+    """The SHA-256 of the weights: every tensor's name, dtype, shape and bytes, in the order of the names."""
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].detach().contiguous().cpu()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
 
 
 def save_model(
@@ -110,6 +126,7 @@ def save_model(
         "info": json.dumps(info),
     }
     tensors = {k: v.detach().float().contiguous() for k, v in model.state_dict().items()}
+    header["weights_sha256"] = weights_sha256(tensors)
     with atomic_output(path) as tmp:
         save_file(tensors, str(tmp), metadata=header)
     return path
@@ -138,7 +155,13 @@ def read_model_file(path: str | os.PathLike) -> ModelFile:
     """
     path = Path(path)
     if not path.is_file():
-        what = "is a folder, not a model file" if path.is_dir() else "no such model file"
+        what = (
+            "is a folder, not a model file"
+            if path.is_dir()
+            else "not a regular file (a FIFO, device or socket)"
+            if path.exists()
+            else "no such model file"
+        )
         raise ModelFileError(f"{path}: {what}")
     try:
         with safe_open(str(path), framework="pt") as f:
@@ -156,6 +179,10 @@ def read_model_file(path: str | os.PathLike) -> ModelFile:
         raise ModelFileError(f"{path}: format version {version}; this dkmpc reads 1..{FORMAT_VERSION}")
     try:
         info = json.loads(header["info"])
+        if not isinstance(info, dict):
+            raise TypeError(f"info is a JSON {type(info).__name__}; expected an object")
+        if not isinstance(info.get("meta", {}), dict):
+            raise TypeError(f"info's meta is a JSON {type(info['meta']).__name__}; expected an object")
         if version == 1:
             spec, training = _spec_v1(path, json.loads(header["config"]), info, tensors)
         else:
@@ -166,6 +193,15 @@ def read_model_file(path: str | os.PathLike) -> ModelFile:
     for name, t in tensors.items():
         if not bool(torch.isfinite(t).all()):
             raise ModelFileError(f"{path}: the weights {name!r} hold NaN or inf values")
+    if version >= CHECKSUM_SINCE:  # after the finite check: a NaN says more than a checksum
+        stored = header.get("weights_sha256")
+        if stored is None:
+            raise ModelFileError(f"{path}: no weights_sha256 in a version-{version} file; it was not written by dkmpc")
+        if stored != weights_sha256(tensors):
+            raise ModelFileError(
+                f"{path}: the weights do not match their SHA-256 (the file changed after it was written); "
+                "retrain or restore the file"
+            )
     return ModelFile(spec, training if isinstance(training, dict) else {}, info, tensors, version)
 
 

@@ -117,8 +117,11 @@ def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
 def _load_checkpoint(path: Path, cfg: dict[str, Any], data_id: str) -> dict[str, Any]:
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as exc:  # truncated / foreign file
-        raise ModelFileError(f"{path}: not a readable training checkpoint ({exc})") from None
+    except Exception as exc:  # truncated / foreign file, or a pickle that is more than tensors and plain data
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights_only" in str(exc) or "Unsupported global" in str(exc):
+            first = "it holds pickled objects beyond tensors and plain data, which are not loaded"
+        raise ModelFileError(f"{path}: not a readable training checkpoint ({first[:200]})") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ModelFileError(f"{path}: not a dkmpc training checkpoint")
     if state.get("cfg") != cfg:
