@@ -180,3 +180,41 @@ def test_the_collector_is_held_off_inside_the_loop_and_restored_after():
     with pytest.raises(RuntimeError), collector_held():
         raise RuntimeError("a failing step")
     assert gc.isenabled()
+
+
+class _FailingEvery:
+    """Wraps FakePD; reports a failed solve (a fallback flown) on every ``every``-th step."""
+
+    def __init__(self, fakes, every: int) -> None:
+        self.inner, self.every, self.k = fakes.FakePD(), every, 0
+        self.dt_s, self.horizon, self.state_dim = self.inner.dt_s, None, 12
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def compute(self, x, ref, obstacles=None):
+        res = self.inner.compute(x, ref, obstacles)
+        self.k += 1
+        if self.k % self.every == 0:
+            res.status = Status.FALLBACK_HOVER
+        return res
+
+
+@pytest.mark.parametrize("every, failed", [(1, True), (10, True), (25, False)])
+def test_a_run_whose_solver_fails_past_the_share_is_failed_and_said(fakes, every, failed):
+    from dkmpc.experiments.common import solver_warnings
+    from dkmpc.sim.metrics import MAX_SOLVER_FAILURE_SHARE, metrics_dict
+
+    ref = _hold()
+    res = run_closed_loop(fakes.FakePlant(), _FailingEvery(fakes, every), ref, ref.states(1)[0], duration_s=1.0)
+    m = metrics_dict(res)
+    assert m["solver_failures"] == 100 // every and m["solver_failure_share"] == pytest.approx(1 / every)
+    assert m["solver_failed"] is (1 / every > MAX_SOLVER_FAILURE_SHARE) is failed
+    lines = solver_warnings({"paths": {"hold": {"x": m}}})
+    assert len(lines) == int(failed) and (not failed or f"{100 // every} steps" in lines[0])
+
+
+def test_a_controller_at_another_rate_than_the_loop_is_refused(fakes):
+    ref = _hold()
+    with pytest.raises(ConfigError, match="controller runs at 5 Hz"):
+        run_closed_loop(fakes.FakePlant(), fakes.FakePD(dt_s=0.2), ref, ref.states(1)[0], duration_s=0.5)

@@ -141,7 +141,7 @@ def cmd_task(args: argparse.Namespace) -> int:
             # one controller on one path: print that run's metrics object
             (only,) = m["paths"].values()
             (metrics,) = only.values()
-            return _emit(args, metrics)
+            return _emit(args, metrics) or solver_status(m)
     elif args.command == "moving-target":
         m = moving_target.moving_target(ctrl, plant, out, horizon=args.horizon, **dur, **common)
     elif args.command == "avoid":
@@ -163,7 +163,7 @@ def cmd_task(args: argparse.Namespace) -> int:
         )
     if args.command != "track":
         warn_range(m)
-    return _emit(args, m)
+    return _emit(args, m) or solver_status(m)
 
 
 def warn_range(m: dict) -> None:
@@ -172,6 +172,20 @@ def warn_range(m: dict) -> None:
 
     for line in range_warnings(m):
         print(f"warning: {line}", file=sys.stderr)
+
+
+#: The exit status of a task whose run finished but whose solver failed past the stated share.
+EXIT_SOLVER_FAILED = 3
+
+
+def solver_status(m: dict) -> int:
+    """One line on stderr per run whose solver failed past the share; the exit status it makes (0 or 3)."""
+    from dkmpc.experiments.common import solver_warnings
+
+    lines = solver_warnings(m)
+    for line in lines:
+        print(f"error: {line}", file=sys.stderr)
+    return EXIT_SOLVER_FAILED if lines else 0
 
 
 def cmd_robustness(args: argparse.Namespace) -> int:
@@ -224,7 +238,7 @@ def _add_runner(p: argparse.ArgumentParser, default_workers: str) -> None:
     )
     p.add_argument(
         "--workers",
-        type=a.positive_int,
+        type=a.workers,
         default=None,
         help=f"local processes, or the CPUs of a local Ray (default {default_workers})",
     )
@@ -283,11 +297,13 @@ def _add_robustness(subparsers, names) -> None:
         default=list(DEFAULT_HORIZONS),
         help="comma-separated horizons [steps] (default 10,25)",
     )
-    p.add_argument("--seeds", type=a.positive_int, default=3, help="seeds per random condition (default 3)")
+    p.add_argument(
+        "--seeds", type=a.int_at_least(1, 1000, "seeds"), default=3, help="seeds per random condition (default 3)"
+    )
     p.add_argument("--seed", type=a.seed, default=0, help="the first seed (default 0)")
     p.add_argument(
         "--duration-s",
-        type=a.positive_float,
+        type=a.duration_s,
         default=None,
         help="every scenario's length [s] (default hover 10, steps 20, circle 12)",
     )
@@ -339,14 +355,14 @@ def add_commands(subparsers) -> None:
         if name in ("track", "sweep"):
             p.add_argument(
                 "--speed-m-s",
-                type=a.positive_float,
+                type=a.float_above(0.0, 20.0, unit="m/s"),
                 default=None,
                 help="speed along the built-in paths [m/s] (default 1)",
             )
         if name == "track":
             p.add_argument(
                 "--radius-m",
-                type=a.positive_float,
+                type=a.float_above(0.0, 100.0, unit="m"),
                 default=None,
                 help="size of the built-in paths [m]: the circle's and helix's radius (default 1), the "
                 "figure-eight's half-width (1.5), the Lissajous' x/y amplitude (1.2)",
@@ -362,7 +378,7 @@ def add_commands(subparsers) -> None:
             _add_runner(p, "1: step times measured alone")
         else:
             p.add_argument("--horizon", type=a.horizon, default=10, help="MPC horizon [steps] (1..200, default 10)")
-        p.add_argument("--duration-s", type=a.positive_float, default=None, help="run length [s] (task default)")
+        p.add_argument("--duration-s", type=a.duration_s, default=None, help="run length [s] (task default)")
         _add_offset_free_flags(p)
         _add_vehicle_flag(p)
         add_world_flags(p)

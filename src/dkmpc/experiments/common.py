@@ -141,6 +141,33 @@ def range_warnings(metrics: Mapping) -> list[str]:
     return lines
 
 
+def solver_warnings(metrics: Mapping) -> list[str]:
+    """One line per run in a task's ``metrics`` (nested anywhere) whose solver failed on more than
+    :data:`~dkmpc.sim.metrics.MAX_SOLVER_FAILURE_SHARE` of its steps (the run's ``solver_failed``)."""
+    from dkmpc.sim.metrics import MAX_SOLVER_FAILURE_SHARE
+
+    lines: list[str] = []
+
+    def walk(node) -> None:
+        if isinstance(node, Mapping):
+            if node.get("solver_failed") and "controller" in node:
+                n, share = node.get("solver_failures", 0), node.get("solver_failure_share", 0.0)
+                lines.append(
+                    f"{node['controller']} on {node.get('reference', 'its reference')}: the solver failed on {n} "
+                    f"steps ({100 * share:.0f} % of the run, more than {100 * MAX_SOLVER_FAILURE_SHARE:.0f} %): "
+                    "it flew on fallback commands"
+                )
+                return
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, (list, tuple)):
+            for v in node:
+                walk(v)
+
+    walk(metrics)
+    return lines
+
+
 def jsonable(obj):
     """``obj`` with numpy scalars/arrays turned into Python and NaN/inf into ``None``."""
     if isinstance(obj, Mapping):

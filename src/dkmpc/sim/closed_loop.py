@@ -274,6 +274,12 @@ def run_fleet(
     for r in references:
         if abs(r.dt_s - dt_s) > 1e-12:
             raise ConfigError(f"reference dt_s {r.dt_s} differs from the plant's {dt_s}")
+    ctrl_dt_s = float(controller.dt_s)
+    if abs(ctrl_dt_s - dt_s) > 1e-9 * dt_s:
+        raise ConfigError(
+            f"the controller runs at {1 / ctrl_dt_s:.4g} Hz (dt {ctrl_dt_s:.6g} s; a model's rate is its data's) "
+            f"but the loop at {1 / dt_s:.4g} Hz (dt {dt_s:.6g} s); expected one rate"
+        )
     if duration_s <= 0 or min_window < 1:
         raise ConfigError(f"need duration_s > 0 and min_window >= 1; found {duration_s}, {min_window}")
     n = round(duration_s / dt_s)

@@ -21,7 +21,9 @@ on what it flew):
   absolute band of 5 cm (yaw: 0.05 rad) (``settling_abs_s``). ``None`` when the
   channel never settles inside its segment.
 - **Step time**: the controller's ``solve_time_s`` per step, median / p99 / max [us].
-- **Solver failures**: steps whose status is not ``"ok"``.
+- **Solver failures**: steps whose status is not ``"ok"``; ``solver_failure_share`` is their share of the
+  steps flown, and ``solver_failed`` says whether it is above :data:`MAX_SOLVER_FAILURE_SHARE` (the CLI then
+  warns and a task command exits 3: a controller that flew on fallbacks is not a result).
 - **Saturated fraction**: fraction of steps with any rotor command within
   0.1 % of the range of a bound.
 - **Clearance**: vehicle-to-obstacle-surface distance [m]; a *collision* is an
@@ -158,6 +160,11 @@ def collisions(clearance_m: np.ndarray) -> int:
     return int(starts.sum())
 
 
+#: The largest share of a run's steps whose solve may fail (a fallback command flown) before the run counts
+#: as failed by its solver.
+MAX_SOLVER_FAILURE_SHARE = 0.05
+
+
 def _finite(v):
     return None if v is None or not np.isfinite(v) else float(v)
 
@@ -183,6 +190,8 @@ def metrics_dict(result: ClosedLoopResult) -> dict:
         "step_time_us": step_time_us(result.solve_time_s),
         "step_cpu_time_us": step_time_us(result.cpu_time_s if result.cpu_time_s is not None else np.empty(0)),
         "solver_failures": int(failures),
+        "solver_failure_share": failures / len(result.status) if result.status else 0.0,
+        "solver_failed": bool(result.status) and failures > MAX_SOLVER_FAILURE_SHARE * len(result.status),
         "statuses": {str(s): result.status.count(s) for s in sorted(set(result.status))},
         "controller_bugs": len(result.bugs),
         "crashed": bool(result.crashed),
