@@ -87,6 +87,7 @@ def test_from_samples_exact_at_sample_points():
     rng = np.random.default_rng(0)
     t = np.arange(0, 4.0001, 0.25)
     pos = rng.normal(size=(t.size, 3))
+    pos[:, 2] = 1.0 + np.abs(pos[:, 2])  # above the floor (a reference below it is refused)
     yaw = np.cumsum(rng.normal(size=t.size)) * 0.2
     ref = from_samples(t + 3.0, pos, yaw)  # shifted times start at 0
     s = ref.states(ref.n_samples)

@@ -318,6 +318,42 @@ def lissajous(
     return _sample_path(path, speed_m_s, duration_s, dt_s, ramp_s, yaw, "lissajous")
 
 
+#: The longest sampled reference taken [s] (360 000 steps at 100 Hz), and the box its positions stay in [m]:
+#: within 1 km of the origin (the flight data's bound) and not below the floor (z = 0).
+MAX_REFERENCE_S = 3600.0
+REFERENCE_BOX_M = ((-1000.0, -1000.0, 0.0), (1000.0, 1000.0, 1000.0))
+
+
+def _check_samples(t_s: np.ndarray, pos: np.ndarray, yaw: np.ndarray | None) -> None:
+    """Refuse a sampled path no vehicle should be asked to fly, before anything is allocated for it."""
+    span = float(t_s[-1] - t_s[0])
+    if span > MAX_REFERENCE_S:
+        raise DataFormatError(f"reference spans {span:.6g} s; expected at most {MAX_REFERENCE_S:g} s")
+    lo, hi = (np.array(b) for b in REFERENCE_BOX_M)
+    bad = (pos < lo) | (pos > hi)
+    if np.any(bad):
+        k, c = (int(v) for v in np.argwhere(bad)[0])
+        axis = "xyz"[c]
+        below = " (below the floor)" if c == 2 and pos[k, c] < 0 else ""
+        raise DataFormatError(
+            f"reference sample {k + 1}: p{axis} = {pos[k, c]:.6g} m{below}; expected [{lo[c]:g}, {hi[c]:g}] m"
+        )
+    if yaw is not None and yaw.size:
+        if not np.all(np.isfinite(yaw)):
+            raise DataFormatError("reference yaw contains NaN or inf")
+        # radians: wrapped (steps of 2 pi at a wrap, values within one turn) or unwrapped (no step beyond pi);
+        # a start beyond one turn, or a big step among values beyond one turn, is a column of degrees
+        turn = 2 * np.pi + 1e-6
+        steps = np.abs(np.diff(yaw))
+        jumpy = bool(steps.size) and steps.max() > np.pi and np.abs(yaw).max() > turn
+        if abs(yaw[0]) > turn or jumpy:
+            k = 0 if abs(yaw[0]) > turn else int(np.argmax(steps)) + 1
+            raise DataFormatError(
+                f"reference sample {k + 1}: yaw {yaw[k]:.6g} rad looks like degrees (a start beyond one turn, or "
+                "a jump beyond pi rad); the yaw column is in radians"
+            )
+
+
 def from_samples(
     t_s: np.ndarray, pos: np.ndarray, yaw: np.ndarray | None = None, dt_s: float = DT_S, kind: str = "samples"
 ) -> Reference:
@@ -341,7 +377,9 @@ def from_samples(
         raise DataFormatError("reference t_s must hold at least 2 strictly increasing times")
     if not (np.all(np.isfinite(t_s)) and np.all(np.isfinite(pos))):
         raise DataFormatError("reference contains NaN or inf")
-    yaw = np.zeros(t_s.size) if yaw is None else unwrap_yaw(np.asarray(yaw, dtype=float).reshape(-1))
+    raw_yaw = None if yaw is None else np.asarray(yaw, dtype=float).reshape(-1)
+    _check_samples(t_s, pos, raw_yaw)
+    yaw = np.zeros(t_s.size) if raw_yaw is None else unwrap_yaw(raw_yaw)
     if yaw.shape != t_s.shape:
         raise DataFormatError(f"reference yaw has {yaw.size} samples; expected {t_s.size}")
     k = 5 if t_s.size >= 6 else (3 if t_s.size >= 4 else 1)
