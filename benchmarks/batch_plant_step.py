@@ -2,14 +2,13 @@
 
 Usage: python benchmarks/batch_plant_step.py [--steps N] [--repeats R] [--batch 1 10 20 60] [--torch]
 
-Both paths fly the same closed loop (the SE3 controller on a 1 m / 1 rad
-set-point from hover, aero on, a 2 m/s wind): the sequential one is
-``RotorPyPlant(integrator="rk4")`` + ``SE3Controller`` stepped one vehicle at a
-time, the batched one ``BatchRotorPyPlant`` + ``BatchSE3`` stepping B vehicles
-at once. Printed per B: microseconds per batch step and per vehicle-step (plant
-and controller), seconds of wall time per simulated hour of flight (one vehicle
-for one hour at ``dt_s = 0.01`` is 360,000 vehicle-steps), and the speed-up over
-the sequential path. Each configuration is timed ``--repeats`` times and the
+Both paths fly the same closed loop (the SE3 controller on a 1 m / 1 rad set-point from hover, aero
+on, a 2 m/s wind): the sequential one is ``RotorPyPlant(integrator="rk4")`` + ``SE3Controller``
+stepped one vehicle at a time, the batched one ``BatchRotorPyPlant`` (its derivative compiled, one
+vehicle per row) + ``BatchSE3`` (NumPy over the batch) stepping B vehicles at once. Printed per B:
+microseconds per batch step and per vehicle-step (plant and controller), seconds of wall time per
+simulated hour of flight (one vehicle for one hour at ``dt_s = 0.01`` is 360,000 vehicle-steps), and
+the speed-up over the sequential path. Each configuration is timed ``--repeats`` times and the
 fastest kept (the machine's speed drifts while it is shared). One BLAS/torch thread.
 
 ``--torch`` also times RotorPy's own batched plant (``BatchedMultirotor``, torch,
@@ -161,7 +160,7 @@ def main() -> None:
             bp, bc = min((time_batched(b, args.steps) for _ in range(args.repeats)), key=sum)
             per = (bp + bc) / b
             print(
-                f"{'batched NumPy':<22}{b:>4}{(bp + bc) * 1e6:>15.0f}{per * 1e6:>17.1f}{bp / b * 1e6:>10.1f}"
+                f"{'batched':<22}{b:>4}{(bp + bc) * 1e6:>15.0f}{per * 1e6:>17.1f}{bp / b * 1e6:>10.1f}"
                 f"{bc / b * 1e6:>9.1f}{per * STEPS_PER_HOUR:>16.1f}{seq / per:>10.1f}"
             )
         if args.torch:

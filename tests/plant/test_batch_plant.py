@@ -206,3 +206,18 @@ def test_bad_inputs_raise_plant_errors():
         plant.wind_m_s = np.zeros(3)
     with pytest.raises(PlantError, match="active"):
         plant.step(np.tile(HOVER, (2, 1)), active=np.array([1, 0]))
+
+
+@pytest.mark.parametrize("aero", [True, False])
+def test_a_rows_derivative_does_not_depend_on_the_batch(aero):
+    rng = np.random.default_rng(5)
+    s = rng.normal(size=(37, 20))
+    s[:, 16:] = rng.uniform(100.0, 800.0, (37, 4))
+    cmd = rng.uniform(100.0, 800.0, (37, 4))
+    whole = BatchRotorPyPlant(PELICAN, 37, aero=aero).derivative(s, cmd)
+    order = rng.permutation(37)
+    shuffled = BatchRotorPyPlant(PELICAN, 37, aero=aero).derivative(s[order], cmd[order])
+    np.testing.assert_array_equal(shuffled, whole[order])
+    for i in (0, 17, 36):
+        alone = BatchRotorPyPlant(PELICAN, 1, aero=aero).derivative(s[i : i + 1], cmd[i : i + 1])
+        np.testing.assert_array_equal(alone[0], whole[i])

@@ -4,9 +4,10 @@
 with ``integrator="rk4"`` for ``n`` vehicles at once. Its derivative is RotorPy
 3.0.0's ``Multirotor._s_dot_fn`` (rigid body, first-order motor lag and, with
 ``aero``, parasitic drag, rotor drag, induced drag, translational lift and blade
-flapping; ground contact off) written over a batch in NumPy, on RotorPy's packed
-state ``[x (3), v (3), q (4, [x, y, z, w]), w (3), wind (3), rotor_speeds (4)]``
-per row. It is integrated exactly as ``RotorPyPlant._rk4`` does: classical
+flapping; ground contact off), one vehicle per row
+(:func:`~dkmpc.plant.batch_dynamics.derivative_rows`, compiled: a row's bits do not depend on the
+batch), on RotorPy's packed state ``[x (3), v (3), q (4, [x, y, z, w]), w (3), wind (3),
+rotor_speeds (4)]`` per row. It is integrated exactly as ``RotorPyPlant._rk4`` does: classical
 fixed-step RK4 with ``rk4_substeps`` sub-steps per ``dt_s``, the command held,
 then the quaternion renormalised and the rotor speeds clipped to their bounds.
 Its constants (mass, inertia, rotor geometry, aerodynamic matrices, gravity) are
@@ -34,23 +35,15 @@ import numpy as np
 from rotorpy.vehicles.multirotor import Multirotor
 
 from dkmpc.errors import PlantError
+from dkmpc.plant.batch_dynamics import derivative_rows
 from dkmpc.plant.profiles import PELICAN
-from dkmpc.plant.rowwise import RowwiseMatrix, matvec_rows, norm_rows, vecmat_rows
+from dkmpc.plant.rowwise import RowwiseMatrix, norm_rows
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NU, NX, euler_to_quat, quat_to_euler, wrap_angle
 
 #: Width of RotorPy's packed state: x, v, q, w, wind, rotor speeds.
 NS = 20
 _X, _V, _Q, _W, _WIND, _ROT = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 20)
-
-
-def _hat_rows(r: np.ndarray) -> np.ndarray:
-    """``(K, 3, 3)`` skew matrices of ``(K, 3)`` vectors: ``hat(r) @ a = r x a``."""
-    h = np.zeros((r.shape[0], 3, 3))
-    h[:, 0, 1], h[:, 0, 2] = -r[:, 2], r[:, 1]
-    h[:, 1, 0], h[:, 1, 2] = r[:, 2], -r[:, 0]
-    h[:, 2, 0], h[:, 2, 1] = -r[:, 1], r[:, 0]
-    return h
 
 
 def _bilinear(n_a: int, n_b: int, terms: list[dict[tuple[int, int], float]]) -> np.ndarray:
@@ -81,21 +74,6 @@ _QQ_TO_R = RowwiseMatrix(
         ],
     )
 )
-#: q w^T -> 0.5 G(q)^T w, RotorPy's ``quat_dot`` (G = [[q3, q2, -q1, -q0], [-q2, q3, q0, -q1], [q1, -q0, q3, -q2]]).
-_QW_TO_QDOT = RowwiseMatrix(
-    _bilinear(
-        4,
-        3,
-        [
-            {(3, 0): 0.5, (2, 1): -0.5, (1, 2): 0.5},
-            {(2, 0): 0.5, (3, 1): 0.5, (0, 2): -0.5},
-            {(1, 0): -0.5, (0, 1): 0.5, (3, 2): 0.5},
-            {(0, 0): -0.5, (1, 1): -0.5, (2, 2): -0.5},
-        ],
-    )
-)
-#: a b^T -> a x b.
-_CROSS = _bilinear(3, 3, [{(1, 2): 1, (2, 1): -1}, {(2, 0): 1, (0, 2): -1}, {(0, 1): 1, (1, 0): -1}])
 
 
 def quat_to_rotmat_batch(q: np.ndarray) -> np.ndarray:
@@ -159,44 +137,19 @@ class BatchRotorPyPlant:
         self.last_command = np.tile(self._hover, (self.n, 1))
 
     def _init_constants(self, mr: Multirotor) -> None:
-        """Take RotorPy's constants and fold the rotor geometry into constant matrices.
-
-        The body wrench is linear in ``z = [w_k l_k (12), T_k (4), w_k^2 (4)]`` (rotor speed times hub
-        airspeed, rotor thrust with translational lift, squared rotor speed; k = rotor): rotor drag
-        ``H_k = -diag(kd, kd, kz) w_k l_k`` and its moment ``r_k x H_k``, flapping ``-k_flap w_k (l_k x e3)``,
-        thrust ``T_k e3`` and its moment ``r_k x T_k e3``, yaw drag ``dir_k k_m w_k^2 e3``.
-        ``self._wrench`` is that map, ``(20, 6)`` to ``[F_body, M_body]`` (parasitic drag added apart).
-        """
+        """Take RotorPy's constants, in the arrays :func:`~dkmpc.plant.batch_dynamics.derivative_rows` reads."""
         geom = np.asarray(mr.rotor_geometry, dtype=float)  # (4, 3) hub positions, motor order
         if geom.shape != (NU, 3):
             raise PlantError(f"RotorPy rotor geometry has shape {geom.shape}; expected ({NU}, 3)")
-        hats = _hat_rows(geom)  # hat(r_k) a = r_k x a
-        # hub airspeed l_k = va + w x r_k; as rows (w x r)^T = w^T hat(r): w (B, 3) @ (3, 12) -> (B, 4 * 3)
-        self._w_to_local = RowwiseMatrix(np.concatenate(list(hats), axis=1))
+        self._geom = np.ascontiguousarray(geom)
+        self._rotor_dir = np.asarray(mr.rotor_dir, dtype=float).copy()
         kdiag = np.diag(np.asarray(mr.rotor_drag_matrix, dtype=float))  # (kd, kd, kz)
-        wrench = np.zeros((5 * NU, 6))
-        for k in range(NU):
-            blk = slice(3 * k, 3 * k + 3)
-            wrench[blk, 0:3] = np.diag(-kdiag)  # H_k
-            wrench[blk, 3:6] = (hats[k] @ np.diag(-kdiag)).T  # r_k x H_k
-            wrench[3 * k + 1, 3] += -float(mr.k_flap)  # flapping: -k_flap w_k (l_y, -l_x, 0)
-            wrench[3 * k + 0, 4] += float(mr.k_flap)
-            wrench[3 * NU + k, 2] = 1.0  # T_k e3
-            wrench[3 * NU + k, 3:6] = hats[k][:, 2]  # r_k x T_k e3
-            wrench[4 * NU + k, 5] = float(mr.rotor_dir[k]) * float(mr.k_m)  # yaw drag torque
-        self._wrench = RowwiseMatrix(wrench)
-        self._wrench_calm = RowwiseMatrix(wrench[3 * NU :])  # without aero: thrust and yaw drag only
-        inertia = np.asarray(mr.inertia, dtype=float)
-        inv_inertia_t = np.asarray(mr.inv_inertia, dtype=float).T
-        self._inertia_t = RowwiseMatrix(inertia.T)
-        self._inv_inertia_t = RowwiseMatrix(inv_inertia_t)
-        self._cross_inv_inertia = RowwiseMatrix(_CROSS @ inv_inertia_t)  # w (I w)^T -> I^-1 (w x I w)
-        self._inv_mass = 1.0 / float(mr.mass)
-        self._g = float(mr.g)
-        self._inv_tau = 1.0 / float(mr.tau_m)
-        self._k_eta = float(mr.k_eta)
-        self._k_h = float(mr.k_h)
-        self._cd = np.diag(np.asarray(mr.drag_matrix, dtype=float)).copy()  # (cDx, cDy, cDz)
+        cd = np.diag(np.asarray(mr.drag_matrix, dtype=float))  # (cDx, cDy, cDz)
+        scalars = [1.0 / float(mr.mass), float(mr.g), 1.0 / float(mr.tau_m), float(mr.k_eta), float(mr.k_h)]
+        scalars += [float(mr.k_m), float(mr.k_flap)]
+        self._consts = np.array([*scalars, *kdiag, *cd], dtype=float)  # derivative_rows' order
+        self._inertia = np.ascontiguousarray(np.asarray(mr.inertia, dtype=float))
+        self._inv_inertia = np.ascontiguousarray(np.asarray(mr.inv_inertia, dtype=float))
         self._rotor_min = float(mr.rotor_speed_min)
         self._rotor_max = float(mr.rotor_speed_max)
 
@@ -315,25 +268,20 @@ class BatchRotorPyPlant:
         Returns:
             ``(B, 20)`` the time derivative of ``s`` (zero for the wind).
         """
-        b = s.shape[0]
-        v, q, w, om = s[:, _V], s[:, _Q], s[:, _W], s[:, _ROT]
-        rot = quat_to_rotmat_batch(q)  # (B, 3, 3) body to world
-        om2 = om * om
-        if self.aero:
-            va = vecmat_rows(v - s[:, _WIND], rot)  # body airspeed R^T (v - wind)
-            local = va[:, None, :] + self._w_to_local(w).reshape(b, NU, 3)  # airspeed at each hub
-            thrust = self._k_eta * om2 + self._k_h * (local[:, :, 0] ** 2 + local[:, :, 1] ** 2)
-            z = np.concatenate([(om[:, :, None] * local).reshape(b, 3 * NU), thrust, om2], axis=1)
-            fm = self._wrench(z)
-            fm[:, 0:3] -= norm_rows(va)[:, None] * (self._cd * va)  # parasitic drag
-        else:
-            fm = self._wrench_calm(np.concatenate([self._k_eta * om2, om2], axis=1))
-        accel = matvec_rows(rot, fm[:, 0:3]) * self._inv_mass
-        accel[:, 2] -= self._g  # (weight + R F_body) / m, weight = (0, 0, -m g)
-        q_dot = _QW_TO_QDOT((q[:, :, None] * w[:, None, :]).reshape(b, 12))
-        gyro = self._cross_inv_inertia((w[:, :, None] * self._inertia_t(w)[:, None, :]).reshape(b, 9))
-        w_dot = self._inv_inertia_t(fm[:, 3:6]) - gyro  # I^-1 (M - w x I w)
-        return np.concatenate([v, accel, q_dot, w_dot, np.zeros((b, 3)), self._inv_tau * (cmd - om)], axis=1)
+        s = np.ascontiguousarray(s, dtype=float)
+        out = np.empty_like(s)
+        derivative_rows(
+            s,
+            np.ascontiguousarray(cmd, dtype=float),
+            self.aero,
+            self._geom,
+            self._rotor_dir,
+            self._consts,
+            self._inertia,
+            self._inv_inertia,
+            out,
+        )
+        return out
 
     # ------------------------------------------------------------- internals
     def _rk4(self, s: np.ndarray, cmd: np.ndarray) -> np.ndarray:

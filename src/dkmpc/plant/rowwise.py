@@ -3,8 +3,8 @@
 A matrix product through BLAS (``x @ c`` with ``x (B, K)``) sums in an order that
 depends on the number of rows and on the CPU's kernel: on an AVX2 machine
 OpenBLAS's tail kernels give a vehicle another last bit when it is flown
-alone than in a batch of four. The batched plant and the batched SE3
-controller therefore form their products here, from element-wise NumPy
+alone than in a batch of four. The batched SE3 controller and the quaternion
+rotations of the batched plant therefore form their products here, from element-wise NumPy
 operations only (each one correctly rounded, the same on every lane), summed
 over ``k = 0, 1, ...`` in a fixed order. A row's result then depends on that
 row alone: the same in a batch of 1 or 60 and at any place in it, by
@@ -63,19 +63,24 @@ class RowwiseMatrix:
         """``x @ matrix`` for ``x (B, K)``; returns ``(B, N)``, each row from its own row of ``x`` only."""
         if x.ndim != 2 or x.shape[1] != self.shape[0]:
             raise ValueError(f"x has shape {x.shape}; expected (B, {self.shape[0]})")
-        terms = x[:, self.rows] * self.coefs  # (B, N, m)
-        out = terms[:, :, 0].copy()
-        for j in range(1, terms.shape[2]):
-            out += terms[:, :, j]
-        return out
+        return _sum_in_order(x[:, self.rows] * self.coefs, axis=2)  # (B, N, m) terms
+
+
+def _sum_in_order(terms: np.ndarray, axis: int) -> np.ndarray:
+    """The sum of ``terms`` along ``axis``, added in index order: ``((t0 + t1) + t2) + ...``.
+
+    ``np.add.accumulate`` (``np.cumsum``) is an accumulation, each partial sum the previous one plus
+    the next term, so its last entry is that sum whatever the array's shape or memory layout (a
+    reduction such as ``np.sum`` may pair the terms another way, and chooses by the layout). One
+    call, not one per term.
+    """
+    last = (slice(None),) * axis + (-1,)
+    return np.add.accumulate(terms, axis=axis)[last]
 
 
 def dot_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(B,)`` the dot product of each row of ``a`` and ``b`` (``(B, K)`` each), summed in the order of ``k``."""
-    out = a[:, 0] * b[:, 0]
-    for k in range(1, a.shape[1]):
-        out = out + a[:, k] * b[:, k]
-    return out
+    return _sum_in_order(a * b, axis=1)
 
 
 def norm_rows(a: np.ndarray) -> np.ndarray:
@@ -85,26 +90,17 @@ def norm_rows(a: np.ndarray) -> np.ndarray:
 
 def matvec_rows(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``(B, n)`` per row ``m[b] @ v[b]`` for ``m (B, n, K)`` and ``v (B, K)``."""
-    out = m[:, :, 0] * v[:, 0, None]
-    for k in range(1, m.shape[2]):
-        out = out + m[:, :, k] * v[:, k, None]
-    return out
+    return _sum_in_order(m * v[:, None, :], axis=2)
 
 
 def vecmat_rows(v: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``(B, n)`` per row ``v[b] @ m[b]`` for ``v (B, K)`` and ``m (B, K, n)``."""
-    out = v[:, 0, None] * m[:, 0, :]
-    for k in range(1, m.shape[1]):
-        out = out + v[:, k, None] * m[:, k, :]
-    return out
+    return _sum_in_order(v[:, :, None] * m, axis=1)
 
 
 def matmul_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(B, n, p)`` per row ``a[b] @ b[b]`` for ``a (B, n, K)`` and ``b (B, K, p)``."""
-    out = a[:, :, 0, None] * b[:, None, 0, :]
-    for k in range(1, a.shape[2]):
-        out = out + a[:, :, k, None] * b[:, None, k, :]
-    return out
+    return _sum_in_order(a[:, :, :, None] * b[:, None, :, :], axis=2)
 
 
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ A vehicle that crashes (the :class:`~dkmpc.sim.closed_loop.Arena` rule, the one 
 loop applies) is frozen from then on (``BatchRotorPyPlant.step``'s ``active``): its
 state is kept, its commands ignored, and a state gone non-finite cannot spread.
 
-Round-off: the plant forms its products row by row (:mod:`dkmpc.plant.rowwise`),
+Round-off: the plant computes each vehicle's row on its own (:mod:`dkmpc.plant.batch_dynamics`),
 so a vehicle's trajectory is the same to the last bit whatever the batch size and
 its place in the batch, on any CPU (``tests/sim/test_batch_fleet.py`` checks it).
 """
