@@ -13,6 +13,7 @@ import json
 import shutil
 import tarfile
 from contextlib import redirect_stdout
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,6 +163,27 @@ def test_the_portable_c_step_equals_the_vector_one(model, built, states, tmp_pat
     vector = replay_c(lib, xs, refs)
     assert np.abs(portable["u"] - vector["u"]).max() <= 1e-7
     np.testing.assert_array_equal(portable["status"], vector["status"])
+
+
+def _cpu_has(flag: str) -> bool:
+    try:
+        return flag in Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not (_cpu_has("avx2") and _cpu_has("fma")), reason="the AVX2 build runs on an AVX2 CPU only")
+def test_the_avx2_c_step_equals_the_vector_one(model, built, states, tmp_path, monkeypatch):
+    """Built for an AVX2 target without AVX-512 (-march=haswell: the step's 4-wide vectors, summed in another
+    order than the 8-wide ones), the step gives the same commands to rounding."""
+    out, lib, _ = built
+    xs, refs = states
+    shutil.copytree(out, tmp_path / "a", ignore=shutil.ignore_patterns("*.o", "*.a", "*.so", "example"))
+    monkeypatch.setenv("CFLAGS", "-std=c99 -O3 -march=haswell -ffp-contract=fast -Wall")
+    avx2 = replay_c(build(tmp_path / "a", "replay", host_tuned=True), xs, refs)
+    vector = replay_c(lib, xs, refs)
+    assert np.abs(avx2["u"] - vector["u"]).max() <= 1e-7
+    np.testing.assert_array_equal(avx2["status"], vector["status"])
 
 
 def test_example_program_builds_and_runs(built):

@@ -61,7 +61,12 @@ _TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "exa
 MAKEFILE = """\
 # Build of the exported DK-MPC controller: needs a C99 compiler and libm.
 CC ?= cc
-CFLAGS ?= -std=c99 -O2 -Wall
+# Tuned for the machine that builds it, where the compiler takes -march=native (the step's vectors follow the
+# target: AVX-512, AVX2 or the compiler's own; dkmpc_controller.c, "Panels"). For another target (a cross
+# build, a CPU other than this one) give CFLAGS, e.g. make CFLAGS="-std=c99 -O3 -mcpu=cortex-a72".
+TUNE = -march=native -ffp-contract=fast
+NATIVE := $(shell $(CC) $(TUNE) -E -x c /dev/null >/dev/null 2>&1 && echo $(TUNE))
+CFLAGS ?= -std=c99 -O3 $(NATIVE) -Wall
 # DAQP's own build flags (as its Python package is compiled: the same arithmetic)
 DAQP_FLAGS = -O3 -fassociative-math -fno-signed-zeros -fno-trapping-math
 INC = -I. -Idaqp/include
@@ -91,10 +96,14 @@ libdkmpc_replay.so: dkmpc_replay.c $(OBJ) $(DAQP_OBJ)
 \t$(CC) $(CFLAGS) -fPIC $(INC) -shared dkmpc_replay.c $(OBJ) $(DAQP_OBJ) -lm \\
 \t\t-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc -o $@
 
+# the flags this build uses (`dkmpc export --verify` reports them)
+flags:
+\t@echo $(CFLAGS)
+
 clean:
 \trm -f $(OBJ) $(DAQP_OBJ) libdkmpc.a libdkmpc.so libdkmpc_replay.so example
 
-.PHONY: all clean replay
+.PHONY: all clean replay flags
 """
 
 

@@ -21,7 +21,7 @@ from dkmpc.export.verify import (
     build,
     compare,
     compiler,
-    host_cflags,
+    make_cflags,
     over_rounds,
     replay_c,
     replay_python,
@@ -69,7 +69,7 @@ def run_export(
     if not verify:
         return report
     started_s = time.time()
-    lib = build(out_dir, "replay", host_tuned=True)
+    lib = build(out_dir, "replay")  # the Makefile's own flags: what a user's `make` gives
     adopt_new_files(out_dir, started_s)  # the objects and library the build made are this run's files
     recorder = dkmpc_pilot(model, cfg, tau)
     with threadpool_limits(limits=1):  # one BLAS thread: what the control hot path runs with
@@ -85,7 +85,7 @@ def run_export(
             c = replay_c(lib, xs, refs)
             rounds.append(compare(c, replay_python(pilot, xs, refs), ctrl.u_min, ctrl.u_max))
             ref_rounds.append(compare(c, replay_python(numpy_pilot, xs, refs), ctrl.u_min, ctrl.u_max))
-    report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler(), "cflags": host_cflags()}
+    report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler(), "cflags": make_cflags(out_dir)}
     report["verify"].update(over_rounds(rounds))
     ref = over_rounds(ref_rounds)
     report["verify"]["python_numpy_median_us"] = ref["python_median_us"]

@@ -91,6 +91,16 @@ def host_cflags() -> str | None:
     return None
 
 
+def make_cflags(out_dir: str | Path) -> str | None:
+    """The C flags the export's Makefile builds with here (its host-tuned default, or ``$CFLAGS``)."""
+    make = shutil.which("make")
+    if make is None:
+        return None
+    cmd = [make, "-s", "-C", str(out_dir), f"CC={compiler() or 'cc'}", "flags"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    return run.stdout.strip() if run.returncode == 0 else None
+
+
 def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0, host_tuned: bool = False) -> Path:
     """``make <target>`` in an export folder (``replay``: ``libdkmpc_replay.so``); returns what it built.
 

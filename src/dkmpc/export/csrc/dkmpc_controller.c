@@ -118,12 +118,14 @@ static void matvec_from_t(const double *restrict At, const double *restrict x, i
  * one after the other, nb * 8 numbers each (dkmpc.export.c_export.panels writes them). Each row of a panel
  * is summed in a register over all the columns (even and odd columns apart, added last: twice the
  * independent sums), and the panel is read once, in order, in runs of 64 bytes.
- * With GCC or Clang a block is one vector of the compiler's vector extension (8 doubles: one AVX-512
- * register, two AVX ones, four of NEON); elsewhere, or with -DDKMPC_PORTABLE, plain loops compute the same
- * sums in the same order.
+ * The width of the vectors is chosen for the target the compiler builds for (its predefined macros):
+ * with AVX-512 a block is one vector of GCC's or Clang's vector extension (8 doubles, one register); with
+ * AVX2 (and no AVX-512) two vectors of 4, each row summed over all the columns in one chain (the even/odd
+ * split would need 16 registers at 4 blocks, all AVX2 has: spilled, the step ran 9x slower than the plain
+ * loops); elsewhere, or with -DDKMPC_PORTABLE, plain loops that the compiler vectorises itself.
  */
 #define DK_PB 4 /* blocks per panel (matvec_p and matvec2_p name the counts 1 to 4) */
-#if (defined(__GNUC__) || defined(__clang__)) && !defined(DKMPC_PORTABLE)
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__AVX512F__) && !defined(DKMPC_PORTABLE)
 typedef double dk_v8 __attribute__((vector_size(64), aligned(8)));
 #define DK_INLINE static inline __attribute__((always_inline))
 #define DK_SPLAT(s) {(s), (s), (s), (s), (s), (s), (s), (s)} /* explicit: no scalar-vector mixing */
@@ -169,6 +171,30 @@ DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const
         memcpy(y0 + 8 * k, &a[k], sizeof a[k]);
         memcpy(y1 + 8 * k, &b[k], sizeof b[k]);
     }
+}
+#elif (defined(__GNUC__) || defined(__clang__)) && defined(__AVX2__) && !defined(DKMPC_PORTABLE)
+typedef double dk_v4 __attribute__((vector_size(32), aligned(8)));
+#define DK_INLINE static inline __attribute__((always_inline))
+#define DK_SPLAT4(s) {(s), (s), (s), (s)}
+
+/* y (nb * 8) = the panel P (cols columns of nb blocks) times x: 2 nb accumulators of 4 rows */
+DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
+    const dk_v4 zero = DK_SPLAT4(0.0), *c = (const dk_v4 *)P;
+    dk_v4 a[2 * DK_PB];
+    int j, k, n = 2 * nb;
+    for (k = 0; k < n; k++) a[k] = zero;
+    for (j = 0; j < cols; j++, c += n) {
+        const dk_v4 u = DK_SPLAT4(x[j]);
+        for (k = 0; k < n; k++) a[k] += u * c[k];
+    }
+    for (k = 0; k < n; k++) memcpy(y + 4 * k, &a[k], sizeof a[k]);
+}
+
+/* y0 = P x0 and y1 = P x1: two passes (both in one would need 4 nb accumulators) */
+DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
+                      int nb, double *restrict y0, double *restrict y1) {
+    panel1(P, x0, cols, nb, y0);
+    panel1(P, x1, cols, nb, y1);
 }
 #else
 #define DK_INLINE static
