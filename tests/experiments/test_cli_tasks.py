@@ -175,3 +175,45 @@ def test_no_integral_reaches_the_controllers():
     bare = _controllers(parser.parse_args(["track", "--out", "o", "--no-observer"]))
     assert on.observer is True and bare.observer is False and bare.integral is True
     assert parser.parse_args(["robustness", "--out", "o", "--no-observer"]).no_observer is True
+
+
+def _vehicle_toml(path, **changes) -> Path:
+    from dkmpc.plant.profiles import PELICAN
+
+    d = PELICAN.to_dict() | changes
+    path.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in d.items() if not isinstance(v, (dict, type(None)))))
+    return path
+
+
+def test_the_plant_flown_apart_from_the_vehicle_believed(tmp_path, capsys):
+    from dkmpc.plant.profiles import PELICAN
+
+    heavy = _vehicle_toml(tmp_path / "heavy.toml", name="heavy", mass_kg=1.25 * PELICAN.mass_kg)
+    same = _vehicle_toml(tmp_path / "same.toml", name="same")  # the Pelican's facts under another name
+    base = ["track", "--controllers", "se3", "--path", "circle", "--duration-s", "3", "--json", "--vehicle", "pelican"]
+    offsets = {}
+    for label, extra in (("nominal", []), ("same", ["--plant", str(same)]), ("heavy", ["--plant", str(heavy)])):
+        assert main([*base, *extra, "--out", str(tmp_path / label)]) == 0
+        offsets[label] = json.loads(capsys.readouterr().out)["steady_offset_m"]
+    # SE3 believes the Pelican: on a plant 25 % heavier it sags (no integral action); on the same facts it does not
+    assert offsets["same"] == pytest.approx(offsets["nominal"], abs=1e-9)
+    assert offsets["heavy"] > 10 * offsets["nominal"] and offsets["heavy"] > 0.05
+    # DK-MPC's model is checked against the plant it flies, by its facts
+    argv = ["track", "--controllers", "dkmpc", "--plant", str(heavy), "--out", str(tmp_path / "d")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "a model of the 'pelican' cannot fly the 'heavy'" in err and "mass_kg" in err
+
+
+def test_drag_is_a_world_condition():
+    from dkmpc.experiments.conditions import parse_conditions
+    from dkmpc.experiments.setup import PlantSpec
+    from dkmpc.plant.profiles import PELICAN
+
+    (c,) = parse_conditions("drag+200")
+    assert dict(c.changes) == {"drag_scale": 3.0}
+    true = PlantSpec(drag_scale=3.0).true_vehicle()
+    assert true.drag_cdx == pytest.approx(3 * PELICAN.drag_cdx) and true.rotor_drag_kd == pytest.approx(
+        3 * PELICAN.rotor_drag_kd
+    )
+    assert true.mass_kg == PELICAN.mass_kg

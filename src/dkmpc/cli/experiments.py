@@ -11,7 +11,7 @@ from pathlib import Path
 from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
-from dkmpc.cli.world import add_world_flags, plant_spec
+from dkmpc.cli.world import add_world_flags, plant_spec, plant_vehicle
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, CONTROLLER_NAMES, ControllerSpec, PlantSpec
 from dkmpc.plant.profiles import PELICAN, vehicle_profile
@@ -46,9 +46,11 @@ def _names(args: argparse.Namespace) -> list[str]:
 
 
 def _vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:
-    """``--vehicle``, else the DK-MPC model's own vehicle when DK-MPC flies, else the Pelican."""
+    """``--vehicle``, else ``--plant``, else the DK-MPC model's own vehicle when DK-MPC flies, else the Pelican."""
     if getattr(args, "vehicle", None):
         return vehicle_profile(args.vehicle)
+    if getattr(args, "plant", None):
+        return vehicle_profile(args.plant)
     if "dkmpc" in names:
         from dkmpc.experiments.setup import model_vehicle, shipped_model_path
         from dkmpc.koopman.io import load_numpy_model
@@ -66,6 +68,7 @@ def _controllers(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> Contro
         integral=not args.no_integral,
         vehicle=vehicle,
         observer=not getattr(args, "no_observer", False),
+        plant=plant_vehicle(args),
     )
 
 
@@ -135,7 +138,7 @@ def cmd_task(args: argparse.Namespace) -> int:
     elif args.command == "track":
         m = _track(args, ctrl, plant, out, dur, common)
         if "dkmpc" in ctrl:
-            _warn_beyond_envelope(m["demand"], vehicle)
+            _warn_beyond_envelope(m["demand"], plant_vehicle(args) or vehicle)
         warn_range(m)
         if args.json and len(ctrl) == 1 and len(m["paths"]) == 1:
             # one controller on one path: print that run's metrics object

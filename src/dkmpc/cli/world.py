@@ -8,7 +8,7 @@ import argparse
 from dkmpc.cli import args as a
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import MAX_GUST_M_S, MAX_SCALE, MAX_WIND_M_S, MIN_SCALE, PlantSpec
-from dkmpc.plant.profiles import PELICAN
+from dkmpc.plant.profiles import PELICAN, vehicle_profile
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.sim.sensors import SensorModel
 from dkmpc.sim.world import MAX_DELAY_STEPS
@@ -20,6 +20,7 @@ SCALE_FLAGS = {
     "thrust_scale": "--thrust-scale",
     "torque_scale": "--torque-scale",
     "motor_tau_scale": "--motor-tau-scale",
+    "drag_scale": "--drag-scale",
 }
 
 
@@ -31,8 +32,14 @@ def sensor_noise(s: str) -> SensorModel:
         raise argparse.ArgumentTypeError(f"{exc}; or one of none, nominal") from None
 
 
+def plant_vehicle(args: argparse.Namespace) -> Vehicle | None:
+    """``--plant``: the vehicle the plant simulates, where it is given."""
+    return vehicle_profile(args.plant) if getattr(args, "plant", None) else None
+
+
 def plant_spec(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> PlantSpec:
-    """The world the world flags of ``args`` describe, around the nominal ``vehicle``."""
+    """The world the world flags of ``args`` describe, around ``--plant`` (else the nominal ``vehicle``)."""
+    vehicle = plant_vehicle(args) or vehicle
     wind = tuple(args.wind_m_s) if args.wind_m_s else (0.0, 0.0, 0.0)
     try:
         return PlantSpec(
@@ -52,6 +59,13 @@ def plant_spec(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> PlantSpe
 def add_world_flags(p: argparse.ArgumentParser) -> None:
     """The flags that set the world a task flies in (PlantSpec)."""
     g = p.add_argument_group("the world (true plant, wind, sensors, delays; the controllers stay nominal)")
+    g.add_argument(
+        "--plant",
+        default=None,
+        metavar="VEHICLE",
+        help="the vehicle simulated (a profile name or a .toml file, aerodynamics included); --vehicle stays "
+        "what NMPC and SE3 believe (default: the plant), DK-MPC's model must be of the plant",
+    )
     g.add_argument(
         "--wind-m-s",
         type=a.number_list(a.float_in(-MAX_WIND_M_S, MAX_WIND_M_S, "m/s"), 3),

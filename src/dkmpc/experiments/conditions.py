@@ -11,6 +11,7 @@ A condition name is one or more atoms joined by ``+`` (``wind6+mass+20``):
 ``thrust±<P>``     the rotor thrust coefficient scaled
 ``torque±<P>``     the rotor drag-torque coefficient scaled
 ``tau±<P>``        the motor time constant scaled
+``drag±<P>``       the parasitic and rotor drag scaled (``drag+200``: three times)
 ``noise[<F>]``     the ``nominal`` sensor noise (times ``F``)
 ``delay<K>``       actuation delay of ``K`` steps
 ``mdelay<K>``      measurement delay of ``K`` steps
@@ -39,6 +40,7 @@ SCALE_ATOMS = {
     "thrust": "thrust_scale",
     "torque": "torque_scale",
     "tau": "motor_tau_scale",
+    "drag": "drag_scale",
 }
 _NUM = r"\d+(?:\.\d+)?"
 _ATOM = re.compile(
@@ -46,7 +48,7 @@ _ATOM = re.compile(
     rf"(?P<sign>[+-])(?P<pct>{_NUM})|noise(?P<noise>{_NUM})?|mdelay(?P<mdelay>\d+)|delay(?P<delay>\d+)"
 )
 GRAMMAR = (
-    "atoms calm, wind<V>, gusts[<S>], mass|inertia|thrust|torque|tau(+|-)<P>, noise[<F>], delay<K>, mdelay<K> "
+    "atoms calm, wind<V>, gusts[<S>], mass|inertia|thrust|torque|tau|drag(+|-)<P>, noise[<F>], delay<K>, mdelay<K> "
     "joined by '+'"
 )
 

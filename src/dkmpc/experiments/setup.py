@@ -59,6 +59,7 @@ SCALED = {
     "thrust_scale": ("k_thrust",),
     "torque_scale": ("k_torque",),
     "motor_tau_scale": ("motor_tau_s",),
+    "drag_scale": ("drag_cdx", "drag_cdy", "drag_cdz", "rotor_drag_kd"),
 }
 
 
@@ -66,8 +67,8 @@ SCALED = {
 class PlantSpec:
     """The world the experiments fly in: the true plant (RotorPy), its wind, its sensors and delays.
 
-    The true vehicle is ``vehicle`` with its mass, inertia, thrust and torque coefficients and motor
-    time constant scaled (plant mismatch); the controllers keep the nominal vehicle and model. Calling
+    The true vehicle is ``vehicle`` with its mass, inertia, thrust and torque coefficients, motor
+    time constant and drag scaled (plant mismatch); the controllers keep the nominal vehicle and model. Calling
     the spec builds a fresh plant; :meth:`factory` gives the :class:`~dkmpc.experiments.common.World`
     the experiments take (the plant and the signal chain every controller flies through).
 
@@ -77,6 +78,7 @@ class PlantSpec:
         gusts_sigma_m_s: Dryden gust intensity about the mean wind [m/s] (0: none;
             :class:`~dkmpc.plant.wind.DrydenGusts`, drawn from the run's seed).
         mass_scale, inertia_scale, thrust_scale, torque_scale, motor_tau_scale: true over nominal.
+        drag_scale: the parasitic drag coefficients and the rotor drag, true over nominal.
         sensors: the sensor model (default perfect).
         meas_delay_steps, act_delay_steps: measurement and actuation delay [steps].
         motor_noise_std_rad_s: rotor-speed noise per step [rad/s].
@@ -93,6 +95,7 @@ class PlantSpec:
     thrust_scale: float = 1.0
     torque_scale: float = 1.0
     motor_tau_scale: float = 1.0
+    drag_scale: float = 1.0
     sensors: SensorModel = field(default_factory=SensorModel)
     meas_delay_steps: int = 0
     act_delay_steps: int = 0
@@ -190,8 +193,10 @@ class ControllerSpec:
         observer: DK-MPC and NMPC fly with the same disturbance observer
             (:class:`~dkmpc.control.disturbance.DisturbanceRejection`, inside the integral action);
             ``False``: both without.
-        vehicle: the vehicle every controller flies by (bounds, nominal model, the envelope): the
-            plant's nominal vehicle. A DK-MPC model of another vehicle is refused.
+        vehicle: the vehicle NMPC and SE3 fly by (bounds, nominal model, the envelope): what they
+            believe; the plant's nominal vehicle unless ``plant`` is given.
+        plant: the vehicle the plant simulates where it differs from ``vehicle`` (``None``: the same).
+            DK-MPC flies by it: its model learned that vehicle, and a model of another one is refused.
     """
 
     names: Sequence[str] = ("dkmpc", "nmpc_fast", "se3")
@@ -201,6 +206,7 @@ class ControllerSpec:
     integral: bool = True
     vehicle: Vehicle = PELICAN
     observer: bool = True
+    plant: Vehicle | None = None
 
     def __post_init__(self) -> None:
         bad = [n for n in self.names if n not in CONTROLLER_NAMES]
@@ -225,7 +231,7 @@ class ControllerSpec:
                     self.dkmpc,
                     obstacles=bool(max_obstacles),
                     integral=self.integral,
-                    vehicle=self.vehicle,
+                    vehicle=self.plant or self.vehicle,
                     observer=self.observer,
                 )
             elif name.startswith("nmpc_"):
@@ -293,7 +299,8 @@ class DkmpcFactory:
         if diff and own is not None and vehicle is not None:
             raise ConfigError(
                 f"{self.model_path}: a model of the {own.name!r} cannot fly the {vehicle.name!r} "
-                f"({'; '.join(diff[:3])}, model vs flown); fly it on its own vehicle (--vehicle {own.name})"
+                f"({'; '.join(diff[:3])}, model vs flown); fly it on its own vehicle ({own.name}) or train one on "
+                "this vehicle's flights"
             )
         self.vehicle = vehicle or own or PELICAN
 
