@@ -10,7 +10,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[2] / "src" / "dkmpc"
 #: The layers, lowest first: a module may import its own layer and the ones before it, never a later one.
 LAYERS = (
-    ("__init__", "state", "errors", "fileio", "progress", "workers"),
+    ("version", "state", "errors", "fileio", "progress", "workers"),
     ("plant",),
     ("data",),
     ("koopman",),
@@ -20,6 +20,7 @@ LAYERS = (
     ("experiments",),
     ("export",),
     ("cli",),
+    ("api", "__init__"),  # the facade: the few names a script needs, from every layer (loaded when asked for)
 )
 RANK = {name: i for i, names in enumerate(LAYERS) for name in names}
 MAX_LINES = 450

@@ -15,9 +15,9 @@ import argparse
 import os
 import sys
 
-from dkmpc import __version__
 from dkmpc.errors import DkmpcError
 from dkmpc.fileio import close_run_folders
+from dkmpc.version import __version__
 
 
 class Parser(argparse.ArgumentParser):

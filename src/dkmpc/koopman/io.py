@@ -35,7 +35,6 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
-from dkmpc import __version__
 from dkmpc.errors import ConfigError, ModelFileError
 from dkmpc.fileio import atomic_output
 from dkmpc.koopman.config import ModelConfig, TrainConfig
@@ -43,6 +42,7 @@ from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.koopman.spec import ModelSpec, VehicleFacts
 from dkmpc.plant.profiles import PELICAN
+from dkmpc.version import __version__
 
 FORMAT_NAME = "dkmpc-koopman-model"
 FORMAT_VERSION = 3
