@@ -14,6 +14,7 @@ from typing import Any
 from dkmpc.data.crazyflie_usd import DEFAULT_VEHICLE, is_usd_log, read_crazyflie_usd
 from dkmpc.data.csv import read_flight_csv, read_flight_csv_dir, write_flight_csv, write_flight_csv_dir
 from dkmpc.data.flight import FlightSet
+from dkmpc.data.neural_fly import is_neural_fly_csv, read_neural_fly
 from dkmpc.data.pelican import read_pelican_mat
 from dkmpc.data.plausibility import SAMPLE_TIME_S, check_set
 from dkmpc.data.rawlog import CleanupOptions
@@ -24,7 +25,7 @@ from dkmpc.plant.vehicle import Vehicle, vehicle_differences
 
 FORMATS = {".npz": "npz", ".mat": "pelican-mat", ".csv": "csv", ".ulg": "ulog"}
 #: Formats read through :mod:`dkmpc.data.cleanup` (they take ``cleanup=``).
-CLEANED_FORMATS = ("ulog", "crazyflie-usd", "crazyflie-usd-folder")
+CLEANED_FORMATS = ("ulog", "crazyflie-usd", "crazyflie-usd-folder", "neural-fly", "neural-fly-folder")
 #: Reader options each format accepts through :func:`load_flights`.
 READER_OPTIONS: dict[str, tuple[str, ...]] = {
     "pelican-mat": ("angle_unit", "rate_unit", "motors", "align", "motor_order", "dt_s"),
@@ -50,6 +51,8 @@ def _by_content(path: Path) -> str | None:
         return "pelican-mat"
     if head.startswith(_ZIP_MAGIC) and path.suffix.lower() == ".npz":
         return "npz"
+    if is_neural_fly_csv(path):
+        return "neural-fly"
     return None
 
 
@@ -58,8 +61,9 @@ def flight_format(path: str | os.PathLike) -> str:
 
     ``"ulog"`` (``ULog`` magic), ``"crazyflie-usd"`` (first byte 0xBC, version 1 or 2),
     ``"pelican-mat"`` (MATLAB header), ``"npz"``, ``"csv"``; a folder is
+    ``"neural-fly"`` (a CSV with Neural-Fly's columns, :mod:`dkmpc.data.neural_fly`); a folder is
     ``"crazyflie-usd-folder"`` when it holds Crazyflie logs (other files such as ``config.txt``
-    are skipped), else ``"csv-folder"``.
+    are skipped), ``"neural-fly-folder"`` when it holds Neural-Fly CSVs, else ``"csv-folder"``.
 
     Raises:
         DataFormatError: the path does not exist, or neither its content nor its extension is known.
@@ -68,6 +72,8 @@ def flight_format(path: str | os.PathLike) -> str:
     if path.is_dir():
         if any(p.is_file() and is_usd_log(p) for p in path.iterdir()):
             return "crazyflie-usd-folder"
+        if any(is_neural_fly_csv(p) for p in path.iterdir()):
+            return "neural-fly-folder"
         return "csv-folder"
     if not path.exists():
         raise DataFormatError(f"{path}: no such file or folder")
@@ -132,6 +138,8 @@ def load_flights(
         fs = read_crazyflie_usd(
             path, vehicle=vehicle if vehicle is not None else DEFAULT_VEHICLE, options=cleanup, allow_empty=allow_empty
         )
+    elif fmt in ("neural-fly", "neural-fly-folder"):
+        fs = read_neural_fly(path, vehicle=vehicle, options=cleanup, allow_empty=allow_empty)
     elif fmt == "npz":
         fs = FlightSet.load(path)
         fs.meta.setdefault("format", "npz")
@@ -144,7 +152,7 @@ def load_flights(
     stored = fs.meta.get("vehicle")
     # the file's own vehicle is checked whether or not one is given (``data info`` reads it as ``train`` does)
     named = None if stored is None else _stored_vehicle(stored, path)
-    if vehicle is not None and fmt not in ("ulog", "crazyflie-usd", "crazyflie-usd-folder"):
+    if vehicle is not None and fmt not in CLEANED_FORMATS:
         given = vehicle_profile(vehicle)
         if named is None:
             fs.meta["vehicle"] = given.to_dict()
