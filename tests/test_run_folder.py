@@ -258,3 +258,36 @@ def test_a_link_made_during_the_run_does_not_carry_a_write_out_of_the_folder(tmp
     with pytest.raises(OutputError, match="data is a link"):
         write_text(out / "data" / "a.png", "x")
     assert list(outside.iterdir()) == []
+
+
+_ORPHAN_MAKER = textwrap.dedent(
+    """
+    import subprocess, sys, time
+    from dkmpc.workers import reap_descendants
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"], start_new_session=True)
+    reap_descendants(period_s=0.1)
+    time.sleep(0.5)  # the watcher has seen the child
+    print(child.pid, flush=True)
+    time.sleep(120)
+    """
+)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the watcher reads /proc")
+def test_descendants_that_outlive_a_killed_command_are_reaped(tmp_path):
+    bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])  # not the command's
+    proc = subprocess.Popen([sys.executable, "-c", _ORPHAN_MAKER], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        orphan = int(proc.stdout.readline())
+        assert alive(orphan)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 10
+        while alive(orphan) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not alive(orphan), "the command's own child outlived it"
+        assert alive(bystander.pid), "a process that is not the command's was killed"
+    finally:
+        bystander.kill()
+        bystander.wait()

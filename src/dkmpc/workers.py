@@ -6,6 +6,10 @@ never comes. :func:`die_with` makes a worker end itself as soon as that command
 is gone: on Linux the kernel sends it ``SIGKILL`` when its parent dies
 (``PR_SET_PDEATHSIG``), and everywhere a watcher thread checks every
 ``period_s`` that the command still exists.
+
+Processes that are not our workers (a local Ray's agents, which outlive their raylet) are reaped by
+:func:`reap_descendants`: a small watcher process that keeps the list of the command's descendants and
+kills those still running once the command is gone.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import contextlib
 import ctypes
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -55,3 +60,65 @@ def die_with(command_pid: int, period_s: float = 0.5) -> None:
                 os._exit(1)
 
     threading.Thread(target=watch, name="dkmpc-die-with-command", daemon=True).start()
+
+
+_REAPER = """
+import os, signal, sys, time
+command, period = int(sys.argv[1]), float(sys.argv[2])
+
+def start(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[19]  # start time since boot: tells a reused pid apart
+    except (OSError, IndexError):
+        return None
+
+def descendants():
+    parent = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as fh:
+                    parent[int(name)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    found, frontier = set(), {command}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found and p != os.getpid()}
+        found |= frontier
+    return found
+
+seen = {}
+while os.path.exists(f"/proc/{command}") and start(command) is not None:
+    for pid in descendants():
+        seen.setdefault(pid, start(pid))
+    time.sleep(period)
+for pid, t in seen.items():
+    if t is not None and start(pid) == t:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+"""
+
+
+def reap_descendants(command_pid: int | None = None, period_s: float = 0.5) -> subprocess.Popen | None:
+    """Start a watcher that kills the command's descendants once the command is gone (Linux; else nothing).
+
+    Call it after the processes to watch are started (a local Ray): it learns the command's tree
+    every ``period_s`` and, when the command has ended (killed or not), kills every process of it that
+    still runs (the same process: its start time is checked, so a reused pid is left alone).
+
+    Returns:
+        The watcher process, or ``None`` where there is no ``/proc``.
+    """
+    if not sys.platform.startswith("linux") or not os.path.isdir("/proc"):
+        return None
+    pid = os.getpid() if command_pid is None else int(command_pid)
+    return subprocess.Popen(
+        [sys.executable, "-c", _REAPER, str(pid), str(period_s)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # not in the command's process group: a signal to the group leaves it
+    )

@@ -27,7 +27,7 @@ from typing import Any, TypeVar
 
 from dkmpc.errors import ConfigError, DkmpcError
 from dkmpc.progress import progress_bar
-from dkmpc.workers import die_with
+from dkmpc.workers import die_with, reap_descendants
 
 #: The backends :func:`run_jobs` knows.
 BACKENDS = ("local", "ray")
@@ -129,6 +129,7 @@ def _run_ray(fn: Callable[[Any], Any], jobs: list[Any], cpus: int | None, addres
     if not ray.is_initialized():
         if address is None:
             ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            reap_descendants()  # a killed command would leave the local Ray's agents running
         else:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
         started = True
