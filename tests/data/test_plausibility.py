@@ -94,3 +94,41 @@ def test_mixed_rates_in_a_set_and_unsteady_sampling(tmp_path):
     f.t_s[30:] += 0.05  # a hole: one interval of 0.06 s
     with pytest.raises(DataFormatError, match=r"sample 30: sample interval 0.06 s where the flight's is 0.01 s"):
         check_flight(f, source="gap.csv")
+
+
+def _hover_set(scale_u=1.0, scale_w=1.0, n=300):
+    from dkmpc.plant.profiles import PELICAN
+
+    hover = PELICAN.hover_speed_rad_s
+    x = np.zeros((n, 12))
+    x[:, 2] = 1.0
+    u = np.full((n, 4), scale_u * hover)
+    return FlightSet([Flight(np.arange(n) * 0.01, x, u, scale_w * u, {"name": "h"})], {"input_source": "commanded"})
+
+
+def test_data_that_are_not_the_vehicles_are_said_so():
+    from dkmpc.data.plausibility import vehicle_mismatch
+    from dkmpc.plant.profiles import PELICAN
+
+    assert vehicle_mismatch(_hover_set(), PELICAN) == []  # the negative control: the vehicle's own hover
+    (line,) = vehicle_mismatch(_hover_set(scale_u=1.4), PELICAN, source="f.npz")
+    assert line.startswith("f.npz: the median input is") and "+40 % from pelican's hover speed" in line
+    beyond = vehicle_mismatch(_hover_set(scale_u=2.5), PELICAN)
+    assert any("beyond pelican's rotor range" in s for s in beyond)
+    (mapped,) = vehicle_mismatch(_hover_set(scale_w=1.5), PELICAN)
+    assert "measured rotor speeds are +50 % from the commanded ones" in mapped
+
+
+def test_data_info_warns_on_another_vehicles_data_and_labels_measured_inputs(tmp_path, capsys):
+    from dkmpc.cli import main
+
+    path = tmp_path / "h.npz"
+    _hover_set(scale_u=1.4).save(path)
+    assert main(["data", "info", str(path), "--vehicle", "pelican"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning:") == 1 and "+40 %" in err
+    fs = _hover_set()
+    fs.meta["input_source"] = "measured"
+    fs.save(tmp_path / "m.npz")
+    assert main(["data", "info", str(tmp_path / "m.npz")]) == 0
+    assert "(measured, rad/s)" in capsys.readouterr().out

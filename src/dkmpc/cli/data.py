@@ -48,8 +48,9 @@ def _human(info: dict[str, Any]) -> str:
     for n, lo, hi in zip(info["state_names"], info["state_min"], info["state_max"]):
         lines.append(f"  {n:<8}{lo:>12.4g}{hi:>12.4g}")
     unit = info.get("input_unit") or "rad/s"
+    source = info.get("input_source", "commanded")
     for n, lo, hi in zip(info["input_names"], info["input_min"], info["input_max"]):
-        lines.append(f"  {n:<8}{lo:>12.4g}{hi:>12.4g}   (commanded, {unit})")
+        lines.append(f"  {n:<8}{lo:>12.4g}{hi:>12.4g}   ({source}, {unit})")
     return "\n".join(lines)
 
 
@@ -61,7 +62,15 @@ def _read(args: argparse.Namespace, path: str, *, allow_empty: bool = False) -> 
         opts = {"angle_unit": args.angle_unit, "motors": args.motors, "align": args.align}
     elif fmt == "ulog":
         opts = {"require_valid": not args.keep_invalid_position}
-    return load_flights(path, vehicle=args.vehicle, allow_empty=allow_empty, **opts)
+    fs = load_flights(path, vehicle=args.vehicle, allow_empty=allow_empty, **opts)
+    warn_vehicle(fs)
+    return fs
+
+
+def warn_vehicle(fs: Any) -> None:
+    """One line on stderr per sign that the flights are not their vehicle's (``meta["vehicle_check"]``)."""
+    for line in fs.meta.get("vehicle_check") or []:
+        print(f"warning: {line}", file=sys.stderr)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from dkmpc.cli import args as a
-from dkmpc.cli.data import add_force
+from dkmpc.cli.data import add_force, warn_vehicle
 from dkmpc.cli.outputs import claim_output
 from dkmpc.data.windows import SPLIT_RULES
 from dkmpc.errors import ConfigError
@@ -66,6 +66,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.checkpoint and not args.resume:
         claim_output(args.checkpoint, inputs=[args.data, args.out], force=args.force, flag="--checkpoint")
     from dkmpc.data.loaders import load_flights
+    from dkmpc.data.plausibility import vehicle_mismatch
     from dkmpc.koopman.fit import fit_from_flights
     from dkmpc.koopman.io import save_model
     from dkmpc.koopman.train import resolve_device
@@ -75,6 +76,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     fs = load_flights(args.data)
     vehicle = vehicle_profile(args.vehicle) if args.vehicle else None
+    if vehicle is not None and not fs.meta.get("vehicle"):
+        fs.meta["vehicle_check"] = vehicle_mismatch(fs, vehicle, source=str(args.data))
+    warn_vehicle(fs)
     fit = fit_from_flights(
         fs,
         cfg,

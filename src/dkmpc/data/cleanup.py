@@ -179,6 +179,7 @@ def clean_log(raw: RawLog, vehicle: Vehicle | None, options: CleanupOptions | No
         "streams": stream_info,
         "upsampled": sorted(n for n, i in stream_info.items() if i["rate_hz"] and i["rate_hz"] < 0.9 / o.dt_s),
         "reader": dict(raw.meta),
+        "inputs_measured": bool(raw.inputs_measured),
     }
     k0 = int(np.ceil((t_start - t_log0) / o.dt_s - 1e-9))
     k1 = int(np.floor((t_end - t_log0) / o.dt_s + 1e-9))
@@ -383,6 +384,8 @@ def build_flight_set(
     }
     if vehicle is None:
         meta["input_unit"] = f"{NORMALISED_UNIT} (no vehicle given)"
+    measured = {bool(r.get("inputs_measured")) for r in logs}
+    meta["input_source"] = "mixed" if len(measured) > 1 else "measured" if measured == {True} else "commanded"
     if not flights:
         meta["empty_reason"] = f"no clean airborne segment of at least {options.min_segment_s} s ({why})"
     return FlightSet(flights, meta)

@@ -16,7 +16,7 @@ from dkmpc.data.csv import read_flight_csv, read_flight_csv_dir, write_flight_cs
 from dkmpc.data.flight import FlightSet
 from dkmpc.data.neural_fly import is_neural_fly_csv, read_neural_fly
 from dkmpc.data.pelican import read_pelican_mat
-from dkmpc.data.plausibility import SAMPLE_TIME_S, check_set
+from dkmpc.data.plausibility import SAMPLE_TIME_S, check_set, vehicle_mismatch
 from dkmpc.data.rawlog import CleanupOptions
 from dkmpc.data.ulog import is_ulog, read_ulog
 from dkmpc.errors import ConfigError, DataFormatError
@@ -160,6 +160,9 @@ def load_flights(
             diff = "; ".join(vehicle_differences(named, given)[:3])
             raise ConfigError(f"{path}: flown by {named.name!r}, not by {given.name!r} (--vehicle): {diff}")
     check_set(fs, source=str(path), expected_dt_s=expected_dt_s)
+    flown_by = vehicle_profile(vehicle) if vehicle is not None else named
+    if flown_by is not None:
+        fs.meta["vehicle_check"] = vehicle_mismatch(fs, flown_by, source=str(path))
     return fs
 
 

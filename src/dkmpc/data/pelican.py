@@ -301,6 +301,7 @@ def read_pelican_mat(
         "angle_unit": angle_unit if angle_unit != "auto" else euler_verdict,
         "rate_unit_detected": rate_verdict,
         "motors": motors,
+        "input_source": "measured" if motors == "measured" else "commanded",
         "align": align,
         "motor_order": order,
         "dt_s": dt_s,

@@ -16,6 +16,7 @@ import numpy as np
 
 from dkmpc.data.flight import Flight, FlightSet
 from dkmpc.errors import DataFormatError
+from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import INPUT_NAMES, STATE_NAMES
 
 #: The project's sample time [s]: every reader delivers 100 Hz, and a load refuses another rate unless told
@@ -147,3 +148,48 @@ def check_rate(found_dt_s: float | FlightSet, dt_s: float, *, source: str | None
             f"{source or 'flight data'}: sampled at {1 / found:.4g} Hz (dt {found:.6g} s); this needs "
             f"{1 / dt_s:.4g} Hz (dt {dt_s:.6g} s): resample the data or use a model of that rate"
         )
+
+
+#: How far the data's inputs may reach beyond the vehicle's rotor-speed range, as a fraction of it, and how
+#: far their median may sit from its hover speed, before the data are said not to be that vehicle's.
+RANGE_SLACK = 0.10
+HOVER_RTOL = 0.25
+
+
+def vehicle_mismatch(fs: FlightSet, vehicle: Vehicle, *, source: str | None = None) -> list[str]:
+    """What in ``fs``'s inputs (rotor speeds [rad/s]) says it was not flown by ``vehicle``: one line each.
+
+    Checked: inputs beyond the vehicle's rotor-speed range by more than :data:`RANGE_SLACK` of it, and a
+    median input (over every sample: mostly near hover) more than :data:`HOVER_RTOL` from its hover speed.
+    Empty when nothing differs, or when the inputs are not rotor speeds.
+    """
+    if not len(fs) or str(fs.meta.get("input_unit", "")).startswith("normalised"):
+        return []
+    u = np.concatenate([f.u for f in fs])
+    lo, hi = vehicle.rotor_speed_min_rad_s, vehicle.rotor_speed_max_rad_s
+    slack = RANGE_SLACK * (hi - lo)
+    where = f"{source}: " if source else ""
+    out = []
+    if u.max() > hi + slack or u.min() < lo - slack:
+        out.append(
+            f"{where}inputs reach {u.min():.6g}..{u.max():.6g} rad/s, beyond {vehicle.name}'s rotor range "
+            f"[{lo:g}, {hi:g}] rad/s by more than {100 * RANGE_SLACK:.0f} % of it: another vehicle's data, or a "
+            "command map that does not fit"
+        )
+    med, hover = float(np.median(u)), vehicle.hover_speed_rad_s
+    if abs(med - hover) > HOVER_RTOL * hover:
+        out.append(
+            f"{where}the median input is {med:.6g} rad/s, {100 * (med / hover - 1):+.0f} % from {vehicle.name}'s "
+            f"hover speed {hover:.6g} rad/s (more than {100 * HOVER_RTOL:.0f} %): check the vehicle (mass, thrust "
+            "coefficient, brushed or brushless) or its command map"
+        )
+    if fs.has_rotor_speeds and fs.meta.get("input_source", "commanded") == "commanded":
+        w = np.concatenate([f.rotor_speeds for f in fs if f.rotor_speeds is not None])
+        ratio = float(np.median(w[u > 0] / u[u > 0])) if np.any(u > 0) else 1.0
+        if abs(ratio - 1.0) > HOVER_RTOL:
+            out.append(
+                f"{where}the measured rotor speeds are {100 * (ratio - 1):+.0f} % from the commanded ones (median "
+                f"ratio {ratio:.3g}; more than {100 * HOVER_RTOL:.0f} %): {vehicle.name}'s command map does not fit "
+                "these logs (brushed or brushless?)"
+            )
+    return out

@@ -10,6 +10,9 @@ from dkmpc.data.flight import FlightSet
 from dkmpc.errors import DataFormatError
 from dkmpc.state import INPUT_NAMES, STATE_NAMES
 
+#: Where a set's inputs come from: the commands sent, or the measured rotor speeds standing in for them.
+INPUT_SOURCES = ("commanded", "measured", "mixed")
+
 
 def _vehicle_name(fs: FlightSet) -> str | None:
     v = fs.meta.get("vehicle")
@@ -94,6 +97,9 @@ def summarize(fs: FlightSet, fmt: str, source: str | None = None) -> dict[str, A
     }
     if isinstance(meta.get("input_unit"), str):
         out["input_unit"] = meta["input_unit"]
+    out["input_source"] = meta.get("input_source") if meta.get("input_source") in INPUT_SOURCES else "commanded"
+    if isinstance(meta.get("vehicle_check"), list):
+        out["vehicle_check"] = [str(v) for v in meta["vehicle_check"]]
     if empty:
         out["empty_reason"] = str(fs.meta["empty_reason"])
     if fs.has_rotor_speeds:
