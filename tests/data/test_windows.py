@@ -165,3 +165,22 @@ def test_split_by_speed_tests_on_the_fastest_logs():
     ]
     with pytest.raises(DkmpcError, match="split rule 'fastest'"):
         split_flights(fs, "fastest")
+
+
+def test_split_by_time_holds_out_the_end_of_every_flight():
+    from dkmpc.data.windows import blocks_subset, split_by_time
+
+    n = 200
+    x = np.zeros((n, 12))
+    x[:, 0] = np.arange(n)  # the sample index, to read back which samples went where
+    one = FlightSet([Flight(np.arange(n) * 0.01, x, np.full((n, 4), 500.0), None, {"name": "long"})])
+    train, val, test = split_by_time(one, 0.15, 0.25)
+    assert [len(f) for f in (train[0], val[0], test[0])] == [120, 30, 50]
+    np.testing.assert_array_equal(train[0].x[:, 0], np.arange(0, 120))
+    np.testing.assert_array_equal(val[0].x[:, 0], np.arange(120, 150))
+    np.testing.assert_array_equal(test[0].x[:, 0], np.arange(150, 200))  # the future of the flight, unseen
+    assert test.meta["split_rule"] == "time" and test.meta["split_blocks"] == [[0, 150, 200]]
+    np.testing.assert_array_equal(blocks_subset(one, test.meta["split_blocks"])[0].x, test[0].x)
+    assert [len(p) for p in split_flights(one, "time", 0.15, 0.25)] == [1, 1, 1]
+    with pytest.raises(DataFormatError, match="too short to cut"):
+        split_by_time(FlightSet([Flight(np.arange(6) * 0.01, x[:6], np.full((6, 4), 500.0))]), 0.15, 0.15)

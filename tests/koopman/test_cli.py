@@ -213,3 +213,25 @@ def test_evaluate_other_data_without_the_training_file_refuses(cli_fs, tmp_path,
     cli_fs.subset([1, 2, 3]).save(data)
     assert main(["evaluate", "--model", str(model), "--data", str(other), "--out", str(tmp_path / "e3")]) == 2
     assert "give --baseline-data" in capsys.readouterr().err
+
+
+def test_a_time_split_trains_on_the_start_of_one_long_flight_and_evaluate_scores_its_end(cli_fs, tmp_path, capsys):
+    longest = max(cli_fs.flights, key=len)
+    one = FlightSet([longest], dict(cli_fs.meta))
+    data = tmp_path / "one.npz"
+    one.save(data)
+    model = tmp_path / "m.dkm"
+    argv = ["train", "--data", str(data), "--preset", "fast", "--epochs", "1", "--hidden", "8", "--latent-dim", "31"]
+    assert main([*argv, "--split", "time", "--out", str(model), "--vehicle", "pelican", "--no-progress"]) == 0
+    out = tmp_path / "eval"
+    capsys.readouterr()
+    argv = ["evaluate", "--model", str(model), "--data", str(data), "--out", str(out), "--horizons", "1,10"]
+    assert main([*argv, "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    n = len(longest)
+    assert "held-out last blocks in time" in m["test_set"] and m["test_set"].endswith("(1)")
+    assert m["test_set"] and m["models"]["deep_koopman"]["position_rmse_m"]
+    from dkmpc.koopman.io import model_info
+
+    blocks = model_info(model)["meta"]["split_blocks"]
+    assert blocks["test"] == [[0, n - round(0.15 * n), n]] and blocks["train"][0][2] < blocks["val"][0][2]

@@ -209,8 +209,8 @@ def add_commands(subparsers) -> None:
         "--split",
         choices=SPLIT_RULES,
         default=None,
-        help="how whole logs are held out: random (seeded) or speed (the fastest logs are the test split: "
-        "train slow, judge fast); override split_rule",
+        help="how the test data are held out: random (whole logs, seeded), speed (the fastest logs: train slow, "
+        "judge fast) or time (the last part of every flight: for one long log); override split_rule",
     )
     p.add_argument("--vehicle", default=None, help="the vehicle that flew the data, where the file does not say")
     p.add_argument("--out", help="model file to write")

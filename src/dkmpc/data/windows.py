@@ -134,7 +134,7 @@ def make_windows(fs: FlightSet, length: int, *, rotor_states: bool = False, stri
 #: log's path under ``"source"``): the segments of one log are one group and stay in one split.
 SOURCE_LOG_KEY = "log"
 #: How :func:`split_flights` chooses the held-out logs.
-SPLIT_RULES = ("random", "speed")
+SPLIT_RULES = ("random", "speed", "time")
 
 
 def flight_groups(fs: FlightSet) -> list[list[int]]:
@@ -251,10 +251,63 @@ def split_by_speed(
     return _parts(fs, groups, order, {"split_rule": "speed", "split_seed": seed, "split_peak_speed_m_s": peak})
 
 
+def split_by_time(
+    fs: FlightSet, val_fraction: float = 0.15, test_fraction: float = 0.15
+) -> tuple[FlightSet, FlightSet, FlightSet]:
+    """Hold out the end of every flight: for a set of one long log (or a few), where whole logs cannot be held out.
+
+    Each flight is cut in time into consecutive blocks: the first ``1 - val_fraction - test_fraction``
+    of its samples train, the next ``val_fraction`` validate, the last ``test_fraction`` test (the
+    later flight is judged on its own future, never on samples the model saw). Each split's meta
+    records ``split_rule`` ``"time"`` and ``split_blocks``: ``[flight, start, stop]`` sample ranges of
+    the set (:func:`blocks_subset` rebuilds a split from them); ``flight_indices`` is empty.
+
+    Raises:
+        ConfigError: a fraction outside [0, 1) or fractions summing to >= 1.
+        DataFormatError: a flight too short for a block of at least 2 samples in every split asked for.
+    """
+    _check_fractions(val_fraction, test_fraction)
+    blocks: dict[str, list[list[int]]] = {"train": [], "val": [], "test": []}
+    for i, f in enumerate(fs):
+        n = len(f)
+        n_test = round(test_fraction * n)
+        n_val = round(val_fraction * n)
+        n_train = n - n_val - n_test
+        if min([n_train, *(k for k in (n_val, n_test) if k)]) < 2 or (test_fraction > 0 and n_test < 2):
+            raise DataFormatError(
+                f"flight {i + 1} ({f.meta.get('name', 'unnamed')}) has {n} samples: too short to cut into "
+                "train/validation/test blocks in time"
+            )
+        blocks["train"].append([i, 0, n_train])
+        if n_val:
+            blocks["val"].append([i, n_train, n_train + n_val])
+        if n_test:
+            blocks["test"].append([i, n - n_test, n])
+    out = []
+    for name in ("train", "val", "test"):
+        sub = blocks_subset(fs, blocks[name])
+        sub.meta.update({"split": name, "split_rule": "time", "flight_indices": [], "split_blocks": blocks[name]})
+        out.append(sub)
+    return out[0], out[1], out[2]
+
+
+def blocks_subset(fs: FlightSet, blocks: list[list[int]]) -> FlightSet:
+    """The flights cut from ``fs`` by ``[flight, start, stop]`` sample ranges (:func:`split_by_time`'s)."""
+    flights = []
+    for i, a, b in blocks:
+        f = fs[int(i)]
+        sl = slice(int(a), int(b))
+        meta = {**f.meta, "name": f"{f.meta.get('name', f'flight {int(i) + 1}')} [{int(a)}:{int(b)}]"}
+        rs = None if f.rotor_speeds is None else f.rotor_speeds[sl]
+        flights.append(Flight(f.t_s[sl], f.x[sl], f.u[sl], rs, meta))
+    return FlightSet(flights, dict(fs.meta))
+
+
 def split_flights(
     fs: FlightSet, rule: str = "random", val_fraction: float = 0.15, test_fraction: float = 0.15, seed: int = 0
 ) -> tuple[FlightSet, FlightSet, FlightSet]:
-    """:func:`split_by_flight` (``rule="random"``) or :func:`split_by_speed` (``"speed"``).
+    """:func:`split_by_flight` (``rule="random"``), :func:`split_by_speed` (``"speed"``) or
+    :func:`split_by_time` (``"time"``: the end of every flight held out).
 
     Raises:
         ConfigError: an unknown rule (and as those two).
@@ -263,4 +316,6 @@ def split_flights(
         return split_by_flight(fs, val_fraction, test_fraction, seed)
     if rule == "speed":
         return split_by_speed(fs, val_fraction, test_fraction, seed)
+    if rule == "time":
+        return split_by_time(fs, val_fraction, test_fraction)
     raise ConfigError(f"split rule {rule!r}; expected one of {list(SPLIT_RULES)}")

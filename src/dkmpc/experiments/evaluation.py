@@ -123,7 +123,15 @@ def evaluate_model_file(
     vehicle = model.vehicle.vehicle
     fs = load_flights(data_path, vehicle=vehicle)  # a file of another vehicle is refused
     split = model.meta.get("split", {})
-    if model.meta.get("data_fingerprint") == fs.fingerprint() and split.get("test"):
+    blocks = model.meta.get("split_blocks") or {}
+    same_data = model.meta.get("data_fingerprint") == fs.fingerprint()
+    if same_data and blocks.get("test"):
+        from dkmpc.data.windows import blocks_subset
+
+        test, train_fs = blocks_subset(fs, blocks["test"]), blocks_subset(fs, blocks["train"])
+        note = f"the held-out last blocks in time of the training data file's flights ({len(blocks['test'])})"
+        base_note = "the model's training blocks (the first part of each flight)"
+    elif same_data and split.get("test"):
         test, train_fs = fs.subset(split["test"]), fs.subset(split["train"])
         note = f"held-out test flights {split['test']} of the training data file"
         base_note = f"the model's training flights {split['train']}"

@@ -181,6 +181,10 @@ def fit_from_flights(
         "split_rule": tc.split_rule,
         "training_range": training_range(train_fs),
     }
+    if tc.split_rule == "time":  # the held-out blocks of each flight (windows.blocks_subset rebuilds them)
+        meta["split_blocks"] = {
+            k: v.meta["split_blocks"] for k, v in (("train", train_fs), ("val", val_fs), ("test", test_fs))
+        }
     model = build_model(cfg, train_fs, vehicle, dt_s=fs.dt_s, meta=meta)
     w_tr = make_windows(train_fs, tc.multistep_len, rotor_states=mc.rotor_states, stride=tc.window_stride)
     w_val = (

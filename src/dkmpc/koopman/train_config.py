@@ -154,9 +154,10 @@ class TrainConfig:
         seed: seeds weights and shuffling.
         val_fraction, test_fraction: share of whole logs (flights, where the
             flights name no source log) held out.
-        split_rule: ``"random"`` (held-out logs drawn with ``seed``) or
+        split_rule: ``"random"`` (held-out logs drawn with ``seed``),
             ``"speed"`` (the fastest logs are the test split: train slow,
-            judge fast; :func:`dkmpc.data.windows.split_flights`).
+            judge fast) or ``"time"`` (the last part of every flight held out:
+            for a set of one long log; :func:`dkmpc.data.windows.split_flights`).
     """
 
     optimizer: str = "adam"
