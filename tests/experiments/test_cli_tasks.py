@@ -217,3 +217,17 @@ def test_drag_is_a_world_condition():
         3 * PELICAN.rotor_drag_kd
     )
     assert true.mass_kg == PELICAN.mass_kg
+
+
+def test_robustness_flies_the_plant_apart_from_the_vehicle_believed(tmp_path, capsys):
+    from dkmpc.plant.profiles import PELICAN
+
+    heavy = _vehicle_toml(tmp_path / "heavy.toml", name="heavy", mass_kg=1.25 * PELICAN.mass_kg)
+    base = ["robustness", "--conditions", "calm", "--scenarios", "hover", "--controllers", "se3", "--seeds", "1",
+            "--duration-s", "2", "--workers", "1", "--json", "--vehicle", "pelican"]  # fmt: skip
+    offsets = {}
+    for label, extra in (("nominal", []), ("heavy", ["--plant", str(heavy)])):
+        assert main([*base, *extra, "--out", str(tmp_path / label)]) == 0
+        (row,) = json.loads(capsys.readouterr().out)["rows"]
+        offsets[label] = row["steady_offset_m"]
+    assert offsets["heavy"] > 10 * offsets["nominal"] and offsets["heavy"] > 0.05  # SE3 believes the Pelican: it sags

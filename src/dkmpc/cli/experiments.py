@@ -205,7 +205,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         seed=args.seed,
         duration_s=args.duration_s,
         model_path=args.model,
-        base=PlantSpec(aero=not args.no_aero, vehicle=_vehicle(args, list(args.controllers))),
+        base=PlantSpec(aero=not args.no_aero, vehicle=plant_vehicle(args) or _vehicle(args, list(args.controllers))),
+        believed=_vehicle(args, list(args.controllers)) if plant_vehicle(args) else None,
         integral=not args.no_integral,
         observer=not args.no_observer,
         backend=args.backend,
@@ -311,6 +312,13 @@ def _add_robustness(subparsers, names) -> None:
         help="every scenario's length [s] (default hover 10, steps 20, circle 12)",
     )
     p.add_argument("--model", default=None, help="DK-MPC model file (default: the shipped model)")
+    p.add_argument(
+        "--plant",
+        default=None,
+        metavar="VEHICLE",
+        help="the vehicle simulated (a profile name or a .toml file); --vehicle stays what NMPC and SE3 believe "
+        "(default: the plant), DK-MPC's model must be of the plant",
+    )
     p.add_argument("--no-aero", action="store_true", help="turn RotorPy's aerodynamics off")
     _add_offset_free_flags(p)
     _add_vehicle_flag(p)

@@ -36,6 +36,7 @@ from dkmpc.experiments.setup import ControllerSpec, PlantSpec
 from dkmpc.experiments.stabilize import DEFAULT_TARGETS
 from dkmpc.experiments.track import build_path
 from dkmpc.fileio import write_text
+from dkmpc.plant.vehicle import Vehicle
 from dkmpc.plots.robustness_plots import plot_crash_rate, plot_run_metric
 from dkmpc.sim.closed_loop import run_closed_loop
 from dkmpc.sim.metrics import metrics_dict
@@ -89,6 +90,8 @@ class RobustnessJob:
         base: the world the condition changes.
         integral: DK-MPC and NMPC fly with integral action (:class:`ControllerSpec`).
         observer: DK-MPC and NMPC fly with the disturbance observer (:class:`ControllerSpec`).
+        believed: what NMPC and SE3 believe where it is not the plant's vehicle (``base.vehicle``);
+            DK-MPC's model is checked against the plant.
     """
 
     condition: str
@@ -101,6 +104,7 @@ class RobustnessJob:
     base: PlantSpec = field(default_factory=PlantSpec)
     integral: bool = True
     observer: bool = True
+    believed: Vehicle | None = None
 
 
 def fly_job(job: RobustnessJob) -> dict:
@@ -110,8 +114,9 @@ def fly_job(job: RobustnessJob) -> dict:
         names=(job.controller,),
         model_path=job.model_path,
         integral=job.integral,
-        vehicle=job.base.vehicle,
+        vehicle=job.believed or job.base.vehicle,
         observer=job.observer,
+        plant=job.base.vehicle if job.believed is not None else None,
     )
     factory = spec.factories()[job.controller]
     pilot = factory(job.horizon or 1)
@@ -149,6 +154,7 @@ def build_jobs(
     base: PlantSpec,
     integral: bool = True,
     observer: bool = True,
+    believed: Vehicle | None = None,
 ) -> list[RobustnessJob]:
     """Every job of the sweep, in a fixed order (module docstring for what is flown once)."""
     jobs = []
@@ -171,6 +177,7 @@ def build_jobs(
                                 base,
                                 integral,
                                 observer,
+                                believed,
                             )
                         )
     return jobs
@@ -233,6 +240,7 @@ def robustness(
     base: PlantSpec | None = None,
     integral: bool = True,
     observer: bool = True,
+    believed: Vehicle | None = None,
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
@@ -253,6 +261,7 @@ def robustness(
         base: the world every condition starts from (default the nominal :class:`PlantSpec`).
         integral: DK-MPC and NMPC fly with integral action (``False``: both without).
         observer: DK-MPC and NMPC fly with the disturbance observer (``False``: both without).
+        believed: what NMPC and SE3 believe where it is not the plant's vehicle (``base.vehicle``).
         backend, workers, address: where the jobs run (:func:`~dkmpc.experiments.runner.run_jobs`).
         progress: report finished flights on stderr.
 
@@ -284,6 +293,7 @@ def robustness(
         base,
         integral,
         observer,
+        believed,
     )
     out = prepare_out(out_dir)
     rows = run_jobs(fly_job, jobs, backend=backend, workers=workers, address=address, progress=progress)
