@@ -57,12 +57,12 @@ def _human(info: dict[str, Any]) -> str:
 def _read(args: argparse.Namespace, path: str, *, allow_empty: bool = False) -> Any:
     """``load_flights`` with the command's ``--vehicle`` and, for a Pelican ``.mat``, its options."""
     opts: dict[str, Any] = {}
-    fmt = flight_format(path)
+    fmt = "csv-mapped" if args.mapping else flight_format(path)
     if fmt == "pelican-mat":
         opts = {"angle_unit": args.angle_unit, "motors": args.motors, "align": args.align}
     elif fmt == "ulog":
         opts = {"require_valid": not args.keep_invalid_position}
-    fs = load_flights(path, vehicle=args.vehicle, allow_empty=allow_empty, **opts)
+    fs = load_flights(path, vehicle=args.vehicle, allow_empty=allow_empty, mapping=args.mapping, **opts)
     warn_vehicle(fs)
     return fs
 
@@ -105,7 +105,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_convert(args: argparse.Namespace) -> int:
     folder = None if args.output.lower().endswith((".npz", ".csv", ".mat")) else CSV_PATTERNS
-    claim_output(args.output, inputs=[args.input], force=args.force, folder_patterns=folder, flag="OUTPUT")
+    claim_output(
+        args.output, inputs=[args.input, args.mapping], force=args.force, folder_patterns=folder, flag="OUTPUT"
+    )
     fs = _read(args, args.input)
     out = save_flights(fs, args.output)
     print(f"wrote {out}: {len(fs)} flights, {fs.samples} samples", file=sys.stderr)
@@ -113,7 +115,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    fmt = flight_format(args.file)
+    fmt = "csv-mapped" if args.mapping else flight_format(args.file)
     fs = _read(args, args.file, allow_empty=True)
     info = summarize(fs, fmt, str(args.file))
     print(json.dumps(info) if args.json else _human(info))
@@ -171,6 +173,15 @@ def _add_vehicle_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_mapping_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--mapping",
+        default=None,
+        metavar="MAP.toml",
+        help="read a CSV (or a folder of them) of another layout through this mapping file (docs/GUIDE.md)",
+    )
+
+
 def add_force(p: argparse.ArgumentParser) -> None:
     """The ``--force`` flag of a command that writes files."""
     p.add_argument("--force", action="store_true", help="replace an existing output (its stale files are removed)")
@@ -216,6 +227,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("output", help=".npz, .csv (one flight) or a folder for one CSV per flight")
     _add_pelican_flags(p)
     _add_vehicle_flag(p)
+    _add_mapping_flag(p)
     add_force(p)
     p.set_defaults(func=cmd_convert)
 
@@ -224,6 +236,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     _add_pelican_flags(p)
     _add_vehicle_flag(p)
+    _add_mapping_flag(p)
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("plot", help="write PNG figures of a flight log file")
@@ -235,5 +248,6 @@ def add_commands(subparsers) -> None:
     p.add_argument("--dpi", type=a.dpi, default=110, help="figure resolution (20..1200, default 110)")
     _add_pelican_flags(p)
     _add_vehicle_flag(p)
+    _add_mapping_flag(p)
     add_force(p)
     p.set_defaults(func=cmd_plot)

@@ -349,12 +349,15 @@ def build_flight_set(
     vehicle: Vehicle | None,
     options: CleanupOptions,
     allow_empty: bool = False,
+    inputs_normalised: bool | None = None,
 ) -> FlightSet:
     """Join cleaned logs into one set whose meta records the vehicle, segments, gaps and dropouts.
 
     Args:
         allow_empty: return an empty set (its meta saying why in ``empty_reason``) instead of raising
             when no segment is left: what ``data info`` reports of a log that never flew.
+        inputs_normalised: the inputs are commands normalised 0..1, not rotor speeds (default: when no
+            vehicle maps them, as in a ULog or a Crazyflie log read without one).
 
     Raises:
         DataFormatError: no segment is left in any log (the message says why), unless ``allow_empty``.
@@ -382,7 +385,7 @@ def build_flight_set(
         "gaps": [{"log": r["log"], **g} for r in logs for g in r["gaps"]],
         "dropouts": [{"log": r["log"], **d} for r in logs for d in r["dropouts"]],
     }
-    if vehicle is None:
+    if (vehicle is None) if inputs_normalised is None else inputs_normalised:
         meta["input_unit"] = f"{NORMALISED_UNIT} (no vehicle given)"
     measured = {bool(r.get("inputs_measured")) for r in logs}
     meta["input_source"] = "mixed" if len(measured) > 1 else "measured" if measured == {True} else "commanded"

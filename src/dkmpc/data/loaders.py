@@ -13,6 +13,7 @@ from typing import Any
 
 from dkmpc.data.crazyflie_usd import DEFAULT_VEHICLE, is_usd_log, read_crazyflie_usd
 from dkmpc.data.csv import read_flight_csv, read_flight_csv_dir, write_flight_csv, write_flight_csv_dir
+from dkmpc.data.csv_mapping import CsvMapping, read_mapped_csv
 from dkmpc.data.flight import FlightSet
 from dkmpc.data.neural_fly import is_neural_fly_csv, read_neural_fly
 from dkmpc.data.pelican import read_pelican_mat
@@ -25,7 +26,7 @@ from dkmpc.plant.vehicle import Vehicle, vehicle_differences
 
 FORMATS = {".npz": "npz", ".mat": "pelican-mat", ".csv": "csv", ".ulg": "ulog"}
 #: Formats read through :mod:`dkmpc.data.cleanup` (they take ``cleanup=``).
-CLEANED_FORMATS = ("ulog", "crazyflie-usd", "crazyflie-usd-folder", "neural-fly", "neural-fly-folder")
+CLEANED_FORMATS = ("ulog", "crazyflie-usd", "crazyflie-usd-folder", "neural-fly", "neural-fly-folder", "csv-mapped")
 #: Reader options each format accepts through :func:`load_flights`.
 READER_OPTIONS: dict[str, tuple[str, ...]] = {
     "pelican-mat": ("angle_unit", "rate_unit", "motors", "align", "motor_order", "dt_s"),
@@ -95,6 +96,7 @@ def load_flights(
     expected_dt_s: float | None = SAMPLE_TIME_S,
     cleanup: CleanupOptions | None = None,
     allow_empty: bool = False,
+    mapping: CsvMapping | str | os.PathLike | None = None,
     **reader_options: Any,
 ) -> FlightSet:
     """Read flights from ``path``, dispatching on its content, and check them.
@@ -114,6 +116,8 @@ def load_flights(
         cleanup: clean-up settings for ULog and Crazyflie logs (:class:`CleanupOptions`).
         allow_empty: a ULog or Crazyflie log with no clean airborne segment gives an empty set whose
             meta says why (``empty_reason``), instead of an error.
+        mapping: a CSV (or a folder of them) of another layout, read through this mapping
+            (:class:`~dkmpc.data.csv_mapping.CsvMapping`, or its TOML file).
         **reader_options: format options: Pelican ``angle_unit``, ``motors``, ...; ULog ``require_valid``.
 
     Raises:
@@ -121,7 +125,7 @@ def load_flights(
             sample rates or the wrong sample time.
         ConfigError: an unknown vehicle, or a file that names another vehicle than ``vehicle``.
     """
-    fmt = flight_format(path)
+    fmt = "csv-mapped" if mapping is not None else flight_format(path)
     allowed = READER_OPTIONS.get(fmt, ())
     extra = sorted(set(reader_options) - set(allowed))
     if extra:
@@ -138,6 +142,11 @@ def load_flights(
         fs = read_crazyflie_usd(
             path, vehicle=vehicle if vehicle is not None else DEFAULT_VEHICLE, options=cleanup, allow_empty=allow_empty
         )
+    elif fmt == "csv-mapped":
+        m = mapping if isinstance(mapping, CsvMapping) else CsvMapping.from_toml(mapping)  # pyright: ignore[reportArgumentType]
+        if not Path(path).exists():
+            raise DataFormatError(f"{path}: no such file or folder")
+        fs = read_mapped_csv(path, m, vehicle=vehicle, options=cleanup, allow_empty=allow_empty)
     elif fmt in ("neural-fly", "neural-fly-folder"):
         fs = read_neural_fly(path, vehicle=vehicle, options=cleanup, allow_empty=allow_empty)
     elif fmt == "npz":
