@@ -140,6 +140,15 @@ def test_a_fifo_is_refused_without_reading_it(tmp_path, capsys):
     argv = ["track", "--reference", str(fifo), "--controllers", "se3", "--out", str(tmp_path / "o")]
     assert main(argv) == 2
     _one_line(capsys, "not a regular file")
+    for name, argv in (
+        ("pipe.json", ["train", "--config", "FIFO", "--show-config"]),
+        ("pipe.toml", ["track", "--controllers", "se3", "--vehicle", "FIFO", "--out", str(tmp_path / "o")]),
+        ("map.toml", ["data", "info", str(tmp_path / "x.csv"), "--mapping", "FIFO"]),
+    ):
+        other = tmp_path / name
+        os.mkfifo(other)
+        assert main([str(other) if a == "FIFO" else a for a in argv]) == 2  # a config, a vehicle, a mapping
+        _one_line(capsys, "not a regular file")
 
 
 class Evil:

@@ -44,6 +44,28 @@ class OutputError(DkmpcError):
     """An output cannot be written where it was asked for."""
 
 
+class InputError(DkmpcError):
+    """An input cannot be read where it was asked for."""
+
+
+def read_input_text(path: str | os.PathLike, what: str) -> str:
+    """The text of the regular file ``path`` (``what`` it is, for the messages); never opens a FIFO or device.
+
+    Raises:
+        InputError: no such file, a folder, a FIFO, device or socket, or unreadable text.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such {what}")
+    if not path.is_file():
+        kind = "a folder" if path.is_dir() else "not a regular file (a FIFO, device or socket)"
+        raise InputError(f"{path}: {kind}; expected a {what}")
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a readable {what} ({exc})") from None
+
+
 def _tmp_name(path: Path, suffix: str) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp{suffix}")
 

@@ -12,6 +12,7 @@ from dkmpc.cli.data import add_force, warn_vehicle
 from dkmpc.cli.outputs import claim_output
 from dkmpc.data.windows import SPLIT_RULES
 from dkmpc.errors import ConfigError
+from dkmpc.fileio import read_input_text
 from dkmpc.koopman import train_config as tc
 from dkmpc.koopman.config import PRESETS, KoopmanConfig, preset
 
@@ -38,8 +39,8 @@ def resolve_config(args: argparse.Namespace) -> KoopmanConfig:
     if args.config:
         path = Path(args.config)
         try:
-            loaded = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            loaded = json.loads(read_input_text(path, "JSON config"))
+        except json.JSONDecodeError as exc:
             raise ConfigError(f"--config {path}: not a readable JSON config ({exc})") from None
         try:
             cfg = KoopmanConfig.from_dict(loaded, base=cfg)

@@ -44,6 +44,7 @@ from dkmpc.data.flight import FlightSet
 from dkmpc.data.rawlog import CleanupOptions, RawLog, Stream
 from dkmpc.data.ulog import FRD_TO_FLU, NED_TO_ENU, PWM_US_UNIT
 from dkmpc.errors import ConfigError, DataFormatError
+from dkmpc.fileio import read_input_text
 from dkmpc.plant.profiles import vehicle_profile
 from dkmpc.plant.vehicle import RPM_TO_RAD_S, Vehicle
 from dkmpc.state import NU
@@ -123,8 +124,8 @@ class CsvMapping:
         """Read a mapping file (module docstring)."""
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            data = tomllib.loads(read_input_text(path, "mapping file"))
+        except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not a readable mapping file ({exc})") from None
         return cls.from_dict(data, where=str(path))
 

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 from dkmpc.errors import ConfigError
+from dkmpc.fileio import read_input_text
 from dkmpc.plant.vehicle import RPM_TO_RAD_S, CommandMap, Vehicle, vehicle_differences
 
 
@@ -143,13 +144,11 @@ def vehicle_profile(name_or_path: str | Path | Vehicle) -> Vehicle:
     path = Path(key)
     if path.suffix.lower() != ".toml":
         raise ConfigError(f"unknown vehicle {key!r}; expected one of {sorted(VEHICLES)} or a .toml file")
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such vehicle file")
     import tomllib
 
     try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        data = tomllib.loads(read_input_text(path, "vehicle file"))
+    except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not a readable TOML file ({exc})") from None
     data.setdefault("name", path.stem)
     vehicle = Vehicle.from_dict(data, where=str(path))
