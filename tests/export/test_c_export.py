@@ -152,19 +152,6 @@ def test_k_and_m_keep_only_the_entries_of_v_they_read(model):
     np.testing.assert_array_equal(arrays["dk_K"][0], panels(lean.K[:, vcols]))
 
 
-def test_the_portable_c_step_equals_the_vector_one(model, built, states, tmp_path, monkeypatch):
-    """Built with -DDKMPC_PORTABLE (plain loops, for compilers without GCC's vector extension), the step
-    gives the same commands to rounding."""
-    out, lib, _ = built
-    xs, refs = states
-    shutil.copytree(out, tmp_path / "p", ignore=shutil.ignore_patterns("*.o", "*.a", "*.so", "example"))
-    monkeypatch.setenv("CFLAGS", "-std=c99 -O2 -Wall -DDKMPC_PORTABLE")
-    portable = replay_c(build(tmp_path / "p", "replay", host_tuned=True), xs, refs)
-    vector = replay_c(lib, xs, refs)
-    assert np.abs(portable["u"] - vector["u"]).max() <= 1e-7
-    np.testing.assert_array_equal(portable["status"], vector["status"])
-
-
 def _cpu_has(flag: str) -> bool:
     try:
         return flag in Path("/proc/cpuinfo").read_text().split()
@@ -172,18 +159,30 @@ def _cpu_has(flag: str) -> bool:
         return False
 
 
-@pytest.mark.skipif(not (_cpu_has("avx2") and _cpu_has("fma")), reason="the AVX2 build runs on an AVX2 CPU only")
-def test_the_avx2_c_step_equals_the_vector_one(model, built, states, tmp_path, monkeypatch):
-    """Built for an AVX2 target without AVX-512 (-march=haswell: the step's 4-wide vectors, summed in another
-    order than the 8-wide ones), the step gives the same commands to rounding."""
+@pytest.mark.parametrize(
+    "cflags",
+    [
+        # plain loops, for compilers without GCC's vector extension
+        "-std=c99 -O2 -Wall -DDKMPC_PORTABLE",
+        # an AVX2 target without AVX-512: 4-wide vectors, summed in another order than the 8-wide ones
+        pytest.param(
+            "-std=c99 -O3 -march=haswell -ffp-contract=fast -Wall",
+            marks=pytest.mark.skipif(
+                not (_cpu_has("avx2") and _cpu_has("fma")), reason="the AVX2 build runs on an AVX2 CPU only"
+            ),
+        ),
+    ],
+    ids=["portable", "avx2"],
+)
+def test_another_build_of_the_c_step_gives_the_same_commands(cflags, built, states, tmp_path, monkeypatch):
     out, lib, _ = built
     xs, refs = states
-    shutil.copytree(out, tmp_path / "a", ignore=shutil.ignore_patterns("*.o", "*.a", "*.so", "example"))
-    monkeypatch.setenv("CFLAGS", "-std=c99 -O3 -march=haswell -ffp-contract=fast -Wall")
-    avx2 = replay_c(build(tmp_path / "a", "replay", host_tuned=True), xs, refs)
+    shutil.copytree(out, tmp_path / "b", ignore=shutil.ignore_patterns("*.o", "*.a", "*.so", "example"))
+    monkeypatch.setenv("CFLAGS", cflags)
+    other = replay_c(build(tmp_path / "b", "replay", host_tuned=True), xs, refs)
     vector = replay_c(lib, xs, refs)
-    assert np.abs(avx2["u"] - vector["u"]).max() <= 1e-7
-    np.testing.assert_array_equal(avx2["status"], vector["status"])
+    assert np.abs(other["u"] - vector["u"]).max() <= 1e-7
+    np.testing.assert_array_equal(other["status"], vector["status"])
 
 
 def test_example_program_builds_and_runs(built):

@@ -95,11 +95,15 @@ def test_non_finite_weights_are_refused(saved, tmp_path):
         model_info(bad)
 
 
+def _contents(path):
+    """The header and the tensors of a model file, as safetensors reads them."""
+    with safe_open(str(path), framework="pt") as f:
+        return f.metadata(), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
+
+
 def test_weights_changed_after_writing_are_refused_and_a_version_2_file_still_loads(saved, tmp_path):
     _, path = saved
-    with safe_open(str(path), framework="pt") as f:
-        header = f.metadata()
-        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
+    header, tensors = _contents(path)
     assert header["weights_sha256"] == weights_sha256(tensors)
     flipped = dict(tensors)
     a = flipped["A.weight"].clone()
@@ -123,9 +127,7 @@ def test_weights_changed_after_writing_are_refused_and_a_version_2_file_still_lo
 
 def test_info_that_is_not_an_object_is_refused(saved, tmp_path):
     _, path = saved
-    with safe_open(str(path), framework="pt") as f:
-        header = f.metadata()
-        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
+    header, tensors = _contents(path)
     for info in ("[]", '"text"', '{"meta": []}'):
         bad = tmp_path / "info.dkm"
         save_file(tensors, str(bad), metadata=header | {"info": info})

@@ -120,16 +120,14 @@ def fly_all(
     return out
 
 
-def range_warnings(metrics: Mapping) -> list[str]:
-    """One warning line per run in a task's ``metrics`` (nested anywhere) whose flight left its model's
-    training range (the run's ``range_excess``)."""
-    lines: list[str] = []
+def runs_in(metrics: Mapping) -> list[Mapping]:
+    """Every run's metrics in a task's ``metrics``, nested anywhere: the mappings that name a ``controller``."""
+    found: list[Mapping] = []
 
     def walk(node) -> None:
         if isinstance(node, Mapping):
-            if node.get("range_excess") and "controller" in node:
-                subject = f"{node['controller']} on {node.get('reference', 'its reference')}: the flight's states"
-                lines.append(excess_line(list(node["range_excess"]), subject))
+            if "controller" in node:
+                found.append(node)
                 return
             for v in node.values():
                 walk(v)
@@ -138,34 +136,32 @@ def range_warnings(metrics: Mapping) -> list[str]:
                 walk(v)
 
     walk(metrics)
+    return found
+
+
+def range_warnings(metrics: Mapping) -> list[str]:
+    """One warning line per run in a task's ``metrics`` (:func:`runs_in`) whose flight left its model's
+    training range (the run's ``range_excess``)."""
+    lines = []
+    for r in runs_in(metrics):
+        if r.get("range_excess"):
+            subject = f"{r['controller']} on {r.get('reference', 'its reference')}: the flight's states"
+            lines.append(excess_line(list(r["range_excess"]), subject))
     return lines
 
 
 def solver_warnings(metrics: Mapping) -> list[str]:
-    """One line per run in a task's ``metrics`` (nested anywhere) whose solver failed on more than
+    """One line per run in a task's ``metrics`` (:func:`runs_in`) whose solver failed on more than
     :data:`~dkmpc.sim.metrics.MAX_SOLVER_FAILURE_SHARE` of its steps (the run's ``solver_failed``)."""
     from dkmpc.sim.metrics import MAX_SOLVER_FAILURE_SHARE
 
-    lines: list[str] = []
-
-    def walk(node) -> None:
-        if isinstance(node, Mapping):
-            if node.get("solver_failed") and "controller" in node:
-                n, share = node.get("solver_failures", 0), node.get("solver_failure_share", 0.0)
-                lines.append(
-                    f"{node['controller']} on {node.get('reference', 'its reference')}: the solver failed on {n} "
-                    f"steps ({100 * share:.0f} % of the run, more than {100 * MAX_SOLVER_FAILURE_SHARE:.0f} %): "
-                    "it flew on fallback commands"
-                )
-                return
-            for v in node.values():
-                walk(v)
-        elif isinstance(node, (list, tuple)):
-            for v in node:
-                walk(v)
-
-    walk(metrics)
-    return lines
+    return [
+        f"{r['controller']} on {r.get('reference', 'its reference')}: the solver failed on "
+        f"{r.get('solver_failures', 0)} steps ({100 * r.get('solver_failure_share', 0.0):.0f} % of the run, more "
+        f"than {100 * MAX_SOLVER_FAILURE_SHARE:.0f} %): it flew on fallback commands"
+        for r in runs_in(metrics)
+        if r.get("solver_failed")
+    ]
 
 
 def jsonable(obj):
