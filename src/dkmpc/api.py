@@ -15,7 +15,6 @@ import numpy as np
 from dkmpc.control.base import Pilot
 from dkmpc.data.loaders import load_flights
 from dkmpc.errors import ConfigError, DkmpcError
-from dkmpc.experiments.common import hover_at
 from dkmpc.experiments.setup import CONTROLLER_NAMES, ControllerSpec, PlantSpec, shipped_model_path
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import vehicle_profile
@@ -24,6 +23,7 @@ from dkmpc.plant.vehicle import Vehicle
 from dkmpc.sim.closed_loop import ClosedLoopResult, run_closed_loop
 from dkmpc.sim.metrics import metrics_dict as metrics
 from dkmpc.sim.references import Reference, circle, figure_eight, from_csv, helix, lissajous, step_sequence
+from dkmpc.sim.scenarios import hover_at
 
 __all__ = [
     "CONTROLLER_NAMES",

@@ -16,9 +16,9 @@ LAYERS = (
     ("koopman",),
     ("control",),
     ("sim",),
+    ("export",),  # the C controller: from control and sim, never from the experiments
     ("plots",),
     ("experiments",),
-    ("export",),
     ("cli",),
     ("api", "__init__"),  # the facade: the few names a script needs, from every layer (loaded when asked for)
 )

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc.errors import ConfigError
 from dkmpc.experiments.common import (
     ControllerFactory,
     PlantFactory,
@@ -27,37 +26,15 @@ from dkmpc.experiments.common import (
     write_metrics,
 )
 from dkmpc.plots.closed_loop_plots import plot_clearance, plot_path_3d, plot_states_vs_time
-from dkmpc.sim.obstacles import Obstacle, ObstacleSet
-from dkmpc.sim.references import Reference, linear_move
+from dkmpc.sim.obstacles import ObstacleSet
+from dkmpc.sim.references import Reference
+from dkmpc.sim.scenarios import AVOID_GOAL, AVOID_SCENARIOS, AVOID_START, avoid_scenario
 
-START = (0.0, 0.0, 1.5)
-GOAL = (4.0, 0.0, 1.5)
+START, GOAL = AVOID_START, AVOID_GOAL
 GOAL_TOL_M = 0.1
-
-#: (x where it meets the reference path [m], velocity [m/s], radius [m]) per sphere.
-SCENARIOS: dict[str, tuple[tuple[float, tuple[float, float, float], float], ...]] = {
-    "crossing": ((1.0, (0.0, -0.5, 0.0), 0.3), (2.0, (0.0, 0.6, 0.0), 0.3), (3.0, (0.0, -0.4, 0.05), 0.3)),
-    "head_on": ((1.5, (-0.35, 0.35, 0.0), 0.3), (2.5, (-0.4, 0.0, 0.0), 0.3)),
-}
-
-
-def build_scenario(
-    name: str, duration_s: float, dt_s: float, prediction: str = "known"
-) -> tuple[Reference, ObstacleSet]:
-    """The straight start->goal reference and the spheres that meet it where it passes.
-
-    The reference rests for 10 % of ``duration_s``, moves for 70 % (peak speed
-    35/16 * 4 m / (0.7 duration_s): 1.25 m/s at 10 s), then holds the goal.
-    """
-    if name not in SCENARIOS:
-        raise ConfigError(f"unknown avoid scenario {name!r}; expected one of {sorted(SCENARIOS)}")
-    ref = linear_move(START, GOAL, 0.7 * duration_s, duration_s, start_s=0.1 * duration_s, dt_s=dt_s)
-    px = ref.states(ref.n_samples)[:, 0]
-    spheres = []
-    for x_meet, vel, radius in SCENARIOS[name]:
-        k = int(np.argmin(np.abs(px - x_meet)))
-        spheres.append(Obstacle.crossing((x_meet, START[1], START[2]), k * dt_s, vel, radius))
-    return ref, ObstacleSet(spheres, dt_s, prediction)
+SCENARIOS = AVOID_SCENARIOS
+#: The scenario builder (sim.scenarios: the C export replays the same scenarios).
+build_scenario = avoid_scenario
 
 
 def default_vehicle_radius(plant_factory: PlantFactory) -> float:

@@ -30,8 +30,9 @@ from dkmpc.sim.closed_loop import Arena, ClosedLoopResult, run_closed_loop
 from dkmpc.sim.metrics import metrics_dict
 from dkmpc.sim.obstacles import ObstacleSet
 from dkmpc.sim.references import Reference
+from dkmpc.sim.scenarios import hover_at as hover_at
 from dkmpc.sim.world import SignalChain
-from dkmpc.state import NX, POS, VEL, YAW
+from dkmpc.state import VEL
 
 ControllerFactory = Callable[[int], Pilot]
 PlantFactory = Callable[[], Plant]
@@ -58,15 +59,6 @@ class World:
 def signals_of(plant_factory: PlantFactory) -> SignalChain:
     """The signal chain of a :class:`World`; none for a plain plant factory."""
     return plant_factory.signals if isinstance(plant_factory, World) else SignalChain()
-
-
-def hover_at(reference: Reference, offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """``(12,)`` hover state at the reference's first position (+ offset) and yaw, at rest."""
-    x0 = np.zeros(NX)
-    first = reference.states(1)[0]
-    x0[POS] = first[POS] + np.asarray(offset_m, float)
-    x0[YAW] = first[YAW]
-    return x0
 
 
 def start_on(reference: Reference) -> np.ndarray:

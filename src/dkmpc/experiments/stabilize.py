@@ -19,15 +19,10 @@ from dkmpc.experiments.common import (
 )
 from dkmpc.plots.closed_loop_plots import plot_path_3d, plot_stabilization
 from dkmpc.sim.references import step_sequence
+from dkmpc.sim.scenarios import STEP_TARGETS
 
 #: Start, then 1 m steps in x, y, z, then a 45 deg yaw step: ``[px, py, pz, yaw]``.
-DEFAULT_TARGETS = (
-    (0.0, 0.0, 1.5, 0.0),
-    (1.0, 0.0, 1.5, 0.0),
-    (1.0, 1.0, 1.5, 0.0),
-    (1.0, 1.0, 2.5, 0.0),
-    (1.0, 1.0, 2.5, float(np.pi / 4)),
-)
+DEFAULT_TARGETS = STEP_TARGETS  # the set-points (sim.scenarios: the C export replays them too)
 
 
 def stabilize(

@@ -36,6 +36,7 @@ from dkmpc.plant.nominal import rk4_step
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.sim.obstacles import ObstacleSet
 from dkmpc.sim.references import Reference, circle, figure_eight, step_sequence
+from dkmpc.sim.scenarios import STEP_TARGETS, avoid_scenario, hover_at
 from dkmpc.state import NX
 
 SCENARIOS = ("circle", "fast_circle", "fast_figure_eight", "raw_steps", "avoid_crossing", "avoid_head_on")
@@ -104,14 +105,10 @@ def scenario(name: str, dt_s: float, vehicle_radius_m: float) -> tuple[Reference
     if name == "fast_figure_eight":
         return figure_eight(1.5, 3.0, (0.0, 0.0, 1.5), duration_s=8.0, dt_s=dt_s), None, 8.0
     if name == "raw_steps":
-        from dkmpc.experiments.stabilize import DEFAULT_TARGETS
-
-        ref = step_sequence(np.asarray(DEFAULT_TARGETS, float), STEP_HOLD_S, dt_s)
+        ref = step_sequence(np.asarray(STEP_TARGETS, float), STEP_HOLD_S, dt_s)
         return ref, None, ref.duration_s
     if name in ("avoid_crossing", "avoid_head_on"):
-        from dkmpc.experiments.avoid import build_scenario
-
-        ref, obstacles = build_scenario(name.removeprefix("avoid_"), 10.0, dt_s)
+        ref, obstacles = avoid_scenario(name.removeprefix("avoid_"), 10.0, dt_s)
         obstacles.radii = obstacles.radii + vehicle_radius_m
         return ref, obstacles, 10.0
     raise ConfigError(f"unknown replay scenario {name!r}; expected one of {list(SCENARIOS)}")
@@ -143,8 +140,6 @@ def record_flight(
     n = round(duration / dt)
     if max_steps is not None:
         n = min(n, int(max_steps))
-    from dkmpc.experiments.common import hover_at
-
     x = hover_at(ref)
     w = np.asarray(vehicle.hover_input, float).copy()
     alpha = 1.0 - np.exp(-dt / vehicle.motor_tau_s)
