@@ -27,8 +27,8 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from dkmpc.control.se3 import SE3Controller
-from dkmpc.control.se3_batch import BatchSE3
+from dkmpc.control.classic.se3 import SE3Controller
+from dkmpc.control.classic.se3_batch import BatchSE3
 from dkmpc.plant.batch_plant import BatchRotorPyPlant
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.rotorpy_plant import RotorPyPlant

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from dkmpc.control.se3 import SE3Controller
+from dkmpc.control.classic.se3 import SE3Controller
 from dkmpc.plant.rotorpy_plant import RotorPyPlant
 
 

@@ -64,8 +64,8 @@ def double_integrator(dt):
 def integrator_mpc(dt, horizon=10):
     """``(A, B, LatentMPC)``: DK-MPC on the :func:`double_integrator` model itself (the model is the plant),
     position-weighted, inputs in ``[-50, 50]`` about 0, no governor."""
-    from dkmpc.control.latent_config import LatentMPCConfig
-    from dkmpc.control.latent_mpc import LatentMPC
+    from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+    from dkmpc.control.dkmpc.latent_mpc import LatentMPC
     from dkmpc.state import STATE_NAMES
 
     A, B = double_integrator(dt)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from dkmpc.control.base import ObstacleWindow, Status
-from dkmpc.control.constraints import spread_steps
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
-from dkmpc.control.obstacle_qp import WhitenedQP
-from dkmpc.control.qp import INF, FixedHessianQP, solve_qp_reference
+from dkmpc.control.dkmpc.constraints import spread_steps
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.obstacle_qp import WhitenedQP
+from dkmpc.control.dkmpc.qp import INF, FixedHessianQP, solve_qp_reference
 from dkmpc.errors import ConfigError, SolverError
 from dkmpc.plant.profiles import PELICAN
 

@@ -8,7 +8,7 @@ import pytest
 
 from dkmpc.control.base import Measurement
 from dkmpc.control.disturbance import DisturbanceRejection
-from dkmpc.control.feedforward import ReferenceFeedForward
+from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
 from dkmpc.control.offset_free import IntegralAction
 from dkmpc.control.presets import INTEGRAL, OBSERVER, dkmpc_config, dkmpc_pilot
 from dkmpc.experiments.setup import shipped_model_path

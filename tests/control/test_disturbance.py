@@ -7,8 +7,8 @@ import pytest
 
 from dkmpc.control.base import ControlResult, Status
 from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection, ObserverGains
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
 from dkmpc.state import NU, NX

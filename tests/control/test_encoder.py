@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dkmpc.control.encoder import FastEncoder
+from dkmpc.control.dkmpc.encoder import FastEncoder
 
 
 @pytest.mark.parametrize("activation", ["tanh", "relu", "elu"])

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from dkmpc.control.disturbance import DisturbanceRejection
-from dkmpc.control.feedforward import ReferenceFeedForward
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.shaping import cap_tilt, collective_feedforward
 from dkmpc.control.offset_free import IntegralAction
 from dkmpc.control.presets import OBSTACLE_ENVELOPE_SHARE, Q_STATE, dkmpc_config, preset_pilot, tilt_limit_rad
-from dkmpc.control.shaping import cap_tilt, collective_feedforward
 from dkmpc.errors import ConfigError
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.sim.flatness import flat_to_states

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from dkmpc.control.frame import HeadingFrame
+from dkmpc.control.dkmpc.frame import HeadingFrame
 from dkmpc.koopman.numpy_model import heading_positions, to_heading_frame
 
 

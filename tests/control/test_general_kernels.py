@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from dkmpc.control.base import Measurement, ObstacleWindow
-from dkmpc.control.general_kernels import StepKernels
+from dkmpc.control.dkmpc.general_kernels import StepKernels
+from dkmpc.control.dkmpc.shaping import ReferenceGovernor, deflect_reference, govern_reference
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
-from dkmpc.control.shaping import ReferenceGovernor, deflect_reference, govern_reference
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export.replay import record_flight
 from dkmpc.koopman.io import load_numpy_model
@@ -111,7 +111,7 @@ def test_an_avoid_flight_replays_the_same_through_both(model, pilots, scenario):
 
 
 def test_flights_meet_only_the_signatures_the_warm_up_loaded(model, pilots):
-    from dkmpc.control import general_kernels as gk
+    from dkmpc.control.dkmpc import general_kernels as gk
 
     fast = pilots[0]
     before = {f: len(f.signatures) for f in (gk._govern_c, gk._deflect_c, gk._normals_c)}  # type: ignore[union-attr]

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from dkmpc.control.encoder import FastEncoder
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
-from dkmpc.control.shaping import ReferenceGovernor, govern_reference
+from dkmpc.control.dkmpc.encoder import FastEncoder
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.shaping import ReferenceGovernor, govern_reference
 from dkmpc.errors import ConfigError
 from dkmpc.plant.profiles import PELICAN
 

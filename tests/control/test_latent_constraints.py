@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from dkmpc.control.base import ObstacleWindow, Status
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.errors import ConfigError
 from dkmpc.plant.nominal import rk4_step
 from dkmpc.plant.profiles import PELICAN

@@ -5,9 +5,9 @@ import pytest
 import scipy.linalg
 
 from dkmpc.control.base import Controller, Measurement, Status
-from dkmpc.control.latent_config import LatentMPCConfig, estimate_hover
-from dkmpc.control.latent_mpc import LatentMPC
-from dkmpc.control.qp import FixedHessianQP, QPResult
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig, estimate_hover
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.qp import FixedHessianQP, QPResult
 from dkmpc.errors import ConfigError
 from dkmpc.plant.profiles import PELICAN
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.control.encoder import FastEncoder
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.encoder import FastEncoder
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.presets import dkmpc_settings
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.koopman.io import load_numpy_model

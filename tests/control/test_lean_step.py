@@ -81,7 +81,7 @@ def test_lean_step_is_not_used_where_it_does_not_apply(model):
     "scenario, steps, disturbance", [("raw_steps", 420, None), ("fast_circle", 150, np.array([0.8, -1.1, 0.6]))]
 )
 def test_compiled_step_equals_the_numpy_fused_step(model, scenario, steps, disturbance):
-    """The compiled kernel (control/lean_kernel.py) against the fused step in NumPy, both branches."""
+    """The compiled kernel (control/dkmpc/lean_kernel.py) against the fused step in NumPy, both branches."""
     fast, slow = _replay_equal(model, scenario, steps, disturbance, {"compiled_step": False})
     assert fast._lean.kernel is not None and slow._lean.kernel is None
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from dkmpc.control.lqr import cost_closure, dare
+from dkmpc.control.classic.lqr import cost_closure, dare
 from dkmpc.errors import SolverError
 
 

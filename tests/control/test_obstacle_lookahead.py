@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from dkmpc.control.base import ObstacleWindow, Status
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
-from dkmpc.control.shaping import deflect_reference
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.shaping import deflect_reference
 from dkmpc.errors import ConfigError
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.state import STATE_NAMES

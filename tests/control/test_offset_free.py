@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dkmpc.control.disturbance import DisturbanceRejection
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dkmpc.control.qp import INF, FixedHessianQP, solve_qp_reference
+from dkmpc.control.dkmpc.qp import INF, FixedHessianQP, solve_qp_reference
 from dkmpc.errors import SolverError
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from dkmpc.control.base import Controller
-from dkmpc.control.se3 import SE3Controller
+from dkmpc.control.classic.se3 import SE3Controller
 from dkmpc.errors import ConfigError
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.rotorpy_plant import RotorPyPlant

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from rotorpy.controllers.quadrotor_control import SE3Control
 
-from dkmpc.control.se3 import SE3Controller
-from dkmpc.control.se3_batch import BatchSE3
+from dkmpc.control.classic.se3 import SE3Controller
+from dkmpc.control.classic.se3_batch import BatchSE3
 from dkmpc.errors import ConfigError
 from dkmpc.plant.batch_plant import BatchRotorPyPlant
 from dkmpc.plant.profiles import PELICAN

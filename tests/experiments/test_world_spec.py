@@ -82,8 +82,8 @@ def test_factories_and_worlds_pickle():
 
 def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to():
     from dkmpc.control.disturbance import DisturbanceRejection
-    from dkmpc.control.feedforward import ReferenceFeedForward
-    from dkmpc.control.latent_mpc import LatentMPC
+    from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
+    from dkmpc.control.dkmpc.latent_mpc import LatentMPC
     from dkmpc.control.nmpc import NMPC
     from dkmpc.control.offset_free import IntegralAction
     from dkmpc.control.presets import INTEGRAL, NMPC_INTEGRAL

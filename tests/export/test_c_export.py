@@ -20,8 +20,8 @@ import pytest
 
 from dkmpc.cli import main
 from dkmpc.control.base import Measurement
+from dkmpc.control.dkmpc.qp import FixedHessianQP
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
-from dkmpc.control.qp import FixedHessianQP
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export import daqp_source
 from dkmpc.export.c_export import PANEL_BLOCKS, controller_arrays, export_c, panels, row_starts

@@ -13,9 +13,9 @@ import pytest
 import torch
 
 from dkmpc.control.base import ObstacleWindow
-from dkmpc.control.encoder import FastEncoder
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.encoder import FastEncoder
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.batches import ScaledWindows
 from dkmpc.koopman.config import preset

@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from dkmpc.control.encoder import FastEncoder
+from dkmpc.control.dkmpc.encoder import FastEncoder
 from dkmpc.data.windows import make_windows
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.batches import ScaledWindows, init_dynamics_lstsq

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from rotorpy.vehicles.multirotor import Multirotor
 
-from dkmpc.control.se3 import SE3Controller
+from dkmpc.control.classic.se3 import SE3Controller
 from dkmpc.errors import PlantError
 from dkmpc.plant.batch_plant import BatchRotorPyPlant, quat_to_rotmat_batch
 from dkmpc.plant.profiles import PELICAN

@@ -123,7 +123,7 @@ def test_data_statistics_and_coverage_histograms_equal_on_both_paths(small, smal
 
 def test_dither_is_in_u(small):
     # the command differs from what the SE3 controller alone would send
-    from dkmpc.control.se3 import SE3Controller
+    from dkmpc.control.classic.se3 import SE3Controller
 
     f = small[0]
     c = SE3Controller(P)

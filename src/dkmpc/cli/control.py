@@ -21,8 +21,8 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         overrides: config fields on top of the preset.
     """
     from dkmpc.control.disturbance import DisturbanceRejection
-    from dkmpc.control.feedforward import ReferenceFeedForward
-    from dkmpc.control.latent_mpc import LatentMPC
+    from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
+    from dkmpc.control.dkmpc.latent_mpc import LatentMPC
     from dkmpc.control.offset_free import IntegralAction
     from dkmpc.control.presets import preset_pilot
     from dkmpc.plant.profiles import PELICAN

@@ -15,8 +15,8 @@ integral action's bands: with an actuation delay, a raw step's transient looks l
 docs/CONTROL.md, "Disturbance observer"). With a true constant disturbance ``a*`` the one-step
 difference is ``(a* - a) dt``, so the estimate reaches ``a*`` with the time constant ``tau``.
 :class:`DisturbanceRejection` gives the estimate to DK-MPC
-(:meth:`~dkmpc.control.latent_mpc.LatentMPC.set_disturbance`), whose prediction then adds it to
-every step (``z[k+1] = A z[k] + B u[k] + E a``, :mod:`dkmpc.control.condensed`): the plan leans
+(:meth:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC.set_disturbance`), whose prediction then adds it to
+every step (``z[k+1] = A z[k] + B u[k] + E a``, :mod:`dkmpc.control.dkmpc.condensed`): the plan leans
 into the wind, or adds the thrust a heavier vehicle needs, before a position error has built up.
 
 What it covers: what acts on the vehicle as a force that changes slowly against ``tau``: the drag

@@ -1,6 +1,6 @@
 """Named DK-MPC settings, derived from the vehicle and the model, and DK-MPC assembled as flown.
 
-A preset is a named set of :class:`~dkmpc.control.latent_config.LatentMPCConfig`
+A preset is a named set of :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig`
 fields (everything but the horizon) for a model and its vehicle. The experiments
 fly them, ``dkmpc control info`` reports them and the benchmarks time them, so
 all three see the same controller (the measurements that chose them are in
@@ -22,7 +22,7 @@ that (a raw step), never on a path the vehicle can fly.
   the DARE terminal cost, the reference governor; as flown
   (:func:`preset_pilot`) also the flat path's rotor feed-forward in the
   reference rows of a rotor-state model
-  (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`, tilt capped at the
+  (:class:`~dkmpc.control.dkmpc.feedforward.ReferenceFeedForward`, tilt capped at the
   envelope's) and integral action on the position error
   (:class:`~dkmpc.control.offset_free.IntegralAction`, :data:`INTEGRAL`) for
   offset-free tracking;
@@ -50,10 +50,10 @@ import numpy as np
 
 from dkmpc.control.base import Controller, Pilot
 from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection, ObserverGains
+from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
+from dkmpc.control.dkmpc.latent_config import DEFAULT_Q_STATE, LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.estimators import estimator_for
-from dkmpc.control.feedforward import ReferenceFeedForward
-from dkmpc.control.latent_config import DEFAULT_Q_STATE, LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
 from dkmpc.control.offset_free import IntegralAction, IntegralGains
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
@@ -223,7 +223,7 @@ def dkmpc_pilot(
 ) -> Pilot:
     """DK-MPC on ``model`` with the estimator its model state needs (a rotor observer for a rotor-state
     model); with ``feedforward_tilt_rad`` (the largest reference tilt) a rotor-state model gets the flat
-    path's rotor feed-forward (:class:`~dkmpc.control.feedforward.ReferenceFeedForward`); with
+    path's rotor feed-forward (:class:`~dkmpc.control.dkmpc.feedforward.ReferenceFeedForward`); with
     ``observer`` its prediction carries an observed disturbance
     (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), and the whole is wrapped in integral
     action when ``integral`` is given. ``compiled=False``: the wrappers' bookkeeping in their Python

@@ -108,7 +108,7 @@ def fly_real_model(
         horizon: DK-MPC horizon [steps].
         paths: names from :data:`PATHS`.
         duration_s: length of each path [s].
-        overrides: :class:`~dkmpc.control.latent_config.LatentMPCConfig` fields over the preset.
+        overrides: :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig` fields over the preset.
         se3: fly RotorPy's SE3 controller too.
         aero: RotorPy's aerodynamic wrench on the plant.
         seed: plant seed.

@@ -183,7 +183,7 @@ class ControllerSpec:
     Attributes:
         names: subset of :data:`CONTROLLER_NAMES`.
         model_path: DK-MPC's model file (``None``: the shipped model).
-        dkmpc: overrides of :class:`~dkmpc.control.latent_config.LatentMPCConfig`
+        dkmpc: overrides of :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig`
             (except ``horizon``).
         nmpc: overrides of :class:`~dkmpc.control.nmpc.NMPCConfig` (except
             ``horizon`` and ``solver``).
@@ -261,7 +261,7 @@ class DkmpcFactory:
 
     Args:
         model_path: the model file (``None``: the shipped model), loaded once here.
-        overrides: :class:`~dkmpc.control.latent_config.LatentMPCConfig` overrides.
+        overrides: :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig` overrides.
         obstacles: the ``obstacles`` preset instead of ``default`` (:mod:`dkmpc.control.presets`; DK-MPC
             as the preset flies it, its integral action included).
         integral: ``False`` flies it without the integral action.
@@ -366,7 +366,7 @@ class Se3Factory:
         self.vehicle = vehicle
 
     def __call__(self, horizon: int) -> Pilot:
-        from dkmpc.control.se3 import SE3Controller
+        from dkmpc.control.classic.se3 import SE3Controller
 
         return Pilot(SE3Controller(self.vehicle, feedforward=True))
 

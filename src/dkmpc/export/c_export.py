@@ -12,7 +12,7 @@ An export of a model and a preset at a horizon is a folder::
 
 The numbers are read off the Python controller itself (its condensed problem,
 its fused step's maps, its QP layout), so the C step computes what
-:class:`~dkmpc.control.latent_mpc.LatentMPC` does; what the export covers is
+:class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC` does; what the export covers is
 :data:`COVERS`.
 """
 
@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc.control.latent_config import LatentMPCConfig
-from dkmpc.control.latent_mpc import LatentMPC
-from dkmpc.control.qp import FixedHessianQP
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.qp import FixedHessianQP
 from dkmpc.export.daqp_source import DAQP_VERSION, ExportError
 from dkmpc.fileio import copy_file, write_text
 from dkmpc.koopman.numpy_model import NumpyKoopman

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from dkmpc.control.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
 from dkmpc.export.c_export import COVERS, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, daqp_sources

@@ -7,7 +7,7 @@ The flights fly through the experiments' closed loop
 (:func:`dkmpc.sim.closed_loop.run_fleet`, its crash rule :class:`~dkmpc.sim.closed_loop.Arena`),
 many at a time: by default a batch of flights is one
 :class:`~dkmpc.sim.batch_fleet.BatchPlantFleet` (RotorPy's dynamics vectorised over
-the batch) flown by one :class:`~dkmpc.control.se3_batch.BatchSE3`; with
+the batch) flown by one :class:`~dkmpc.control.classic.se3_batch.BatchSE3`; with
 ``batched=False`` each flight has its own ``RotorPyPlant`` and ``SE3Controller``
 (the reference: the batched path equals it to round-off). ``n_flights`` flights
 are always written: a flight that crashes is replaced by a newly seeded one (its
@@ -32,8 +32,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from dkmpc.control.base import Measurement, ObstacleWindow, Status
-from dkmpc.control.se3 import SE3Controller
-from dkmpc.control.se3_batch import BatchSE3
+from dkmpc.control.classic.se3 import SE3Controller
+from dkmpc.control.classic.se3_batch import BatchSE3
 from dkmpc.data.flight import Flight, FlightSet
 from dkmpc.errors import ConfigError
 from dkmpc.plant.profiles import PELICAN
@@ -137,8 +137,8 @@ class DitheredSE3:
     Args:
         vehicle: the vehicle flown. dt_s: step [s].
         dithers: per flight ``(T, 4)`` dither [rad/s] added at step k.
-        batched: one :class:`~dkmpc.control.se3_batch.BatchSE3` for the whole fleet (equal to the
-            per-flight :class:`~dkmpc.control.se3.SE3Controller` to round-off) instead of one
+        batched: one :class:`~dkmpc.control.classic.se3_batch.BatchSE3` for the whole fleet (equal to the
+            per-flight :class:`~dkmpc.control.classic.se3.SE3Controller` to round-off) instead of one
             ``SE3Controller`` per flight.
     """
 
@@ -279,7 +279,7 @@ def simulate_flights(
             :data:`BATCH_FLIGHTS` with ``batched=False``); the flights are split evenly over the workers.
         arena: the crash rule (default :class:`~dkmpc.sim.closed_loop.Arena`, the experiments').
         batched: fly each batch as one :class:`~dkmpc.sim.batch_fleet.BatchPlantFleet` and one
-            :class:`~dkmpc.control.se3_batch.BatchSE3` (``"rk4"`` only; equal to the sequential path to
+            :class:`~dkmpc.control.classic.se3_batch.BatchSE3` (``"rk4"`` only; equal to the sequential path to
             round-off, and bit for bit independent of workers and batch size) rather than one
             ``RotorPyPlant`` and ``SE3Controller`` per flight (the reference).
 

@@ -1,7 +1,8 @@
-"""RotorPy's geometric SE(3) controller for a batch of vehicles: :class:`~dkmpc.control.se3.SE3Controller`, vectorised.
+"""RotorPy's geometric SE(3) controller for a batch of vehicles: :class:`~dkmpc.control.classic.se3.SE3Controller`
+vectorised.
 
 :class:`BatchSE3` computes, for B states and B references at once, the rotor
-speeds :class:`~dkmpc.control.se3.SE3Controller` computes for each: RotorPy
+speeds :class:`~dkmpc.control.classic.se3.SE3Controller` computes for each: RotorPy
 3.0.0's ``SE3Control.update`` (Lee et al.'s geometric tracking law) with the
 reference read the same way (position, velocity and yaw from the first row;
 with ``feedforward``, acceleration and yaw rate from finite differences of the

@@ -1,7 +1,7 @@
 """DK-MPC's soft constraints, each an object that gives its rows from explicit inputs.
 
 Both act on the linear state read-out of the condensed prediction
-(``s_sc,k = C (Phi_k z0 + Gamma_k U) + c0``, :class:`~dkmpc.control.condensed.CondensedProblem`):
+(``s_sc,k = C (Phi_k z0 + Gamma_k U) + c0``, :class:`~dkmpc.control.dkmpc.condensed.CondensedProblem`):
 
 * :class:`StateBox`: ``lo_j <= s_j,k <= hi_j`` on named model states at steps
   k = 1..H (tilt, speed, an altitude floor), one slack per limited state;
@@ -9,7 +9,7 @@ Both act on the linear state read-out of the condensed prediction
   ``n'(p_k - c_k) >= r + margin - s``, all rows sharing one slack, plus an
   optional look-ahead row past the horizon's end.
 
-A row reads ``G U - s <= ub``; the QP layer (:mod:`dkmpc.control.latent_mpc`)
+A row reads ``G U - s <= ub``; the QP layer (:mod:`dkmpc.control.dkmpc.latent_mpc`)
 adds the slack columns.
 """
 
@@ -22,7 +22,7 @@ from functools import cached_property
 import numpy as np
 
 from dkmpc.control.base import ObstacleWindow
-from dkmpc.control.condensed import CondensedProblem
+from dkmpc.control.dkmpc.condensed import CondensedProblem
 from dkmpc.errors import ConfigError
 
 #: Bound of a box side that is not limited (a state with only a lower limit): never reached.
@@ -36,7 +36,7 @@ class BoxRows:
     Attributes:
         G: ``(2 K nb, 4H)``. E: ``(2 K nb, n)``. b0: ``(2 K nb,)``.
         D: ``(2 K nb, nd)`` how a constant disturbance ``d`` moves the rows, or ``None`` (a problem without
-            disturbance maps, :class:`~dkmpc.control.condensed.CondensedProblem`).
+            disturbance maps, :class:`~dkmpc.control.dkmpc.condensed.CondensedProblem`).
         n_states: nb, the limited states (one slack each).
         state_index: ``(nb,)`` their model-state indices.
         steps: ``(K,)`` the prediction steps (1..H) the rows are at.

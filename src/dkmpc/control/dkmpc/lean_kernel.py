@@ -1,12 +1,12 @@
 """The fused step's arithmetic as one compiled call (numba), where NumPy's per-call overhead dominates.
 
-:class:`~dkmpc.control.lean_step.LeanStep` fills the encoder's input rows and the vector ``v`` of the
+:class:`~dkmpc.control.dkmpc.lean_step.LeanStep` fills the encoder's input rows and the vector ``v`` of the
 linear term in NumPy (the heading frame, the references, the previous command, the disturbance);
 :class:`LeanKernel` then does in one call what the NumPy path does in some thirty: the two-row
 encoder (trig inputs, the hidden layers, the final block product and the thrust observables, with the
-matrices :class:`~dkmpc.control.encoder.FastEncoder` prepared), ``U = K v``, and the feasibility of
+matrices :class:`~dkmpc.control.dkmpc.encoder.FastEncoder` prepared), ``U = K v``, and the feasibility of
 ``U`` against the input bounds and the box rows (the prediction at the box's entries only; the rest of
-the prediction is computed when a caller reads it, :class:`~dkmpc.control.condensed.PlanRollout`).
+the prediction is computed when a caller reads it, :class:`~dkmpc.control.dkmpc.condensed.PlanRollout`).
 The same numbers as the NumPy path up to round-off (the compiled loops may sum in another order);
 the NumPy path stays the reference (``LatentMPCConfig.compiled_step=False``; tests replay flights
 through both).
@@ -26,8 +26,8 @@ import numpy as np
 from dkmpc.control.jit import njit
 
 if TYPE_CHECKING:
-    from dkmpc.control.encoder import FastEncoder
-    from dkmpc.control.lean_step import LeanStep
+    from dkmpc.control.dkmpc.encoder import FastEncoder
+    from dkmpc.control.dkmpc.lean_step import LeanStep
 
 #: Activations the kernel implements, by code.
 _ACT = {"tanh": 0, "relu": 1}
@@ -106,10 +106,10 @@ def _full(
     v, n, K, zu, nU, dist0, nd, U, u_mid, u_rad, box_p, box_off, box_hi, box_lo,
 ):  # fmt: skip
     """The whole fused step but the QP: the governor, the heading frame and the rows of ``v`` (as
-    :meth:`~dkmpc.control.lean_step.LeanStep.compute` in NumPy), then :func:`_core`."""
+    :meth:`~dkmpc.control.dkmpc.lean_step.LeanStep.compute` in NumPy), then :func:`_core`."""
     H1, w = ref.shape
     g = ref.copy()
-    if use_gov:  # dkmpc.control.shaping.govern_reference
+    if use_gov:  # dkmpc.control.dkmpc.shaping.govern_reference
         for k in range(H1):
             d0, d1, d2 = g[k, 0] - x[0], g[k, 1] - x[1], g[k, 2] - x[2]
             dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
@@ -166,7 +166,7 @@ def _kernel():
 
 
 class TwoRowEncoder:
-    """The two-row encoding of a :class:`~dkmpc.control.encoder.FastEncoder` as one compiled call.
+    """The two-row encoding of a :class:`~dkmpc.control.dkmpc.encoder.FastEncoder` as one compiled call.
 
     The general path encodes two rows a step (the state and the window's last row); this gives the same
     latents as :meth:`FastEncoder.encode` up to round-off. Use :func:`two_row_encoder`, which gives
@@ -204,7 +204,7 @@ def two_row_encoder(enc: FastEncoder) -> TwoRowEncoder | None:
 
 
 class LeanKernel:
-    """The compiled arithmetic of one :class:`~dkmpc.control.lean_step.LeanStep` (module docstring).
+    """The compiled arithmetic of one :class:`~dkmpc.control.dkmpc.lean_step.LeanStep` (module docstring).
 
     Use :func:`for_step`, which gives ``None`` where the kernel does not apply.
     """

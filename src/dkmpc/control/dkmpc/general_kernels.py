@@ -1,10 +1,10 @@
 """The general path's per-step work as compiled calls (numba), where NumPy's per-call overhead dominates.
 
-A step with obstacles takes :class:`~dkmpc.control.latent_mpc.LatentMPC`'s general path; before any
-QP it governs the window (:func:`~dkmpc.control.shaping.govern_reference`), pushes it out of the
-keep-out balls (:func:`~dkmpc.control.shaping.deflect_reference`), linearises the keep-out
-(:meth:`~dkmpc.control.constraints.ObstacleKeepOut.normals`) and encodes two rows
-(:meth:`~dkmpc.control.encoder.FastEncoder.encode`): each a few dozen small NumPy calls on arrays of
+A step with obstacles takes :class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC`'s general path; before any
+QP it governs the window (:func:`~dkmpc.control.dkmpc.shaping.govern_reference`), pushes it out of the
+keep-out balls (:func:`~dkmpc.control.dkmpc.shaping.deflect_reference`), linearises the keep-out
+(:meth:`~dkmpc.control.dkmpc.constraints.ObstacleKeepOut.normals`) and encodes two rows
+(:meth:`~dkmpc.control.dkmpc.encoder.FastEncoder.encode`): each a few dozen small NumPy calls on arrays of
 tens of numbers. :class:`StepKernels` gives the four to the controller, compiled, or the NumPy
 functions themselves, which stay the reference (``LatentMPCConfig.compiled_step=False``; tests replay
 avoid flights through both: the same commands up to round-off).
@@ -18,20 +18,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dkmpc.control.base import ObstacleWindow
+from dkmpc.control.dkmpc.lean_kernel import two_row_encoder
+from dkmpc.control.dkmpc.shaping import deflect_reference, govern_reference
 from dkmpc.control.jit import njit
-from dkmpc.control.lean_kernel import two_row_encoder
-from dkmpc.control.shaping import deflect_reference, govern_reference
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from dkmpc.control.condensed import CondensedProblem
-    from dkmpc.control.constraints import ObstacleKeepOut
-    from dkmpc.control.encoder import FastEncoder
+    from dkmpc.control.dkmpc.condensed import CondensedProblem
+    from dkmpc.control.dkmpc.constraints import ObstacleKeepOut
+    from dkmpc.control.dkmpc.encoder import FastEncoder
 
 
 def _govern(x, ref, lim_p, lim_y):
-    """:func:`~dkmpc.control.shaping.govern_reference` as loops: ``ref`` itself, or a governed copy."""
+    """:func:`~dkmpc.control.dkmpc.shaping.govern_reference` as loops: ``ref`` itself, or a governed copy."""
     g = ref
     copied = False
     for k in range(ref.shape[0]):
@@ -51,7 +51,7 @@ def _govern(x, ref, lim_p, lim_y):
 
 
 def _deflect(ref, centers, radii, keep_m):
-    """:func:`~dkmpc.control.shaping.deflect_reference` as loops: ``ref`` itself, or a deflected copy."""
+    """:func:`~dkmpc.control.dkmpc.shaping.deflect_reference` as loops: ``ref`` itself, or a deflected copy."""
     r = ref
     copied = False
     for m in range(centers.shape[1]):  # the balls one after another, as the NumPy function
@@ -71,7 +71,7 @@ def _deflect(ref, centers, radii, keep_m):
 
 
 def _normals(P, off, shift, z0, c, radii, margin_m, tau_s, dt_s, ks, lin_at, path, has_path, pos):  # fmt: skip
-    """:meth:`~dkmpc.control.constraints.ObstacleKeepOut.normals` as loops: ``(K+look, M, 3)`` normals and
+    """:meth:`~dkmpc.control.dkmpc.constraints.ObstacleKeepOut.normals` as loops: ``(K+look, M, 3)`` normals and
     ``((K+look) M,)`` right-hand sides (``shift`` all zeros for none, ``path`` any array when ``has_path``
     is false)."""
     K, M = ks.shape[0], c.shape[1]
@@ -151,21 +151,21 @@ class StepKernels:
             self.normals(keep_out, problem, velocity_index, np.zeros(problem.n), obs, None, x[:3])
 
     def govern(self, x: np.ndarray, ref: np.ndarray, limits: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        """:func:`~dkmpc.control.shaping.govern_reference`."""
+        """:func:`~dkmpc.control.dkmpc.shaping.govern_reference`."""
         if not self.compiled:
             return govern_reference(x, ref, limits)
         x, ref = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(ref, dtype=float)
         return _govern_c(x, ref, limits[0], limits[1])  # pyright: ignore[reportOptionalCall]
 
     def deflect(self, ref: np.ndarray, centers: np.ndarray, radii: np.ndarray, keep_m: float) -> np.ndarray:
-        """:func:`~dkmpc.control.shaping.deflect_reference`."""
+        """:func:`~dkmpc.control.dkmpc.shaping.deflect_reference`."""
         if not self.compiled:
             return deflect_reference(ref, centers, radii, keep_m)
         r, c = np.ascontiguousarray(ref, dtype=float), np.ascontiguousarray(centers, dtype=float)
         return _deflect_c(r, c, np.ascontiguousarray(radii, dtype=float), float(keep_m))  # pyright: ignore[reportOptionalCall]
 
     def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """:meth:`~dkmpc.control.encoder.FastEncoder.encode` (two rows compiled, any other count NumPy)."""
+        """:meth:`~dkmpc.control.dkmpc.encoder.FastEncoder.encode` (two rows compiled, any other count NumPy)."""
         if self._two is None or s.shape[0] != 2:
             return self._enc.encode(s, out)
         return self._two.encode(s, out)
@@ -182,7 +182,7 @@ class StepKernels:
         free: tuple[np.ndarray, np.ndarray] | None = None,
         free_shift: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`~dkmpc.control.constraints.ObstacleKeepOut.normals` (its arguments after ``keep_out``)."""
+        """:meth:`~dkmpc.control.dkmpc.constraints.ObstacleKeepOut.normals` (its arguments after ``keep_out``)."""
         if not self.compiled:
             return keep_out.normals(problem, velocity_index, z0, obstacles, path_m, position_m, free, free_shift)
         P, off = keep_out.free_rows(problem, velocity_index) if free is None else free

@@ -76,12 +76,12 @@ class LatentMPCConfig:
         obstacle_lookahead_s: the keep-out also holds for the plan's end
             extrapolated at its predicted velocity up to this time from now
             [s] (one more row per obstacle while ``horizon dt`` is shorter;
-            0: off); see :class:`~dkmpc.control.constraints.ObstacleKeepOut`.
+            0: off); see :class:`~dkmpc.control.dkmpc.constraints.ObstacleKeepOut`.
         deflect_reference: with obstacles, push every (governed) reference
             row out of each obstacle's ``radius + obstacle_margin_m`` ball
             before planning, so the plan tracks a reference that goes around
             (or waits) and the keep-out rows are rarely the only thing that
-            steers; see :func:`~dkmpc.control.shaping.deflect_reference`.
+            steers; see :func:`~dkmpc.control.dkmpc.shaping.deflect_reference`.
         governor_distance_m: reference governor: each window row's position
             is pulled to within ``governor_distance_m + k dt governor_speed_m_s``
             of the vehicle's current position (row k), so a raw step asks for
@@ -95,7 +95,7 @@ class LatentMPCConfig:
         limit_steps: the soft state limits and the obstacle keep-out hold at this
             many prediction steps spread over the horizon (geometrically: dense at
             its start, always the first and the last;
-            :func:`~dkmpc.control.constraints.spread_steps`); ``None``: at every
+            :func:`~dkmpc.control.dkmpc.constraints.spread_steps`); ``None``: at every
             step. Fewer rows make a constrained step cheaper.
         qp_iter_limit: DAQP's iteration limit: a solve that reaches it counts as
             failed and the shifted previous plan flies (``Status.FALLBACK_PLAN``);
@@ -103,13 +103,13 @@ class LatentMPCConfig:
         max_obstacles: the QP for steps with 1..max_obstacles keep-out spheres is
             set up at construction, so the first step with obstacles sets nothing
             up (more spheres than that still fly: their QP is set up in that step).
-        lean_step: the fused NumPy step (:mod:`dkmpc.control.lean_step`) where it
+        lean_step: the fused NumPy step (:mod:`dkmpc.control.dkmpc.lean_step`) where it
             applies (no obstacles, 12-column references, state stage cost, the
             shortcut on); ``False``: always the general path, the reference.
         compiled_step: the fused step's arithmetic as one compiled call
-            (:mod:`dkmpc.control.lean_kernel`, numba) where it applies, and the general path's
+            (:mod:`dkmpc.control.dkmpc.lean_kernel`, numba) where it applies, and the general path's
             governor, deflection, keep-out normals and two-row encoding as compiled calls
-            (:mod:`dkmpc.control.general_kernels`); ``False``: NumPy throughout (the reference).
+            (:mod:`dkmpc.control.dkmpc.general_kernels`); ``False``: NumPy throughout (the reference).
     """
 
     horizon: int = 10

@@ -4,8 +4,8 @@ It serves the common case, a step without obstacles on 12-column references
 with the stage cost on the model states (a state-inclusive model), or on
 16-column references of a rotor-state model whose stage cost leaves the rotor
 states out (then only the last row's rotor speeds count, through the terminal
-cost: the rotor feed-forward, :mod:`dkmpc.control.feedforward`); anything
-else takes the general path of :class:`~dkmpc.control.latent_mpc.LatentMPC`,
+cost: the rotor feed-forward, :mod:`dkmpc.control.dkmpc.feedforward`); anything
+else takes the general path of :class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC`,
 which stays the reference implementation (``LatentMPCConfig.lean_step=False``
 selects it always; the tests replay flights through both).
 
@@ -21,14 +21,14 @@ What is fused, all exact up to round-off:
 * the soft state limits are checked on the predicted states at the limited
   states and steps only (the box rows are those predictions), one product; the
   rest of the plan's prediction is computed when a caller reads it
-  (:class:`~dkmpc.control.condensed.PlanRollout`: ``ControlResult.predicted_x``, or one row
+  (:class:`~dkmpc.control.dkmpc.condensed.PlanRollout`: ``ControlResult.predicted_x``, or one row
   of it), on the QP's plan as on the shortcut's;
-* a constant disturbance (:meth:`~dkmpc.control.latent_mpc.LatentMPC.set_disturbance`)
+* a constant disturbance (:meth:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC.set_disturbance`)
   is three more entries of ``v`` (its columns of the linear term) and three
   more columns of the prediction.
 
 With numba the arithmetic of a step (all of the above but the QP) runs as one
-compiled call (:mod:`dkmpc.control.lean_kernel`); this module's NumPy code is
+compiled call (:mod:`dkmpc.control.dkmpc.lean_kernel`); this module's NumPy code is
 its reference (``LatentMPCConfig.compiled_step=False``).
 """
 
@@ -38,20 +38,20 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dkmpc.control.condensed import PlanRollout, plan_in_world
-from dkmpc.control.lean_kernel import for_step
-from dkmpc.control.shaping import govern_reference
+from dkmpc.control.dkmpc.condensed import PlanRollout, plan_in_world
+from dkmpc.control.dkmpc.lean_kernel import for_step
+from dkmpc.control.dkmpc.shaping import govern_reference
 from dkmpc.state import NU, NX
 
 if TYPE_CHECKING:
-    from dkmpc.control.latent_mpc import LatentMPC
+    from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 
 #: Frame columns of the 12-state: px, py, yaw (the translation).
 _PX, _PY, _YAW = 0, 1, 5
 
 
 class LeanStep:
-    """The fused step of one :class:`~dkmpc.control.latent_mpc.LatentMPC` (see the module docstring).
+    """The fused step of one :class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC` (see the module docstring).
 
     Args:
         mpc: the controller (its problem, box and buffers are read; its heading frame is set to each step's
@@ -100,11 +100,11 @@ class LeanStep:
         rotor_free = ds == NX + NU and wsc is not None and not (np.any(wsc[NX:]) or np.any(wsc[:, NX:]))
         #: reference widths the fused step takes (16: the stage ignores the rotor columns, the terminal reads them)
         self.widths = (NX, NX + NU) if rotor_free else (NX,)
-        #: the compiled arithmetic (:mod:`dkmpc.control.lean_kernel`), or ``None``: NumPy
+        #: the compiled arithmetic (:mod:`dkmpc.control.dkmpc.lean_kernel`), or ``None``: NumPy
         self.kernel = for_step(mpc._enc, self) if mpc.config.compiled_step and self.usable else None
 
     def _arithmetic(self, v: np.ndarray) -> tuple[bool, np.ndarray]:
-        """The NumPy reference of :class:`~dkmpc.control.lean_kernel.LeanKernel`: encode the two filled
+        """The NumPy reference of :class:`~dkmpc.control.dkmpc.lean_kernel.LeanKernel`: encode the two filled
         input rows into ``v[:2n]``, fill ``[z0, U, d]``; ``(feasible, U)``."""
         mpc, n = self.mpc, self.n
         mpc._enc.encode_inputs(2, self._z2)
@@ -152,7 +152,7 @@ class LeanStep:
         return self._conclude(x, feasible, U)
 
     def _compiled(self, x: np.ndarray, ref: np.ndarray):
-        """:meth:`compute` through the compiled kernel (:mod:`dkmpc.control.lean_kernel`)."""
+        """:meth:`compute` through the compiled kernel (:mod:`dkmpc.control.dkmpc.lean_kernel`)."""
         self._put_disturbance()
         x = np.ascontiguousarray(x, dtype=float)
         ref = np.ascontiguousarray(ref, dtype=float)
@@ -168,7 +168,7 @@ class LeanStep:
 
     def _conclude(self, x: np.ndarray, feasible: bool, U: np.ndarray):
         """The result of a step whose ``v`` and ``[z0, U, d]`` are filled: the plan ``U`` when ``feasible``
-        (its prediction a :class:`~dkmpc.control.condensed.PlanRollout`), else the QP; the prediction in the
+        (its prediction a :class:`~dkmpc.control.dkmpc.condensed.PlanRollout`), else the QP; the prediction in the
         world frame."""
         mpc, v, n = self.mpc, self.v, self.n
         if feasible:

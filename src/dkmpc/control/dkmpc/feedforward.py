@@ -8,9 +8,9 @@ hover) it pulled the plan's thrust towards hover, and a short horizon, where tha
 lagged behind the path (docs/CONTROL.md, "Fast paths (issue 11)").
 :class:`ReferenceFeedForward` completes every row before DK-MPC sees the window:
 
-1. :func:`~dkmpc.control.shaping.cap_tilt`: no row leans beyond the envelope's tilt limit (a path
+1. :func:`~dkmpc.control.dkmpc.shaping.cap_tilt`: no row leans beyond the envelope's tilt limit (a path
    the vehicle cannot fly asks no attitude nor thrust beyond what the soft limits allow);
-2. :func:`~dkmpc.control.shaping.collective_feedforward`: the rotor speeds that carry each row's
+2. :func:`~dkmpc.control.dkmpc.shaping.collective_feedforward`: the rotor speeds that carry each row's
    collective thrust become its rotor columns (16-column rows).
 
 A path flown inside the envelope only gains the rotor columns; a raw step's rows (at rest, level)
@@ -31,15 +31,15 @@ import math
 import numpy as np
 
 from dkmpc.control.base import ControllerWrapper, ControlResult, ObstacleWindow
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.dkmpc.shaping import cap_tilt, collective_feedforward
 from dkmpc.control.jit import njit
-from dkmpc.control.latent_mpc import LatentMPC
-from dkmpc.control.shaping import cap_tilt, collective_feedforward
 from dkmpc.errors import ConfigError
 from dkmpc.state import NU, NX
 
 
 def _window_rows(ref, cos_tilt, tan_tilt, dt_s, g_m_s2, hover, u_min, u_max, out):
-    """:func:`~dkmpc.control.shaping.cap_tilt` then :func:`~dkmpc.control.shaping.collective_feedforward`
+    """:func:`~dkmpc.control.dkmpc.shaping.cap_tilt` then :func:`~dkmpc.control.dkmpc.shaping.collective_feedforward`
     of the ``(H+1, 12)`` window ``ref`` into ``out`` ``(H+1, 16)``, row by row (the same formulas)."""
     n = ref.shape[0]
     for k in range(n):

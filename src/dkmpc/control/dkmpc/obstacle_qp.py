@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dkmpc.control.qp import INF, FixedHessianQP, QPResult
+from dkmpc.control.dkmpc.qp import INF, FixedHessianQP, QPResult
 from dkmpc.errors import SolverError
 
 if TYPE_CHECKING:
-    from dkmpc.control.constraints import BoxRows
-    from dkmpc.control.latent_config import LatentMPCConfig
+    from dkmpc.control.dkmpc.constraints import BoxRows
+    from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
 
 
 class Whitening:
@@ -173,7 +173,7 @@ class QPLayout:
         f: ``(4H + n_slack,)`` linear term buffer (the slacks' part fixed).
         ub: ``(m,)`` row bounds buffer. lb: ``(m,)`` all ``-INF``.
         pos_white: with obstacles, the keep-out's
-            :meth:`~dkmpc.control.constraints.ObstacleKeepOut.position_rows` in the whitened coordinates of the
+            :meth:`~dkmpc.control.dkmpc.constraints.ObstacleKeepOut.position_rows` in the whitened coordinates of the
             :class:`WhitenedQP`, ``(K, 3, 4H)``; else ``None``.
     """
 

@@ -2,7 +2,7 @@
 
 For ``z[k+1] = A z[k] + B u[k]`` and the stacked scaled inputs ``U = [u_0; ..;
 u_{H-1}]`` (``nU = 4 H``) the prediction is ``z_k = Phi_k z_0 + Gamma_k U``, and
-the cost of :mod:`dkmpc.control.latent_mpc` becomes ``0.5 U' Hess U + f' U``
+the cost of :mod:`dkmpc.control.dkmpc.latent_mpc` becomes ``0.5 U' Hess U + f' U``
 with a Hessian fixed by ``A, B`` and the weights, and a linear term that is ONE
 matrix-vector product each step::
 
@@ -29,13 +29,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dkmpc.control.lqr import prediction_matrices
+from dkmpc.control.classic.lqr import prediction_matrices
 from dkmpc.koopman.numpy_model import heading_columns, heading_positions, to_heading_frame
 from dkmpc.state import NU, NX
 
 if TYPE_CHECKING:
     from dkmpc.control.base import ControlResult
-    from dkmpc.control.frame import HeadingFrame
+    from dkmpc.control.dkmpc.frame import HeadingFrame
 
 
 def acceleration_step(dt_s: float, state_dim: int = NX) -> np.ndarray:

@@ -15,15 +15,15 @@ or 0 (``"absolute"``, the paper's u'Ru); ``u_{-1}`` the previous command.
 
 A step is composed of small parts, each testable on its own:
 
-1. reference shaping (:mod:`dkmpc.control.shaping`): the reference governor,
+1. reference shaping (:mod:`dkmpc.control.dkmpc.shaping`): the reference governor,
    then, with obstacles, their deflection of the reference;
-2. the heading frame (:class:`~dkmpc.control.frame.HeadingFrame`) of a heading-frame model: the state,
+2. the heading frame (:class:`~dkmpc.control.dkmpc.frame.HeadingFrame`) of a heading-frame model: the state,
    the references, the obstacles and the path the keep-out is linearised about go into the current state's frame;
-3. the condensed problem (:class:`~dkmpc.control.condensed.CondensedProblem`):
+3. the condensed problem (:class:`~dkmpc.control.dkmpc.condensed.CondensedProblem`):
    one encoder call and one matrix-vector product give the QP's linear term;
-4. the constraint objects (:mod:`dkmpc.control.constraints`) give their rows;
+4. the constraint objects (:mod:`dkmpc.control.dkmpc.constraints`) give their rows;
 5. the QP: the unconstrained minimiser when it satisfies every row (then it is
-   the exact solution), else DAQP (:class:`~dkmpc.control.qp.FixedHessianQP`);
+   the exact solution), else DAQP (:class:`~dkmpc.control.dkmpc.qp.FixedHessianQP`);
    a failed solve falls back to the shifted previous plan, then to hover;
 6. the predicted plan goes back to the world frame.
 
@@ -39,17 +39,17 @@ import time
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Rollout, Status
-from dkmpc.control.condensed import CondensedProblem, StageCost, acceleration_input, plan_in_world
-from dkmpc.control.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
+from dkmpc.control.classic.lqr import dare
 from dkmpc.control.disturbance import disturbance_vector
-from dkmpc.control.encoder import FastEncoder, WindowEncodings
-from dkmpc.control.frame import HeadingFrame, yaw_vector
-from dkmpc.control.general_kernels import StepKernels
-from dkmpc.control.latent_config import LatentMPCConfig, resolve_model_constants
-from dkmpc.control.lean_step import LeanStep
-from dkmpc.control.lqr import dare
-from dkmpc.control.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
-from dkmpc.control.shaping import ReferenceGovernor
+from dkmpc.control.dkmpc.condensed import CondensedProblem, StageCost, acceleration_input, plan_in_world
+from dkmpc.control.dkmpc.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
+from dkmpc.control.dkmpc.encoder import FastEncoder, WindowEncodings
+from dkmpc.control.dkmpc.frame import HeadingFrame, yaw_vector
+from dkmpc.control.dkmpc.general_kernels import StepKernels
+from dkmpc.control.dkmpc.latent_config import LatentMPCConfig, resolve_model_constants
+from dkmpc.control.dkmpc.lean_step import LeanStep
+from dkmpc.control.dkmpc.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
+from dkmpc.control.dkmpc.shaping import ReferenceGovernor
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import NU, NX, STATE_NAMES

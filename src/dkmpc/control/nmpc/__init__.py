@@ -11,7 +11,7 @@ with ``du_k = (u_k - u_hover) / u_scale`` (``u_scale`` half the input range, as
 a min-max scaler would use), ``Q_H = terminal_factor * Q`` and ``E d`` a constant
 acceleration disturbance ``d`` (zero unless an observer sets it, :meth:`NMPC.set_disturbance`;
 ``E`` moves the positions by ``d dt^2 / 2`` and the velocities by ``d dt``, as in DK-MPC:
-:func:`~dkmpc.control.condensed.acceleration_step`). Two solver
+:func:`~dkmpc.control.dkmpc.condensed.acceleration_step`). Two solver
 set-ups:
 
 * ``"ipopt"``: CasADi + IPOPT (exact Hessian, MUMPS), warm-started from the
@@ -38,10 +38,10 @@ from typing import Any
 import numpy as np
 
 from dkmpc.control.base import ControlResult, ObstacleWindow, Status
-from dkmpc.control.condensed import acceleration_step
+from dkmpc.control.classic.lqr import dare
 from dkmpc.control.disturbance import disturbance_vector
-from dkmpc.control.latent_config import DEFAULT_Q_STATE
-from dkmpc.control.lqr import dare
+from dkmpc.control.dkmpc.condensed import acceleration_step
+from dkmpc.control.dkmpc.latent_config import DEFAULT_Q_STATE
 from dkmpc.errors import ConfigError
 from dkmpc.plant.nominal import casadi_rk4
 from dkmpc.plant.profiles import PELICAN
