@@ -92,3 +92,17 @@ def test_a_bad_mapping_or_a_missing_column_is_one_line(tmp_path, capsys):
     (tmp_path / "ok.toml").write_text(NED_MAP)
     assert main(["data", "info", str(csv), "--mapping", str(tmp_path / "ok.toml")]) == 0
     assert "(measured, rad/s)" in capsys.readouterr().out
+
+
+def test_a_log_without_position_integrates_the_velocity_and_says_so(tmp_path, capsys):
+    no_pos = "\n".join(ln for ln in NED_MAP.splitlines() if not ln.startswith("position"))
+    (tmp_path / "nopos.toml").write_text(no_pos)
+    csv = _write_ned(tmp_path / "log.csv")
+    fs = load_flights(csv, mapping=tmp_path / "nopos.toml")
+    (f,) = fs.flights
+    t, _, vel, _, _ = _truth()
+    # a constant velocity integrates to a straight line from where the flight starts (0 in the log's frame)
+    np.testing.assert_allclose(f.x[:, 0:3] - f.x[0, 0:3], (f.t_s - f.t_s[0])[:, None] * vel[0], atol=1e-9)
+    assert "integrated from the velocity" in fs.meta["position_source"]
+    assert main(["data", "info", str(csv), "--mapping", str(tmp_path / "nopos.toml")]) == 0
+    assert "position  integrated from the velocity" in capsys.readouterr().out

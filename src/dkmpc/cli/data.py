@@ -38,6 +38,8 @@ def _human(info: dict[str, Any]) -> str:
     if info.get("segments", {}).get("per_log"):
         seg = info["segments"]
         lines.append(f"  segments  {seg['count']} airborne, from {len(seg['per_log'])} log(s)")
+    if info.get("position_source"):
+        lines.append(f"  position  {info['position_source']}")
     if info.get("dropouts"):
         lines.append(f"  dropouts  {len(info['dropouts'])} (rotor-speed samples lost; see --json)")
     if info.get("empty_reason"):

@@ -7,7 +7,7 @@ cells are lists (``"p"``, cells like ``"[0.1, 0.2, 1.5]"``; a matrix cell is rea
     name = "my logger"
     time = "t"                      # the time column
     time_unit = "s"                 # s | ms | us | ns
-    position = ["x", "y", "z"]      # [m]
+    position = ["x", "y", "z"]      # [m]; leave it out to integrate the velocity (said so by data info)
     velocity = ["vx", "vy", "vz"]   # [m/s]
     quaternion = "q"                # or rotation = "R" (body to world), or euler = [...]
     quaternion_order = "xyzw"       # or "wxyz"
@@ -60,10 +60,10 @@ class CsvMapping:
 
     name: str
     time: str
-    position: Columns
     velocity: Columns
     rates: Columns
     inputs: Columns
+    position: Columns | None = None
     quaternion: Columns | None = None
     rotation: Columns | None = None
     euler: Columns | None = None
@@ -96,7 +96,7 @@ class CsvMapping:
                 raise ConfigError(f"mapping {self.name!r}: {key} = {value!r}; expected one of {list(allowed)}")
         if not (isinstance(self.command_full_scale, (int, float)) and self.command_full_scale > 0):
             raise ConfigError(f"mapping {self.name!r}: command_full_scale = {self.command_full_scale!r}; expected > 0")
-        for key in ("position", "velocity", "rates", "inputs", *attitude):
+        for key in ("velocity", "rates", "inputs", *attitude, *(("position",) if self.position is not None else ())):
             value = getattr(self, key)
             if isinstance(value, list):
                 object.__setattr__(self, key, tuple(value))
@@ -225,6 +225,15 @@ def euler_of(r: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=1)
 
 
+def integrate(t_s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(n, 3)`` positions [m] from velocities ``v (n, 3)`` [m/s] at times ``t_s`` (trapezoids, from 0).
+
+    What a log without a position gives: it drifts with every velocity error, so it is marked as such.
+    """
+    steps = 0.5 * (v[1:] + v[:-1]) * np.diff(t_s)[:, None]
+    return np.vstack([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+
+
 def mapped_raw_log(path: str | os.PathLike, mapping: CsvMapping, vehicle: Vehicle | None) -> RawLog:
     """One CSV read through ``mapping`` into dkmpc's streams (world ENU, body FLU, SI units).
 
@@ -238,7 +247,8 @@ def mapped_raw_log(path: str | os.PathLike, mapping: CsvMapping, vehicle: Vehicl
     t = table.read((m.time,), 1, "time")[:, 0] * TIME_UNITS[m.time_unit]
     if np.any(np.diff(t) <= 0):
         raise DataFormatError(f"{path}: column {m.time} is not strictly increasing")
-    pos, vel = table.read(m.position, 3, "position"), table.read(m.velocity, 3, "velocity")
+    vel = table.read(m.velocity, 3, "velocity")
+    pos = table.read(m.position, 3, "position") if m.position is not None else integrate(t, vel)
     rot = _rotation_matrices(table, m)
     rates = table.read(m.rates, 3, "rates")
     rates = np.deg2rad(rates) if m.rates_unit == "deg/s" else rates
@@ -313,4 +323,6 @@ def read_mapped_csv(
         inputs_normalised=normalised,
     )
     fs.meta["mapping"] = dataclasses.asdict(mapping)
+    if mapping.position is None:
+        fs.meta["position_source"] = "integrated from the velocity (the log has no position; it drifts)"
     return fs

@@ -98,6 +98,8 @@ def summarize(fs: FlightSet, fmt: str, source: str | None = None) -> dict[str, A
     if isinstance(meta.get("input_unit"), str):
         out["input_unit"] = meta["input_unit"]
     out["input_source"] = meta.get("input_source") if meta.get("input_source") in INPUT_SOURCES else "commanded"
+    if isinstance(meta.get("position_source"), str):
+        out["position_source"] = meta["position_source"]
     if isinstance(meta.get("vehicle_check"), list):
         out["vehicle_check"] = [str(v) for v in meta["vehicle_check"]]
     if empty:
