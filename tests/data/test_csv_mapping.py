@@ -100,7 +100,7 @@ def test_a_log_without_position_integrates_the_velocity_and_says_so(tmp_path, ca
     csv = _write_ned(tmp_path / "log.csv")
     fs = load_flights(csv, mapping=tmp_path / "nopos.toml")
     (f,) = fs.flights
-    t, _, vel, _, _ = _truth()
+    _, _, vel, _, _ = _truth()
     # a constant velocity integrates to a straight line from where the flight starts (0 in the log's frame)
     np.testing.assert_allclose(f.x[:, 0:3] - f.x[0, 0:3], (f.t_s - f.t_s[0])[:, None] * vel[0], atol=1e-9)
     assert "integrated from the velocity" in fs.meta["position_source"]
