@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -266,8 +267,9 @@ _ORPHAN_MAKER = textwrap.dedent(
     from dkmpc.workers import reap_descendants
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"], start_new_session=True)
     reap_descendants(period_s=0.1)
+    later = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"], start_new_session=True)
     time.sleep(0.5)  # the watcher has seen the child
-    print(child.pid, flush=True)
+    print(child.pid, later.pid, flush=True)
     time.sleep(120)
     """
 )
@@ -279,8 +281,8 @@ def test_descendants_that_outlive_a_killed_command_are_reaped(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _ORPHAN_MAKER], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None
-        orphan = int(proc.stdout.readline())
-        assert alive(orphan)
+        orphan, later = (int(v) for v in proc.stdout.readline().split())
+        assert alive(orphan) and alive(later)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         deadline = time.time() + 10
@@ -288,6 +290,9 @@ def test_descendants_that_outlive_a_killed_command_are_reaped(tmp_path):
             time.sleep(0.1)
         assert not alive(orphan), "the command's own child outlived it"
         assert alive(bystander.pid), "a process that is not the command's was killed"
+        assert alive(later), "a process the command started after the watcher was killed"
     finally:
+        with contextlib.suppress(NameError, ProcessLookupError):
+            os.kill(later, signal.SIGKILL)
         bystander.kill()
         bystander.wait()

@@ -64,33 +64,39 @@ def die_with(command_pid: int, period_s: float = 0.5) -> None:
 
 _REAPER = """
 import os, signal, sys, time
-command, period = int(sys.argv[1]), float(sys.argv[2])
+command, period, roots = int(sys.argv[1]), float(sys.argv[2]), {int(a) for a in sys.argv[3:]}
 
-def start(pid):
+def stat(pid):
     try:
         with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[19]  # start time since boot: tells a reused pid apart
+            return fh.read().rsplit(")", 1)[1].split()
     except (OSError, IndexError):
         return None
 
-def descendants():
+def start(pid):
+    fields = stat(pid)
+    return fields[19] if fields else None  # start time since boot: tells a reused pid apart
+
+def running(pid):
+    fields = stat(pid)
+    return fields is not None and fields[0] != "Z"
+
+def tree():
     parent = {}
     for name in os.listdir("/proc"):
         if name.isdigit():
-            try:
-                with open(f"/proc/{name}/stat") as fh:
-                    parent[int(name)] = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                pass
-    found, frontier = set(), {command}
+            fields = stat(name)
+            if fields:
+                parent[int(name)] = int(fields[1])
+    found, frontier = set(), set(roots)
     while frontier:
-        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found and p != os.getpid()}
         found |= frontier
+        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found and p != os.getpid()}
     return found
 
 seen = {}
-while os.path.exists(f"/proc/{command}") and start(command) is not None:
-    for pid in descendants():
+while running(command):
+    for pid in tree():
         seen.setdefault(pid, start(pid))
     time.sleep(period)
 for pid, t in seen.items():
@@ -103,11 +109,14 @@ for pid, t in seen.items():
 
 
 def reap_descendants(command_pid: int | None = None, period_s: float = 0.5) -> subprocess.Popen | None:
-    """Start a watcher that kills the command's descendants once the command is gone (Linux; else nothing).
+    """Start a watcher that kills the command's children of now, and theirs, once the command is gone
+    (Linux; else nothing).
 
-    Call it after the processes to watch are started (a local Ray): it learns the command's tree
-    every ``period_s`` and, when the command has ended (killed or not), kills every process of it that
-    still runs (the same process: its start time is checked, so a reused pid is left alone).
+    Call it right after the processes to watch are started (a local Ray): it takes the command's
+    descendants of that moment as its roots, learns their trees every ``period_s`` and, when the
+    command has ended (killed or not), kills every process of them that still runs (the same
+    process: its start time is checked, so a reused pid is left alone). What the command starts
+    later is not its business.
 
     Returns:
         The watcher process, or ``None`` where there is no ``/proc``.
@@ -115,10 +124,29 @@ def reap_descendants(command_pid: int | None = None, period_s: float = 0.5) -> s
     if not sys.platform.startswith("linux") or not os.path.isdir("/proc"):
         return None
     pid = os.getpid() if command_pid is None else int(command_pid)
+    roots = _descendants(pid)
     return subprocess.Popen(
-        [sys.executable, "-c", _REAPER, str(pid), str(period_s)],
+        [sys.executable, "-c", _REAPER, str(pid), str(period_s), *map(str, sorted(roots))],
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,  # not in the command's process group: a signal to the group leaves it
     )
+
+
+def _descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` now (children, theirs, ...), from ``/proc``."""
+    parent = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as fh:
+                    parent[int(name)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found}
+        found |= frontier
+    return found
