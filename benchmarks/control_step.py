@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                         add("dkmpc_c_ctypes", s, H, time_pilot(c_pilot, flights[s], H, args.steps))
             if not args.no_nmpc:
                 bounds = dict(u_min_rad_s=PELICAN.rotor_speed_min_rad_s, u_max_rad_s=PELICAN.rotor_speed_max_rad_s)
-                for name, solver in (("nmpc_ipopt", "ipopt"), ("nmpc_rti", "fast")):
+                for name, solver in (("nmpc_ipopt", "ipopt"), ("nmpc_fast", "fast")):
                     nmpc = Pilot(NMPC(PELICAN, NMPCConfig(horizon=H, solver=solver, **bounds)))
                     add(name, "circle", H, time_pilot(nmpc, flights["circle"], H, args.nmpc_steps))
     if args.json:
@@ -193,11 +193,11 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
     )
     for H in HORIZONS:
         c, ct, p = med("dkmpc_c", H), med("dkmpc_c_ctypes", H), med("dkmpc", H)
-        rti, ip = med("nmpc_rti", H), med("nmpc_ipopt", H)
+        rti, ip = med("nmpc_fast", H), med("nmpc_ipopt", H)
         cell = lambda name, H=H: fmt(by.get((name, "circle", H)))
         print(
             f"{H:>3} | {cell('dkmpc_c'):>15} | {cell('dkmpc_c_ctypes'):>15} | {cell('dkmpc'):>15} | "
-            f"{cell('nmpc_rti'):>19} | {cell('nmpc_ipopt'):>21} | {p / c:5.1f} | {rti / c:6.0f} | {rti / ct:6.0f} | "
+            f"{cell('nmpc_fast'):>19} | {cell('nmpc_ipopt'):>21} | {p / c:5.1f} | {rti / c:6.0f} | {rti / ct:6.0f} | "
             f"{rti / p:6.1f} | {ip / c:7.0f} | {ip / p:8.0f}"
         )
     print(
@@ -237,7 +237,7 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
     goal25 = lambda who: (r := by.get((who, "circle", 25))) is not None and r["median_us"] <= 60 and r["p99_us"] <= 200
     py_ok, flown_ok = goal25("dkmpc"), goal25("dkmpc_flown")
     ratios = lambda who: all(
-        med("nmpc_ipopt", H) >= 100 * med(who, H) and med("nmpc_rti", H) >= 20 * med(who, H) for H in HORIZONS
+        med("nmpc_ipopt", H) >= 100 * med(who, H) and med("nmpc_fast", H) >= 20 * med(who, H) for H in HORIZONS
     )
     bounded = all(
         by[k]["p99_us"] <= 500 and by[k]["max_us"] <= 1000 for k in by if k[0] == "dkmpc" and k[1] in CONSTRAINED
