@@ -15,7 +15,7 @@ import numpy as np
 from dkmpc.control.base import Pilot
 from dkmpc.data.loaders import load_flights
 from dkmpc.errors import ConfigError, DkmpcError
-from dkmpc.experiments.setup import CONTROLLER_NAMES, ControllerSpec, PlantSpec, shipped_model_path
+from dkmpc.experiments.setup import CONTROLLER_NAMES, ControllerSpec, DkmpcFactory, PlantSpec, shipped_model_path
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import vehicle_profile
 from dkmpc.plant.rotorpy_plant import RotorPyPlant
@@ -78,16 +78,16 @@ def pilot(
     """
     if name not in CONTROLLER_NAMES:
         raise ConfigError(f"controller {name!r}: expected one of {list(CONTROLLER_NAMES)}")
-    if vehicle is None:
-        own = load_numpy_model(model or shipped_model_path()).vehicle if name == "dkmpc" else None
-        vehicle = own.vehicle if own is not None else "pelican"
-    believed = vehicle_profile(vehicle)
+    model_path = None if model is None else str(model)
+    if name == "dkmpc":  # the factory loads the model once and, without a vehicle, flies it by its own
+        believed = None if vehicle is None else vehicle_profile(vehicle)
+        return DkmpcFactory(model_path, integral=integral, vehicle=believed, observer=observer)(int(horizon))
     spec = ControllerSpec(
         names=(name,),
-        model_path=None if model is None else str(model),
+        model_path=model_path,
         integral=integral,
         observer=observer,
-        vehicle=believed,
+        vehicle=vehicle_profile(vehicle or "pelican"),
     )
     return spec.factories()[name](int(horizon))
 
