@@ -161,15 +161,17 @@ def load_flights(
     stored = fs.meta.get("vehicle")
     # the file's own vehicle is checked whether or not one is given (``data info`` reads it as ``train`` does)
     named = None if stored is None else _stored_vehicle(stored, path)
-    if vehicle is not None and fmt not in CLEANED_FORMATS:
-        given = vehicle_profile(vehicle)
+    given = None if vehicle is None else vehicle_profile(vehicle)
+    if given is not None and fmt not in CLEANED_FORMATS:
+        differ = [] if named is None else vehicle_differences(named, given)
         if named is None:
             fs.meta["vehicle"] = given.to_dict()
-        elif vehicle_differences(named, given):
-            diff = "; ".join(vehicle_differences(named, given)[:3])
-            raise ConfigError(f"{path}: flown by {named.name!r}, not by {given.name!r} (--vehicle): {diff}")
+        elif differ:
+            raise ConfigError(
+                f"{path}: flown by {named.name!r}, not by {given.name!r} (--vehicle): {'; '.join(differ[:3])}"
+            )
     check_set(fs, source=str(path), expected_dt_s=expected_dt_s)
-    flown_by = vehicle_profile(vehicle) if vehicle is not None else named
+    flown_by = given or named
     if flown_by is not None:
         fs.meta["vehicle_check"] = vehicle_mismatch(fs, flown_by, source=str(path))
     return fs
