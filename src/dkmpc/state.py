@@ -145,6 +145,22 @@ def euler_to_rotmat(euler: np.ndarray) -> np.ndarray:
     return r
 
 
+def rotmat_to_euler(r: np.ndarray) -> np.ndarray:
+    """Body-to-world rotation matrices to ZYX Euler angles (the inverse of :func:`euler_to_rotmat`).
+
+    Args:
+        r: ``(..., 3, 3)`` rotation matrices.
+
+    Returns:
+        ``(..., 3)`` roll, pitch, yaw [rad], yaw wrapped to (-pi, pi].
+    """
+    r = np.asarray(r, dtype=float)
+    roll = np.arctan2(r[..., 2, 1], r[..., 2, 2])
+    pitch = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
 def unwrap_yaw(yaw: np.ndarray, reference: float | None = None) -> np.ndarray:
     """Unwrap a yaw sequence so it has no 2*pi jumps.
 

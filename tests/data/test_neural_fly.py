@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from dkmpc.cli import main
-from dkmpc.data.csv_mapping import euler_of
 from dkmpc.data.loaders import flight_format, load_flights
 from dkmpc.data.neural_fly import PWM_FULL_SCALE
 from dkmpc.errors import DataFormatError
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import CommandMap
+from dkmpc.state import rotmat_to_euler
 
 COLUMNS = ["", "t", "p", "p_d", "v", "v_d", "q", "R", "w", "T_sp", "q_sp", "hover_throttle", "fa", "pwm"]
 
@@ -60,7 +60,7 @@ def _write(path, n=200, dt=0.02, bad_cell=None):
 def test_rotation_to_euler_inverts_zyx():
     angles = np.array([[0.1, -0.2, 2.5], [-0.4, 0.3, -1.0]])
     r = np.stack([_rot(*a) for a in angles])
-    np.testing.assert_allclose(euler_of(r), angles, atol=1e-12)
+    np.testing.assert_allclose(rotmat_to_euler(r), angles, atol=1e-12)
 
 
 def test_a_file_and_a_folder_read_at_100_hz_without_a_vehicle(tmp_path):

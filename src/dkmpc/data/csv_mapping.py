@@ -47,7 +47,7 @@ from dkmpc.errors import ConfigError, DataFormatError
 from dkmpc.fileio import read_input_text
 from dkmpc.plant.profiles import vehicle_profile
 from dkmpc.plant.vehicle import RPM_TO_RAD_S, Vehicle
-from dkmpc.state import NU
+from dkmpc.state import NU, euler_to_rotmat, rotmat_to_euler
 
 Columns = tuple[str, ...] | str
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
@@ -213,16 +213,7 @@ def _rotation_matrices(table: _Table, m: CsvMapping) -> np.ndarray:
             raise DataFormatError(f"{table.path}, line {k + 2}: not a unit quaternion (norm {norm[k]:.3g})")
         return Rotation.from_quat(q).as_matrix()
     e = table.read(m.euler, 3, "euler")  # pyright: ignore[reportArgumentType] (one of the three is set)
-    e = np.deg2rad(e) if m.euler_unit == "deg" else e
-    return Rotation.from_euler("ZYX", e[:, ::-1]).as_matrix()
-
-
-def euler_of(r: np.ndarray) -> np.ndarray:
-    """``(n, 3)`` ZYX Euler angles (roll, pitch, yaw) [rad] of ``(n, 3, 3)`` body-to-world rotations."""
-    roll = np.arctan2(r[:, 2, 1], r[:, 2, 2])
-    pitch = -np.arcsin(np.clip(r[:, 2, 0], -1.0, 1.0))
-    yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
-    return np.stack([roll, pitch, yaw], axis=1)
+    return euler_to_rotmat(np.deg2rad(e) if m.euler_unit == "deg" else e)
 
 
 def integrate(t_s: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -279,7 +270,7 @@ def mapped_raw_log(path: str | os.PathLike, mapping: CsvMapping, vehicle: Vehicl
     streams = {
         "position": Stream(t, pos),
         "velocity": Stream(t, vel),
-        "euler": Stream(t, euler_of(rot), unwrap_cols=(2,)),
+        "euler": Stream(t, rotmat_to_euler(rot), unwrap_cols=(2,)),
         "rates": Stream(t, rates),
         "inputs": Stream(t, u),
     }
