@@ -22,7 +22,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 _PR_SET_PDEATHSIG = 1
 
@@ -35,10 +34,8 @@ def alive(pid: int) -> bool:
         return False
     except PermissionError:
         return True
-    try:  # Linux: an ended process that nobody has reaped yet is still listed, in state Z
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
+    fields = _stat(pid)  # Linux: an ended process that nobody has reaped yet is still listed, in state Z
+    return fields is None or fields[0] != "Z"
 
 
 def die_with(command_pid: int, period_s: float = 0.5) -> None:
@@ -62,52 +59,6 @@ def die_with(command_pid: int, period_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="dkmpc-die-with-command", daemon=True).start()
 
 
-_REAPER = """
-import os, signal, sys, time
-command, period, roots = int(sys.argv[1]), float(sys.argv[2]), {int(a) for a in sys.argv[3:]}
-
-def stat(pid):
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-
-def start(pid):
-    fields = stat(pid)
-    return fields[19] if fields else None  # start time since boot: tells a reused pid apart
-
-def running(pid):
-    fields = stat(pid)
-    return fields is not None and fields[0] != "Z"
-
-def tree():
-    parent = {}
-    for name in os.listdir("/proc"):
-        if name.isdigit():
-            fields = stat(name)
-            if fields:
-                parent[int(name)] = int(fields[1])
-    found, frontier = set(), set(roots)
-    while frontier:
-        found |= frontier
-        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found and p != os.getpid()}
-    return found
-
-seen = {}
-while running(command):
-    for pid in tree():
-        seen.setdefault(pid, start(pid))
-    time.sleep(period)
-for pid, t in seen.items():
-    if t is not None and start(pid) == t:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except OSError:
-            pass
-"""
-
-
 def reap_descendants(command_pid: int | None = None, period_s: float = 0.5) -> subprocess.Popen | None:
     """Start a watcher that kills the command's children of now, and theirs, once the command is gone
     (Linux; else nothing).
@@ -124,9 +75,9 @@ def reap_descendants(command_pid: int | None = None, period_s: float = 0.5) -> s
     if not sys.platform.startswith("linux") or not os.path.isdir("/proc"):
         return None
     pid = os.getpid() if command_pid is None else int(command_pid)
-    roots = _descendants(pid)
+    roots = _descendants({pid})
     return subprocess.Popen(
-        [sys.executable, "-c", _REAPER, str(pid), str(period_s), *map(str, sorted(roots))],
+        [sys.executable, "-m", "dkmpc.workers", str(pid), str(period_s), *map(str, sorted(roots))],
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -134,19 +85,50 @@ def reap_descendants(command_pid: int | None = None, period_s: float = 0.5) -> s
     )
 
 
-def _descendants(pid: int) -> set[int]:
-    """The processes below ``pid`` now (children, theirs, ...), from ``/proc``."""
+def _stat(pid: int | str) -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name (state first), or ``None``."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def _start_time(pid: int) -> str | None:
+    """A process's start time since boot (tells a reused pid apart), or ``None`` when it is gone."""
+    fields = _stat(pid)
+    return fields[19] if fields and len(fields) > 19 else None
+
+
+def _descendants(roots: set[int]) -> set[int]:
+    """The processes below ``roots`` now (children, theirs, ...), from ``/proc``; the roots not included."""
     parent = {}
     for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                with open(f"/proc/{name}/stat") as fh:
-                    parent[int(name)] = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                pass
+        fields = _stat(name) if name.isdigit() else None
+        if fields and len(fields) > 1:
+            parent[int(name)] = int(fields[1])
     found: set[int] = set()
-    frontier = {pid}
+    frontier = set(roots)
     while frontier:
-        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found}
+        frontier = {p for p, pp in parent.items() if pp in frontier and p not in found and p not in roots}
         found |= frontier
     return found
+
+
+def _reap(command: int, period_s: float, roots: set[int]) -> None:
+    """The watcher :func:`reap_descendants` starts: learn the roots' trees until ``command`` is gone, then kill
+    what of them still runs (checked by start time)."""
+    seen: dict[int, str | None] = {}
+    me = os.getpid()
+    while alive(command):
+        for pid in (roots | _descendants(roots)) - {me}:
+            seen.setdefault(pid, _start_time(pid))
+        time.sleep(period_s)
+    for pid, started in seen.items():
+        if started is not None and _start_time(pid) == started:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+
+
+if __name__ == "__main__":  # python -m dkmpc.workers COMMAND PERIOD ROOT...
+    _reap(int(sys.argv[1]), float(sys.argv[2]), {int(a) for a in sys.argv[3:]})
