@@ -118,7 +118,7 @@ def test_an_implausible_reference_is_refused_for_every_controller(rows, needle, 
     header = "t_s,px,py,pz,yaw" if rows.count(",") > rows.count("\n") * 3 + 3 else "t_s,px,py,pz"
     ref = tmp_path / "ref.csv"
     ref.write_text(f"{header}\n{rows}\n")
-    assert main(["track", "--reference", str(ref), "--controllers", "se3", "--out", str(tmp_path / "o")]) == 2
+    assert main(["track", "--path", str(ref), "--controllers", "se3", "--out", str(tmp_path / "o")]) == 2
     _one_line(capsys, needle)
     assert not (tmp_path / "o").exists()
 
@@ -137,7 +137,7 @@ def test_a_fifo_is_refused_without_reading_it(tmp_path, capsys):
     os.mkfifo(fifo)
     assert main(["data", "info", str(fifo)]) == 2  # would block forever if it were opened
     _one_line(capsys, "not a regular file")
-    argv = ["track", "--reference", str(fifo), "--controllers", "se3", "--out", str(tmp_path / "o")]
+    argv = ["track", "--path", str(fifo), "--controllers", "se3", "--out", str(tmp_path / "o")]
     assert main(argv) == 2
     _one_line(capsys, "not a regular file")
     for name, argv in (
@@ -163,7 +163,7 @@ def test_a_pickled_checkpoint_is_one_line(tmp_path, capsys):
     ckpt = tmp_path / "c.pt"
     torch.save({"format": "x", "obj": Evil()}, ckpt)
     argv = ["train", "--data", str(data), "--out", str(tmp_path / "m.safetensors"), "--vehicle", "pelican"]
-    assert main([*argv, "--checkpoint", str(ckpt), "--resume", "--epochs", "1", "--no-progress"]) == 2
+    assert main([*argv, "--checkpoint", str(ckpt), "--resume", "--set", "epochs=1", "--no-progress"]) == 2
     _one_line(capsys, "c.pt", "not a readable training checkpoint", "pickled objects")
     assert not (tmp_path / "m.safetensors").exists()
 

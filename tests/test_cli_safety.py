@@ -121,9 +121,9 @@ def test_convert_into_a_folder_of_another_set_removes_its_stale_files_only_with_
 @pytest.mark.parametrize(
     "argv, needles",
     [
-        (["train", "--hidden", "abc", "--show-config"], ["argument --hidden", "abc"]),
-        (["train", "--epochs", "0", "--show-config"], ["argument --epochs"]),
-        (["train", "--lr", "nan", "--show-config"], ["argument --lr"]),
+        (["train", "--set", "hidden=abc", "--show-config"], ["--set", "hidden", "abc"]),
+        (["train", "--set", "epochs=0", "--show-config"], ["--set", "epochs"]),
+        (["train", "--set", "lr=nan", "--show-config"], ["--set", "lr"]),
         (["sweep", "--horizons", "5,x", "--out", "OUT"], ["argument --horizons"]),
         (["track", "--horizon", "1000", "--out", "OUT"], ["argument --horizon", "1000"]),
         (["stabilize", "--horizon", "0", "--out", "OUT"], ["argument --horizon"]),
@@ -139,9 +139,9 @@ def test_convert_into_a_folder_of_another_set_removes_its_stale_files_only_with_
         (["model", "info", "TMP"], ["is a folder"]),
         (["control", "info", "MISSING", "--horizon", "5"], ["no such model file"]),
         (["evaluate", "--model", "MISSING", "--data", "FIXTURE", "--out", "OUT"], ["no such model file"]),
-        (["track", "--reference", "MISSING", "--controllers", "se3", "--out", "OUT"], ["nope.npz", "no such"]),
+        (["track", "--path", "MISSING", "--controllers", "se3", "--out", "OUT"], ["nope.npz", "no such"]),
         (["track", "--controllers", "", "--out", "OUT"], ["argument --controllers"]),
-        (["track", "--wind-m-s", "1,nan,0", "--out", "OUT"], ["argument --wind-m-s"]),
+        (["track", "--world", "MISSING.toml", "--out", "OUT"], ["--condition/--world", "no such world file"]),
         (["no-such-command"], ["invalid choice"]),
     ],
 )

@@ -25,9 +25,9 @@ def test_track_csv_reference_json(tmp_path, capsys):
     rc = main(
         [
             "track",
-            "--reference",
+            "--path",
             str(FIXTURES / "reference_line.csv"),
-            "--controller",
+            "--controllers",
             "se3",
             "--out",
             str(tmp_path / "trk"),
@@ -52,9 +52,9 @@ def test_bad_controller_list_exits_2(tmp_path, capsys):
     assert "argument --controllers" in err and "unknown lqr" in err and len(err.strip().splitlines()) == 1
     assert main(["stabilize", "--controllers", "", "--out", str(tmp_path / "x")]) == 2
     assert "argument --controllers" in capsys.readouterr().err
-    both = ["track", "--controllers", "se3", "--controller", "se3", "--out", str(tmp_path / "x")]
-    assert main(both) == 2
-    assert "not allowed with" in capsys.readouterr().err
+    # one name per controller everywhere: the RTI NMPC is nmpc_fast, there is no bare 'nmpc'
+    assert main(["track", "--controllers", "nmpc", "--out", str(tmp_path / "x")]) == 2
+    assert "unknown nmpc" in capsys.readouterr().err
 
 
 def test_missing_model_file_exits_2(tmp_path, capsys):
@@ -65,11 +65,14 @@ def test_missing_model_file_exits_2(tmp_path, capsys):
     assert "nope.safetensors" in capsys.readouterr().err
 
 
-def test_bad_wind_exits_2(tmp_path, capsys):
-    rc = main(["track", "--controllers", "se3", "--wind-m-s", "1,2", "--out", str(tmp_path / "x")])
+def test_bad_world_file_exits_2(tmp_path, capsys):
+    world = tmp_path / "w.toml"
+    world.write_text("wind_m_s = [1.0, 2.0]\n")
+    rc = main(["track", "--controllers", "se3", "--world", str(world), "--out", str(tmp_path / "x")])
     assert rc == 2
     err = capsys.readouterr().err
-    assert "argument --wind-m-s" in err and "expected 3" in err
+    assert "argument --condition/--world" in err and "[vx, vy, vz]" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize(
@@ -93,19 +96,21 @@ def test_stabilize_duration_is_split_over_the_set_points(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("flags", "named"),
     [
-        (["--mass-scale", "0"], "argument --mass-scale"),
-        (["--inertia-scale", "x"], "argument --inertia-scale"),
-        (["--gusts", "-1"], "argument --gusts"),
-        (["--sensor-noise", "loud"], "argument --sensor-noise"),
-        (["--sensor-noise", "0.01,0.5"], "argument --sensor-noise"),
-        (["--delay-steps", "-1"], "argument --delay-steps"),
-        (["--meas-delay-steps", "1.5"], "argument --meas-delay-steps"),
-        (["--thrust-scale", "0.5"], "--thrust-scale"),  # a plant that cannot hover
+        (["--condition", "mass-100"], "argument --condition"),
+        (["--condition", "inertia+x"], "argument --condition"),
+        (["--condition", "gusts-1"], "argument --condition"),
+        (["--condition", "loud"], "argument --condition"),
+        (["--condition", "delay1000"], "argument --condition"),
+        (["--condition", "mdelay1.5"], "argument --condition"),
+        (["--condition", "thrust-50"], "argument --condition"),  # a plant that cannot hover
+        (["--world", "nope.toml"], "no such world file"),
+        (["--set", "observer"], "argument --set"),
+        (["--set", "nmpc.q_speed=1"], "--set nmpc.q_speed: unknown"),
         (["--speed-m-s", "0"], "argument --speed-m-s"),
         (["--path", "square"], "argument --path"),
     ],
 )
-def test_world_flags_are_checked(tmp_path, capsys, flags, named):
+def test_world_and_settings_are_checked(tmp_path, capsys, flags, named):
     rc = main(["track", "--controllers", "se3", *flags, "--out", str(tmp_path / "x")])
     assert rc == 2
     err = capsys.readouterr().err
@@ -113,23 +118,35 @@ def test_world_flags_are_checked(tmp_path, capsys, flags, named):
 
 
 def test_track_flies_a_built_in_path_at_a_speed_in_a_world(tmp_path, capsys):
-    rc = main(
-        ["track", "--controller", "se3", "--path", "circle", "--speed-m-s", "1.5", "--radius-m", "0.8",
-         "--duration-s", "1", "--wind-m-s", "2,0,0", "--mass-scale", "1.1", "--sensor-noise", "nominal",
-         "--delay-steps", "1", "--meas-delay-steps", "1", "--seed", "3", "--out", str(tmp_path / "t"), "--json"]
-    )  # fmt: skip
-    assert rc == 0
+    world = tmp_path / "world.toml"
+    world.write_text(
+        'condition = "mass+10+noise"\nwind_m_s = [2.0, 0.0, 0.0]\nact_delay_steps = 1\nmeas_delay_steps = 1\n'
+    )
+    argv = ["track", "--controllers", "se3", "--path", "circle", "--speed-m-s", "1.5", "--radius-m", "0.8",
+            "--duration-s", "1", "--seed", "3", "--json"]  # fmt: skip
+    assert main([*argv, "--world", str(world), "--out", str(tmp_path / "t")]) == 0
     m = json.loads(capsys.readouterr().out)
     assert m["controller"] == "se3" and not m["crashed"] and m["duration_s"] == pytest.approx(1.0)
     assert m["steady_offset_m"] >= 0 and len(m["steady_offset_xyz_m"]) == 3
-    both = ["track", "--reference", str(FIXTURES / "reference_line.csv"), "--path", "circle", "--out", str(tmp_path)]
+    world_flown = json.loads((tmp_path / "t" / "metrics.json").read_text())["world"]
+    assert world_flown["mass_scale"] == pytest.approx(1.1) and world_flown["wind_m_s"] == [2.0, 0.0, 0.0]
+    delays = (world_flown["act_delay_steps"], world_flown["meas_delay_steps"])
+    assert delays == (1, 1) and world_flown["vehicle"] == "pelican"
+    # the same world by name (the wind along +x, the delays and the noise as in the file): the same flight
+    same = "mass+10+noise+wind2+delay1+mdelay1"
+    assert main([*argv, "--condition", same, "--out", str(tmp_path / "n")]) == 0
+    assert json.loads(capsys.readouterr().out)["rmse_position_m"] == m["rmse_position_m"]
+    # negative control: another world flies another flight
+    assert main([*argv, "--condition", "mass+10+noise+wind4+delay1+mdelay1", "--out", str(tmp_path / "o")]) == 0
+    assert json.loads(capsys.readouterr().out)["rmse_position_m"] != m["rmse_position_m"]
+    both = ["track", "--path", str(FIXTURES / "reference_line.csv"), "--speed-m-s", "1", "--out", str(tmp_path)]
     assert main(both) == 2
-    assert "--reference" in capsys.readouterr().err
+    assert "flies the CSV as it is" in capsys.readouterr().err
 
 
 def test_stabilize_in_a_world(tmp_path, capsys):
-    rc = main(["stabilize", "--controllers", "se3", "--duration-s", "1", "--gusts", "1", "--wind-m-s", "3,0,0",
-               "--delay-steps", "2", "--out", str(tmp_path / "s"), "--json"])  # fmt: skip
+    rc = main(["stabilize", "--controllers", "se3", "--duration-s", "1", "--condition", "gusts1+wind3+delay2",
+               "--out", str(tmp_path / "s"), "--json"])  # fmt: skip
     assert rc == 0
     assert json.loads(capsys.readouterr().out)["controllers"]["se3"]["crashed"] is False
 
@@ -161,20 +178,44 @@ def test_ray_missing_is_one_line(monkeypatch):
         run_jobs(fly_job, [RobustnessJob("calm", "hover", "se3", None, 0, 0.1)], backend="ray")
 
 
-def test_no_integral_reaches_the_controllers():
+def test_settings_reach_the_controllers():
     from dkmpc.cli import build_parser
-    from dkmpc.cli.experiments import _controllers
+    from dkmpc.cli.experiments import _controllers, pilot_settings
 
     parser = build_parser()
     on = _controllers(parser.parse_args(["track", "--out", "o"]))
-    off = _controllers(parser.parse_args(["track", "--out", "o", "--no-integral"]))
+    off = _controllers(parser.parse_args(["track", "--out", "o", "--set", "integral=false"]))
     assert on.integral is True and off.integral is False
-    args = parser.parse_args(["robustness", "--out", "o", "--no-integral"])
-    assert args.no_integral is True
-    # --no-observer: both MPCs without the disturbance observer, the integral action kept
-    bare = _controllers(parser.parse_args(["track", "--out", "o", "--no-observer"]))
+    args = parser.parse_args(["robustness", "--out", "o", "--set", "integral=false"])
+    assert pilot_settings(args.set)["integral"] is False
+    # observer=false: both MPCs without the disturbance observer, the integral action kept
+    bare = _controllers(parser.parse_args(["track", "--out", "o", "--set", "observer=false"]))
     assert on.observer is True and bare.observer is False and bare.integral is True
-    assert parser.parse_args(["robustness", "--out", "o", "--no-observer"]).no_observer is True
+    tuned = _controllers(
+        parser.parse_args(["track", "--out", "o", "--set", "dkmpc.r_rate=0.1", "--set", "nmpc.r_input=2"])
+    )
+    assert dict(tuned.dkmpc) == {"r_rate": 0.1} and dict(tuned.nmpc) == {"r_input": 2}
+    assert on.dkmpc == {} and on.nmpc == {}
+
+
+def test_no_subcommand_takes_more_than_16_flags():
+    import argparse
+
+    from dkmpc.cli import build_parser
+
+    def walk(parser, name):
+        yield name, parser
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub, p in action.choices.items():
+                    yield from walk(p, f"{name} {sub}")
+
+    counts = {
+        name: sum(1 for act in p._actions if act.option_strings and not isinstance(act, argparse._HelpAction))
+        for name, p in walk(build_parser(), "dkmpc")
+    }
+    assert counts["dkmpc track"] > 10  # the walk counts the flags (a negative control on the walk)
+    assert {n: c for n, c in counts.items() if c > 16} == {}
 
 
 def _vehicle_toml(path, **changes) -> Path:

@@ -71,3 +71,59 @@ def test_lists():
         parse_conditions("calm,calm")
     with pytest.raises(ConfigError, match="comma-separated"):
         parse_conditions("calm,,wind3")
+
+
+def test_noaero_turns_the_aerodynamics_off():
+    assert _spec("noaero").aero is False and _spec("calm").aero is True
+    assert _spec("wind6+noaero") == PlantSpec(aero=False, wind_m_s=(6.0, 0.0, 0.0))
+
+
+def test_a_world_file_says_what_the_atoms_cannot(tmp_path):
+    world = tmp_path / "gusty.toml"
+    world.write_text(
+        'condition = "mass+20+delay1"\n'
+        "wind_m_s = [2.0, -1.0, 0.5]\n"
+        "gusts_sigma_m_s = 0.5\n"
+        "drag_scale = 3\n"
+        "sensors = [0.01, 0.5, 0.02, 1.0]\n"
+        "meas_delay_steps = 2\n"
+        "aero = true\n"
+    )
+    cond = Condition.from_toml(world)
+    spec = cond.apply(PlantSpec())
+    assert cond.name == str(world)
+    assert spec.mass_scale == pytest.approx(1.2) and spec.act_delay_steps == 1 and spec.meas_delay_steps == 2
+    assert spec.wind_m_s == (2.0, -1.0, 0.5) and spec.gusts_sigma_m_s == 0.5 and spec.drag_scale == 3.0
+    assert spec.sensors == SensorModel.parse("0.01,0.5,0.02,1")
+    assert cond.random  # gusts and noise draw random numbers
+    # the file's fields win over its condition's
+    world.write_text('condition = "mass+20"\nmass_scale = 1.5\n')
+    assert Condition.from_toml(world).apply(PlantSpec()).mass_scale == 1.5
+    # an empty file is the calm world
+    world.write_text("")
+    assert Condition.from_toml(world).apply(PlantSpec()) == PlantSpec()
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("wind = 3\n", "unknown keys \\['wind'\\]"),
+        ("wind_m_s = [1, 2]\n", r"\[vx, vy, vz\]"),
+        ("aero = 1\n", "true or false"),
+        ("act_delay_steps = 1.5\n", "integer number of steps"),
+        ("act_delay_steps = 1000\n", "act_delay_steps"),
+        ("mass_scale = 'big'\n", "expected a number"),
+        ("thrust_scale = 0.3\n", "cannot hover|not a vehicle"),
+        ("sensors = 'loud'\n", "loud"),
+        ('condition = "windy"\n', "cannot read"),
+        ("vehicle = 'pelican'\n", "unknown keys"),
+        ("[wind\n", "not a readable TOML"),
+    ],
+)
+def test_world_file_refusals(tmp_path, text, match):
+    from dkmpc.errors import DkmpcError
+
+    world = tmp_path / "w.toml"
+    world.write_text(text)
+    with pytest.raises(DkmpcError, match=match):
+        Condition.from_toml(world)

@@ -28,7 +28,8 @@ def _strip(rows):
 
 def test_jobs_fly_random_conditions_once_per_seed_and_se3_once_per_horizon():
     jobs = build_jobs(parse_conditions("calm,noise"), ["hover"], ["dkmpc", "se3"], [10, 25], [0, 1, 2],
-                      {"hover": 1.0}, None, PlantSpec())  # fmt: skip
+                      {"hover": 1.0}, PlantSpec())  # fmt: skip
+    assert all(j.base == PlantSpec() and j.pilots.vehicle.name == "pelican" for j in jobs)
     keys = [(j.condition, j.controller, j.horizon, j.seed) for j in jobs]
     assert keys[:3] == [("calm", "dkmpc", 10, 0), ("calm", "dkmpc", 25, 0), ("calm", "se3", None, 0)]
     assert len([k for k in keys if k[0] == "noise"]) == 3 * 3

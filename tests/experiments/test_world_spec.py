@@ -119,7 +119,7 @@ def test_a_model_flies_only_its_own_vehicle(tmp_path, capsys):
     assert facts["nmpc_fast"](5).controller.inner.inner.vehicle == CRAZYFLIE  # integral -> observer -> NMPC
     assert facts["se3"](5).controller.vehicle == CRAZYFLIE
     out = tmp_path / "never"
-    assert main(["track", "--controller", "dkmpc", "--vehicle", "crazyflie", "--out", str(out)]) == 2
+    assert main(["track", "--controllers", "dkmpc", "--vehicle", "crazyflie", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert "cannot fly the 'crazyflie'" in err and "\n" not in err and not out.exists()
 

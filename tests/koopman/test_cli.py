@@ -8,19 +8,41 @@ from dkmpc.cli import main
 from dkmpc.data.flight import Flight, FlightSet
 from dkmpc.koopman.config import preset
 
+#: One epoch of a tiny model.
+FAST_TINY = ["--set", "epochs=1", "--set", "hidden=8", "--set", "latent_dim=31"]
+
 
 def test_show_config_prints_resolved_config(capsys):
     assert main(["train", "--preset", "paper", "--show-config"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out == preset("paper").to_dict()
-    assert main(["train", "--preset", "fast", "--epochs", "7", "--hidden", "32,16", "--show-config"]) == 0
+    assert main(["train", "--preset", "fast", "--set", "epochs=7", "--set", "hidden=32,16", "--show-config"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["train"]["epochs"] == 7 and out["model"]["hidden"] == [32, 16]
     assert out["model"]["latent_dim"] == preset("fast").model.latent_dim and out["train"]["optimizer"] == "adam"
+    assert out != preset("fast").to_dict()  # negative control: the settings changed the config
+
+
+def test_a_toml_config_then_set_then_flags(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[train]\nepochs = 3\nlr = 0.002\n\n[model]\nhidden = [16, 16]\n")
+    argv = ["train", "--preset", "fast", "--config", str(cfg), "--set", "lr=0.005", "--seed", "9", "--show-config"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["train"]["epochs"], out["train"]["lr"], out["train"]["seed"]) == (3, 0.005, 9)
+    assert out["model"]["hidden"] == [16, 16]
+    assert main(["train", "--set", "seed=1", "--seed", "2", "--show-config"]) == 2
+    assert "give one" in capsys.readouterr().err
+    assert main(["train", "--set", "lr=1", "--set", "lr=2", "--show-config"]) == 2
+    assert "given twice" in capsys.readouterr().err
+    cfg.write_text("[train\nepochs = 3\n")
+    assert main(["train", "--config", str(cfg), "--show-config"]) == 2
+    assert "not a readable TOML config" in capsys.readouterr().err
 
 
 def test_split_flags_set_the_split_fields(capsys):
-    assert main(["train", "--preset", "default", "--split", "speed", "--test-fraction", "0.3", "--show-config"]) == 0
+    argv = ["train", "--preset", "default", "--split", "speed", "--set", "test_fraction=0.3", "--show-config"]
+    assert main(argv) == 0
     train = json.loads(capsys.readouterr().out)["train"]
     assert (train["split_rule"], train["test_fraction"]) == ("speed", 0.3)
     assert train["val_fraction"] == preset("default").train.val_fraction
@@ -55,14 +77,14 @@ def trained(cli_fs, tmp_path_factory):
             str(data),
             "--preset",
             "fast",
-            "--epochs",
-            "1",
-            "--hidden",
-            "8",
-            "--latent-dim",
-            "31",
-            "--polish-iters",
-            "3",
+            "--set",
+            "epochs=1",
+            "--set",
+            "hidden=8",
+            "--set",
+            "latent_dim=31",
+            "--set",
+            "polish_iters=3",
             "--out",
             str(model),
             "--vehicle",
@@ -179,7 +201,7 @@ def test_evaluate_other_data_without_the_training_file_refuses(cli_fs, tmp_path,
     data = tmp_path / "lin.npz"
     cli_fs.save(data)
     model = tmp_path / "m.dkm"
-    args = ["train", "--data", str(data), "--preset", "fast", "--epochs", "1", "--hidden", "8", "--latent-dim", "31"]
+    args = ["train", "--data", str(data), "--preset", "fast", *FAST_TINY]
     assert main([*args, "--out", str(model), "--vehicle", "pelican", "--no-progress"]) == 0
     other = tmp_path / "other.npz"
     cli_fs.subset([0]).save(other)
@@ -221,7 +243,7 @@ def test_a_time_split_trains_on_the_start_of_one_long_flight_and_evaluate_scores
     data = tmp_path / "one.npz"
     one.save(data)
     model = tmp_path / "m.dkm"
-    argv = ["train", "--data", str(data), "--preset", "fast", "--epochs", "1", "--hidden", "8", "--latent-dim", "31"]
+    argv = ["train", "--data", str(data), "--preset", "fast", *FAST_TINY]
     assert main([*argv, "--split", "time", "--out", str(model), "--vehicle", "pelican", "--no-progress"]) == 0
     out = tmp_path / "eval"
     capsys.readouterr()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 #: Largest MPC horizon the command accepts [steps]: beyond it the condensed QP takes minutes to build.
 MAX_HORIZON = 200
@@ -106,3 +107,43 @@ seed = int_at_least(0, 2**32 - 1)  # NumPy and PyTorch both take it (TrainConfig
 workers = int_at_least(1, MAX_WORKERS, "processes")
 duration_s = float_above(0.0, MAX_DURATION_S, unit="s")
 dpi = int_at_least(20, 1200, "dots per inch")
+
+
+def setting_value(text: str) -> Any:
+    """A ``--set`` value: a TOML value (``true``, ``3``, ``1e-3``, ``[128, 128]``, ``"text"``), else a
+    comma-separated list of them (``128,128``), else the text itself (``cpu``)."""
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        pass
+    if "," in text:
+        parts = text.split(",")
+        return [setting_value(part.strip()) for part in (parts[:-1] if not parts[-1].strip() else parts)]
+    return text.strip()
+
+
+def setting(s: str) -> tuple[str, Any]:
+    """``--set KEY=VALUE``: the key and its value (:func:`setting_value`)."""
+    key, sep, value = s.partition("=")
+    key = key.strip()
+    if not sep or not key or not value.strip():
+        raise argparse.ArgumentTypeError(f"{s!r}: expected KEY=VALUE (for example epochs=5 or hidden=128,128)")
+    return key, setting_value(value.strip())
+
+
+def settings(pairs: Sequence[tuple[str, Any]] | None, flag: str = "--set") -> dict[str, Any]:
+    """The ``--set`` pairs as a mapping; a key given twice is refused.
+
+    Raises:
+        ConfigError: a key set twice.
+    """
+    from dkmpc.errors import ConfigError
+
+    out: dict[str, Any] = {}
+    for key, value in pairs or ():
+        if key in out:
+            raise ConfigError(f"{flag} {key} is given twice")
+        out[key] = value
+    return out

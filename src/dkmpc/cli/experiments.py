@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
+import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
-from dkmpc.cli.world import add_world_flags, plant_spec, plant_vehicle
+from dkmpc.cli.world import add_plant_flag, add_world_flags, plant_spec, plant_vehicle
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, CONTROLLER_NAMES, ControllerSpec, PlantSpec
 from dkmpc.plant.profiles import PELICAN, vehicle_profile
@@ -28,6 +31,15 @@ DEFAULT_CONTROLLERS = ("dkmpc", "nmpc_fast", "se3")
 PATH_NAMES = ("circle", "figure_eight", "helix", "lissajous")
 
 
+def _track_paths(s: str) -> list[str] | str:
+    """``track --path``: built-in path names (a list) or a CSV reference file (its path: a name that ends in
+    ``.csv``, holds a folder separator or exists)."""
+    names = all(part.strip() in PATH_NAMES for part in s.split(","))
+    if not names and (s.strip().lower().endswith(".csv") or os.sep in s or Path(s).exists()):
+        return s
+    return a.name_list(PATH_NAMES)(s)
+
+
 def _condition_list(s: str) -> list[str]:
     from dkmpc.experiments.conditions import parse_conditions
 
@@ -38,11 +50,60 @@ def _condition_list(s: str) -> list[str]:
 
 
 def _names(args: argparse.Namespace) -> list[str]:
-    names = args.controllers or list(DEFAULT_CONTROLLERS)
-    if getattr(args, "controller", None):
-        # 'nmpc' alone means the fast set-up; the IPOPT one is 'nmpc_ipopt'
-        names = ["nmpc_fast" if args.controller == "nmpc" else args.controller]
-    return list(names)
+    return list(args.controllers or DEFAULT_CONTROLLERS)
+
+
+#: The ``--set`` keys of the tasks beside ``dkmpc.FIELD`` and ``nmpc.FIELD``.
+PILOT_SWITCHES = ("integral", "observer")
+
+
+def pilot_settings(pairs) -> dict[str, Any]:
+    """``--set`` of a task: ``integral``, ``observer`` (true/false), ``dkmpc.FIELD`` (a
+    :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig` field) and ``nmpc.FIELD`` (an
+    :class:`~dkmpc.control.nmpc.NMPCConfig` field), checked here: a bad one is refused before any work.
+
+    Returns:
+        ``{"integral": bool, "observer": bool, "dkmpc": {...}, "nmpc": {...}}``.
+
+    Raises:
+        ConfigError: an unknown key or a value its config refuses.
+    """
+    given = a.settings(pairs)
+    out: dict[str, Any] = {"integral": True, "observer": True, "dkmpc": {}, "nmpc": {}}
+    for key, value in given.items():
+        part, dot, field = key.partition(".")
+        if not dot and key in PILOT_SWITCHES:
+            if not isinstance(value, bool):
+                raise ConfigError(f"--set {key}={value!r}: expected true or false")
+            out[key] = value
+        elif dot and part in ("dkmpc", "nmpc") and field:
+            out[part][field] = value
+        else:
+            raise ConfigError(
+                f"--set {key}: unknown; expected {', '.join(PILOT_SWITCHES)}, dkmpc.FIELD or nmpc.FIELD "
+                "(the fields of LatentMPCConfig and NMPCConfig, docs/CONTROL.md)"
+            )
+    if out["dkmpc"]:
+        from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
+
+        _check_fields("dkmpc", LatentMPCConfig, out["dkmpc"])
+    if out["nmpc"]:
+        from dkmpc.control.nmpc import NMPCConfig
+
+        _check_fields("nmpc", NMPCConfig, out["nmpc"])
+    return out
+
+
+def _check_fields(part: str, config: type, values: dict[str, Any]) -> None:
+    """Build ``config`` from ``values`` alone, so an unknown field or a refused value is said now."""
+    names = [f.name for f in dataclasses.fields(config) if f.name not in ("horizon", "solver")]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ConfigError(f"--set {part}.{unknown[0]}: unknown; expected one of {part}.{{{','.join(names)}}}")
+    try:
+        config(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise ConfigError(f"--set {part}.*: {exc}") from None
 
 
 def _vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:
@@ -62,14 +123,22 @@ def _vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:
 
 
 def _controllers(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> ControllerSpec:
+    s = pilot_settings(args.set)
     return ControllerSpec(
         names=tuple(_names(args)),
         model_path=args.model,
-        integral=not args.no_integral,
+        dkmpc=s["dkmpc"],
+        nmpc=s["nmpc"],
+        integral=s["integral"],
         vehicle=vehicle,
-        observer=not getattr(args, "no_observer", False),
+        observer=s["observer"],
         plant=plant_vehicle(args),
     )
+
+
+def _ray_address(args: argparse.Namespace) -> str | None:
+    """The Ray cluster a ``--backend ray`` run joins: Ray's own ``RAY_ADDRESS`` (none: a local Ray)."""
+    return os.environ.get("RAY_ADDRESS") or None if args.backend == "ray" else None
 
 
 def _emit(args: argparse.Namespace, metrics: dict, what: str = "metrics.json") -> int:
@@ -86,15 +155,15 @@ def _track(args: argparse.Namespace, ctrl, plant, out, dur: dict, common: dict) 
     from dkmpc.experiments import track
 
     refs = None
-    if args.reference:
-        if args.path or args.speed_m_s is not None or args.radius_m is not None:
+    if isinstance(args.path, str):
+        if args.speed_m_s is not None or args.radius_m is not None:
             raise ConfigError(
-                "--reference flies the CSV as it is; --path, --speed-m-s and --radius-m are for the built-in paths"
+                f"--path {args.path} flies the CSV as it is; --speed-m-s and --radius-m are for the built-in paths"
             )
         from dkmpc.sim.references import from_csv
 
-        refs = {Path(args.reference).stem: from_csv(args.reference)}
-    named = {"paths": tuple(args.path)} if args.path else {}
+        refs = {Path(args.path).stem: from_csv(args.path)}
+    named = {"paths": tuple(args.path)} if isinstance(args.path, list) else {}
     if args.speed_m_s is not None:
         named["speed_m_s"] = args.speed_m_s
     if args.radius_m is not None:
@@ -125,9 +194,8 @@ def cmd_task(args: argparse.Namespace) -> int:
     spec = _controllers(args, vehicle)
     ctrl = spec.factories(max_obstacles=AVOID_MAX_OBSTACLES if args.command == "avoid" else 0)
     plant = plant_spec(args, vehicle).factory()
-    out = claim_output(
-        args.out, inputs=[args.model, getattr(args, "reference", None)], force=args.force, folder_patterns=TASK_PATTERNS
-    )
+    reference = args.path if isinstance(getattr(args, "path", None), str) and args.command == "track" else None
+    out = claim_output(args.out, inputs=[args.model, reference], force=args.force, folder_patterns=TASK_PATTERNS)
     common = {"seed": args.seed, "progress": not args.json}
     # --duration-s overrides each task's own default length
     dur = {"duration_s": args.duration_s} if args.duration_s else {}
@@ -159,7 +227,7 @@ def cmd_task(args: argparse.Namespace) -> int:
             path=args.path,
             backend=args.backend,
             workers=args.workers or 1,
-            address=args.address,
+            address=_ray_address(args),
             **extra,
             **dur,
             **common,
@@ -194,24 +262,34 @@ def solver_status(m: dict) -> int:
 def cmd_robustness(args: argparse.Namespace) -> int:
     from dkmpc.experiments.robustness import robustness
 
+    pilots = pilot_settings(args.set)
     out = claim_output(args.out, inputs=[args.model], force=args.force, folder_patterns=ROBUSTNESS_PATTERNS)
+    names = list(args.controllers)
+    believed = _vehicle(args, names)
+    plant = plant_vehicle(args)
     m = robustness(
         out,
         conditions=args.conditions,
         scenarios=args.scenarios,
-        controllers=args.controllers,
+        controllers=names,
         horizons=args.horizons,
         seeds=args.seeds,
         seed=args.seed,
         duration_s=args.duration_s,
-        model_path=args.model,
-        base=PlantSpec(aero=not args.no_aero, vehicle=plant_vehicle(args) or _vehicle(args, list(args.controllers))),
-        believed=_vehicle(args, list(args.controllers)) if plant_vehicle(args) else None,
-        integral=not args.no_integral,
-        observer=not args.no_observer,
+        base=PlantSpec(vehicle=plant or believed),
+        pilots=ControllerSpec(
+            names=tuple(names),
+            model_path=args.model,
+            dkmpc=pilots["dkmpc"],
+            nmpc=pilots["nmpc"],
+            integral=pilots["integral"],
+            observer=pilots["observer"],
+            vehicle=believed,
+            plant=plant,
+        ),
         backend=args.backend,
         workers=args.workers,
-        address=args.address,
+        address=_ray_address(args),
         progress=not args.json,
     )
     return _emit(args, m, "metrics.json, report.md")
@@ -244,9 +322,9 @@ def _add_runner(p: argparse.ArgumentParser, default_workers: str) -> None:
         "--workers",
         type=a.workers,
         default=None,
-        help=f"local processes, or the CPUs of a local Ray (default {default_workers})",
+        help=f"local processes, or the CPUs of a local Ray (default {default_workers}); --backend ray joins the "
+        "cluster at RAY_ADDRESS where it is set",
     )
-    p.add_argument("--address", default=None, help="the Ray cluster to join (default: start a local Ray)")
 
 
 def _add_vehicle_flag(p: argparse.ArgumentParser) -> None:
@@ -258,16 +336,15 @@ def _add_vehicle_flag(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_offset_free_flags(p: argparse.ArgumentParser) -> None:
+def _add_pilot_settings(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--no-integral",
-        action="store_true",
-        help="fly DK-MPC and NMPC without their integral action on the position error (on by default)",
-    )
-    p.add_argument(
-        "--no-observer",
-        action="store_true",
-        help="fly DK-MPC and NMPC without their disturbance observer (on by default)",
+        "--set",
+        type=a.setting,
+        action="append",
+        metavar="KEY=VALUE",
+        help="a controller setting, repeatable: integral=false or observer=false (DK-MPC and NMPC both fly "
+        "without it; on by default), dkmpc.FIELD=VALUE or nmpc.FIELD=VALUE (a field of LatentMPCConfig or "
+        "NMPCConfig, e.g. dkmpc.r_rate=0.1 or nmpc.r_input=2)",
     )
 
 
@@ -280,7 +357,7 @@ def _add_robustness(subparsers, names) -> None:
         "--conditions",
         type=_condition_list,
         default=list(DEFAULT_CONDITIONS),
-        help="comma-separated conditions, e.g. calm,wind6,mass+20,wind6+mass+20,gusts2,noise,delay2 "
+        help="comma-separated conditions, e.g. calm,wind6,mass+20,wind6+mass+20,gusts2,noise,delay2,noaero "
         f"(default {','.join(DEFAULT_CONDITIONS)})",
     )
     p.add_argument(
@@ -312,15 +389,8 @@ def _add_robustness(subparsers, names) -> None:
         help="every scenario's length [s] (default hover 10, steps 20, circle 12)",
     )
     p.add_argument("--model", default=None, help="DK-MPC model file (default: the shipped model)")
-    p.add_argument(
-        "--plant",
-        default=None,
-        metavar="VEHICLE",
-        help="the vehicle simulated (a profile name or a .toml file); --vehicle stays what NMPC and SE3 believe "
-        "(default: the plant), DK-MPC's model must be of the plant",
-    )
-    p.add_argument("--no-aero", action="store_true", help="turn RotorPy's aerodynamics off")
-    _add_offset_free_flags(p)
+    add_plant_flag(p)
+    _add_pilot_settings(p)
     _add_vehicle_flag(p)
     _add_runner(p, "the CPU count")
     p.add_argument("--out", required=True, help="output folder for metrics.json, report.md and figures")
@@ -342,26 +412,20 @@ def add_commands(subparsers) -> None:
     for name, text in helps.items():
         p = subparsers.add_parser(name, help=text, description=text)
         p.add_argument("--model", default=None, help="DK-MPC model file (default: the shipped model)")
-        who = p.add_mutually_exclusive_group()
-        who.add_argument(
+        p.add_argument(
             "--controllers",
             type=names,
             default=None,
             help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)} (default {','.join(DEFAULT_CONTROLLERS)})",
         )
         if name == "track":
-            p.add_argument("--reference", default=None, help="CSV reference t_s,px,py,pz[,yaw]")
             p.add_argument(
                 "--path",
-                type=a.name_list(PATH_NAMES),
+                type=_track_paths,
                 default=None,
-                help=f"built-in path(s), comma-separated: {','.join(PATH_NAMES)} (default circle,figure_eight,helix)",
-            )
-            who.add_argument(
-                "--controller",
-                default=None,
-                choices=["dkmpc", "nmpc", "nmpc_fast", "nmpc_ipopt", "se3"],
-                help="fly one controller only ('nmpc' = the fast NMPC)",
+                metavar="NAMES|FILE.csv",
+                help=f"built-in path(s), comma-separated: {','.join(PATH_NAMES)} (default circle,figure_eight,"
+                "helix), or a CSV reference t_s,px,py,pz[,yaw] flown as it is",
             )
         if name in ("track", "sweep"):
             p.add_argument(
@@ -390,7 +454,7 @@ def add_commands(subparsers) -> None:
         else:
             p.add_argument("--horizon", type=a.horizon, default=10, help="MPC horizon [steps] (1..200, default 10)")
         p.add_argument("--duration-s", type=a.duration_s, default=None, help="run length [s] (task default)")
-        _add_offset_free_flags(p)
+        _add_pilot_settings(p)
         _add_vehicle_flag(p)
         add_world_flags(p)
         p.add_argument("--seed", type=a.seed, default=0, help="seeds the gusts and the sensor noise (default 0)")

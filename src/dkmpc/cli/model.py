@@ -13,45 +13,48 @@ from dkmpc.cli.outputs import claim_output
 from dkmpc.data.windows import SPLIT_RULES
 from dkmpc.errors import ConfigError
 from dkmpc.fileio import read_input_text
-from dkmpc.koopman import train_config as tc
 from dkmpc.koopman.config import PRESETS, KoopmanConfig, preset
 
-#: ``--flag`` -> (config field, argument type), for the overrides of ``dkmpc train``.
-OVERRIDES = {
-    "epochs": a.int_at_least(1, tc.MAX_EPOCHS, "epochs"),
-    "lr": a.float_above(0.0, tc.MAX_LR),
-    "batch_size": a.int_at_least(1, tc.MAX_BATCH_SIZE, "windows"),
-    "latent_dim": a.int_at_least(1, tc.MAX_LATENT_DIM),
-    "seed": a.seed,
-    "multistep_len": a.int_at_least(1, tc.MAX_MULTISTEP_LEN, "steps"),
-    "window_stride": a.int_at_least(1, tc.MAX_WINDOW_STRIDE, "steps"),
-    "polish_iters": a.int_at_least(0, tc.MAX_POLISH_ITERS),
-    "val_fraction": a.float_in(0.0, 1.0),
-    "test_fraction": a.float_in(0.0, 1.0),
-}
 #: What ``evaluate`` writes into its output folder.
 EVALUATE_PATTERNS = ("metrics.json", "*.png")
 
 
 def resolve_config(args: argparse.Namespace) -> KoopmanConfig:
-    """The preset, updated by ``--config FILE`` (JSON, nested or flat) and then by the flags."""
+    """The preset, updated by ``--config FILE`` (JSON or TOML, nested or flat), then by ``--set``, ``--seed``
+    and ``--split``."""
     cfg = preset(args.preset)
     if args.config:
-        path = Path(args.config)
-        try:
-            loaded = json.loads(read_input_text(path, "JSON config"))
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"--config {path}: not a readable JSON config ({exc})") from None
-        try:
-            cfg = KoopmanConfig.from_dict(loaded, base=cfg)
-        except ConfigError as exc:
-            raise ConfigError(f"--config {path}: {exc}") from None
-    changes = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
-    if args.hidden is not None:
-        changes["hidden"] = tuple(args.hidden)
-    if args.split is not None:
-        changes["split_rule"] = args.split
-    return cfg.replace(**changes) if changes else cfg
+        cfg = _apply_config_file(cfg, Path(args.config))
+    changes = a.settings(args.set)
+    current = {**cfg.to_dict()["model"], **cfg.to_dict()["train"]}
+    for key, value in changes.items():
+        if isinstance(current.get(key), list) and not isinstance(value, list):
+            changes[key] = [value]  # hidden=128: one layer
+    for flag, key, value in (("--seed", "seed", args.seed), ("--split", "split_rule", args.split)):
+        if value is not None:
+            if key in changes:
+                raise ConfigError(f"{flag} and --set {key} both set {key}; give one")
+            changes[key] = value
+    try:
+        return cfg.replace(**changes) if changes else cfg
+    except ConfigError as exc:
+        raise ConfigError(f"--set: {exc}") from None
+
+
+def _apply_config_file(cfg: KoopmanConfig, path: Path) -> KoopmanConfig:
+    """``cfg`` updated by the JSON or TOML config file at ``path``."""
+    import tomllib
+
+    text = read_input_text(path, "config file")
+    try:
+        loaded = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
+        raise ConfigError(f"--config {path}: not a readable {kind} config ({exc})") from None
+    try:
+        return KoopmanConfig.from_dict(loaded, base=cfg)
+    except ConfigError as exc:
+        raise ConfigError(f"--config {path}: {exc}") from None
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -197,15 +200,20 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser("train", help="train a deep Koopman model on flight logs")
     p.add_argument("--data", help="flight logs (.npz, Pelican .mat, .csv or a folder of .csv)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="default", help="configuration (default: default)")
-    p.add_argument("--config", help="JSON file of config fields overriding the preset")
-    for name, typ in OVERRIDES.items():
-        p.add_argument("--" + name.replace("_", "-"), dest=name, type=typ, default=None, help=f"override {name}")
     p.add_argument(
-        "--hidden",
-        type=a.number_list(a.int_at_least(1, tc.MAX_WIDTH), max_items=tc.MAX_LAYERS),
-        default=None,
-        help="override hidden sizes, e.g. 128,128",
+        "--config",
+        metavar="FILE",
+        help="a JSON or TOML file of config fields overriding the preset (flat, or in [model] and [train])",
     )
+    p.add_argument(
+        "--set",
+        type=a.setting,
+        action="append",
+        metavar="KEY=VALUE",
+        help="one config field overriding the preset and --config, by its name (--show-config lists them): "
+        "--set epochs=5 --set hidden=128,128 --set lr=1e-3; repeatable",
+    )
+    p.add_argument("--seed", type=a.seed, default=None, help="the seed of the split, the weights and the batches")
     p.add_argument(
         "--split",
         choices=SPLIT_RULES,

@@ -108,4 +108,5 @@ def avoid(
             "scenarios": per,
             "figures": figures,
         },
+        world=plant_factory,
     )

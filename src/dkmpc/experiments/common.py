@@ -173,8 +173,21 @@ def jsonable(obj):
     return obj
 
 
-def write_metrics(out_dir: Path, metrics: dict) -> dict:
-    """Write ``metrics.json`` into ``out_dir``; returns the JSON-ready dict written."""
+def world_facts(plant_factory: PlantFactory) -> dict | None:
+    """What a task flew in (the :class:`~dkmpc.experiments.setup.PlantSpec` of a :class:`World`: vehicle,
+    wind, gusts, scales, sensors, delays, aerodynamics); ``None`` for a plant factory that does not say."""
+    spec = plant_factory.plant_factory if isinstance(plant_factory, World) else plant_factory
+    describe = getattr(spec, "to_dict", None)
+    facts = describe() if callable(describe) else None
+    return facts if isinstance(facts, dict) else None
+
+
+def write_metrics(out_dir: Path, metrics: dict, world: PlantFactory | None = None) -> dict:
+    """Write ``metrics.json`` into ``out_dir`` (with ``"world"``: :func:`world_facts` of ``world`` where it
+    is given and says); returns the JSON-ready dict written."""
+    facts = world_facts(world) if world is not None else None
+    if facts is not None:
+        metrics = {**metrics, "world": facts}
     clean: dict = jsonable(metrics)  # pyright: ignore[reportAssignmentType] (a dict stays a dict)
     write_text(Path(out_dir) / METRICS_FILE, json.dumps(clean, indent=2, allow_nan=False) + "\n")
     return clean

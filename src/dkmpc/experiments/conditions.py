@@ -15,20 +15,38 @@ A condition name is one or more atoms joined by ``+`` (``wind6+mass+20``):
 ``noise[<F>]``     the ``nominal`` sensor noise (times ``F``)
 ``delay<K>``       actuation delay of ``K`` steps
 ``mdelay<K>``      measurement delay of ``K`` steps
+``noaero``         RotorPy's aerodynamics off (wind then has no effect)
 =================  ===========================================================
 
 The true plant changes; the controllers keep the nominal vehicle and model.
+
+A world file (:meth:`Condition.from_toml`) says the same in TOML, by the names of
+:class:`~dkmpc.experiments.setup.PlantSpec`, for what the atoms cannot say (a wind
+in any direction, other sensor noise)::
+
+    condition = "mass+20"            # optional: a condition name, applied first
+    wind_m_s = [2.0, -1.0, 0.0]      # mean wind [m/s]
+    gusts_sigma_m_s = 0.5            # Dryden gust intensity [m/s]
+    drag_scale = 3.0                 # any of mass_scale ... drag_scale (true over nominal)
+    sensors = [0.01, 0.5, 0.02, 1.0] # "none", "nominal" or p, att, v, rates[, rotors] (m, deg, m/s, deg/s, rad/s)
+    act_delay_steps = 1
+    meas_delay_steps = 0
+    motor_noise_std_rad_s = 0.0
+    aero = true
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import PlantSpec
+from dkmpc.fileio import read_input_text
 from dkmpc.sim.sensors import SensorModel
 
 #: Gust intensity of a bare ``gusts`` atom [m/s].
@@ -45,11 +63,11 @@ SCALE_ATOMS = {
 _NUM = r"\d+(?:\.\d+)?"
 _ATOM = re.compile(
     rf"(?P<calm>calm)|wind(?P<wind>{_NUM})|gusts(?P<gusts>{_NUM})?|(?P<param>{'|'.join(SCALE_ATOMS)})"
-    rf"(?P<sign>[+-])(?P<pct>{_NUM})|noise(?P<noise>{_NUM})?|mdelay(?P<mdelay>\d+)|delay(?P<delay>\d+)"
+    rf"(?P<sign>[+-])(?P<pct>{_NUM})|noise(?P<noise>{_NUM})?|mdelay(?P<mdelay>\d+)|delay(?P<delay>\d+)|(?P<noaero>noaero)"
 )
 GRAMMAR = (
-    "atoms calm, wind<V>, gusts[<S>], mass|inertia|thrust|torque|tau|drag(+|-)<P>, noise[<F>], delay<K>, mdelay<K> "
-    "joined by '+'"
+    "atoms calm, wind<V>, gusts[<S>], mass|inertia|thrust|torque|tau|drag(+|-)<P>, noise[<F>], delay<K>, mdelay<K>, "
+    "noaero joined by '+'"
 )
 
 
@@ -92,6 +110,42 @@ class Condition:
         cond.apply(PlantSpec())  # a world that cannot fly (a vehicle that cannot hover) is refused here
         return cond
 
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Condition:
+        """A world file (module docstring): its condition, then its PlantSpec fields; named by the file.
+
+        Raises:
+            InputError: not a readable regular file.
+            ConfigError: not TOML, an unknown key, or a value the world cannot take.
+        """
+        import tomllib
+
+        path = Path(path)
+        try:
+            data = tomllib.loads(read_input_text(path, "world file"))
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not a readable TOML world file ({exc})") from None
+        unknown = sorted(set(data) - set(WORLD_KEYS) - {"condition"})
+        if unknown:
+            raise ConfigError(f"{path}: unknown keys {unknown}; expected condition or {list(WORLD_KEYS)}")
+        changes: dict[str, Any] = {}
+        if "condition" in data:
+            if not isinstance(data["condition"], str):
+                raise ConfigError(f"{path}: condition = {data['condition']!r}; expected a condition name ({GRAMMAR})")
+            try:
+                changes = dict(cls.parse(data["condition"]).changes)
+            except ConfigError as exc:
+                raise ConfigError(f"{path}: {exc}") from None
+        for key in WORLD_KEYS:
+            if key in data:
+                changes[key] = _world_value(path, key, data[key])
+        cond = cls(str(path), tuple(changes.items()))
+        try:
+            cond.apply(PlantSpec())
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+        return cond
+
     def apply(self, base: PlantSpec) -> PlantSpec:
         """``base`` with this condition's changes (wind adds to the base's)."""
         changes = dict(self.changes)
@@ -109,10 +163,57 @@ class Condition:
         return spec.gusts_sigma_m_s > 0 or not spec.sensors.perfect or spec.motor_noise_std_rad_s > 0
 
 
+#: The PlantSpec fields a world file may set (the vehicle is the plant's, the step the loop's).
+WORLD_KEYS = (
+    "aero",
+    "wind_m_s",
+    "gusts_sigma_m_s",
+    *SCALE_ATOMS.values(),
+    "sensors",
+    "act_delay_steps",
+    "meas_delay_steps",
+    "motor_noise_std_rad_s",
+)
+
+
+def _world_value(path: Path, key: str, value: Any) -> Any:
+    """A world file's value as PlantSpec takes it (PlantSpec checks the ranges); wrong types refused."""
+    what = f"{path}: {key} = {value!r}"
+    if key == "aero":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{what}; expected true or false")
+        return value
+    if key == "sensors":
+        if isinstance(value, str):
+            return SensorModel.parse(value)
+        if isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return SensorModel.parse(",".join(str(v) for v in value))
+        raise ConfigError(
+            f"{what}; expected none, nominal or [p, att, v, rates(, rotors)] in m, deg, m/s, deg/s, rad/s"
+        )
+    if key == "wind_m_s":
+        if not (isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)):
+            raise ConfigError(f"{what}; expected [vx, vy, vz] in m/s")
+        return tuple(float(v) for v in value)
+    if key.endswith("_steps"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{what}; expected an integer number of steps")
+        return value
+    if not _is_number(value):
+        raise ConfigError(f"{what}; expected a number")
+    return float(value)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _atom_changes(m: re.Match) -> dict[str, Any]:
     g = m.groupdict()
     if g["calm"]:
         return {}
+    if g["noaero"]:
+        return {"aero": False}
     if g["wind"] is not None:
         return {"wind_m_s": (float(g["wind"]), 0.0, 0.0)}
     if m.group(0).startswith("gusts"):

@@ -84,4 +84,5 @@ def moving_target(
             "controllers": per_controller_metrics(results),
             "figures": figures,
         },
+        world=plant_factory,
     )

@@ -22,6 +22,7 @@ controller without a horizon (SE3) flies once per condition, scenario and seed.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +37,6 @@ from dkmpc.experiments.setup import ControllerSpec, PlantSpec
 from dkmpc.experiments.stabilize import DEFAULT_TARGETS
 from dkmpc.experiments.track import build_path
 from dkmpc.fileio import write_text
-from dkmpc.plant.vehicle import Vehicle
 from dkmpc.plots.robustness_plots import plot_crash_rate, plot_run_metric
 from dkmpc.sim.closed_loop import run_closed_loop
 from dkmpc.sim.metrics import metrics_dict
@@ -86,12 +86,9 @@ class RobustnessJob:
         condition: condition name. scenario: one of :data:`SCENARIOS`.
         controller: a controller name of :class:`ControllerSpec`. horizon: H, or ``None`` (SE3).
         seed: the run's seed. duration_s: run length [s].
-        model_path: DK-MPC's model file (``None``: the shipped model).
         base: the world the condition changes.
-        integral: DK-MPC and NMPC fly with integral action (:class:`ControllerSpec`).
-        observer: DK-MPC and NMPC fly with the disturbance observer (:class:`ControllerSpec`).
-        believed: what NMPC and SE3 believe where it is not the plant's vehicle (``base.vehicle``);
-            DK-MPC's model is checked against the plant.
+        pilots: how the controllers fly (:class:`ControllerSpec`: the model file, integral action,
+            observer, settings, what NMPC and SE3 believe); its names are replaced by ``controller``.
     """
 
     condition: str
@@ -100,24 +97,14 @@ class RobustnessJob:
     horizon: int | None
     seed: int
     duration_s: float
-    model_path: str | None = None
     base: PlantSpec = field(default_factory=PlantSpec)
-    integral: bool = True
-    observer: bool = True
-    believed: Vehicle | None = None
+    pilots: ControllerSpec = field(default_factory=ControllerSpec)
 
 
 def fly_job(job: RobustnessJob) -> dict:
     """Fly one job; returns its row: the job's keys and the run's metrics (:data:`ROW_KEYS`, step time)."""
     world = Condition.parse(job.condition).apply(job.base)
-    spec = ControllerSpec(
-        names=(job.controller,),
-        model_path=job.model_path,
-        integral=job.integral,
-        vehicle=job.believed or job.base.vehicle,
-        observer=job.observer,
-        plant=job.base.vehicle if job.believed is not None else None,
-    )
+    spec = dataclasses.replace(job.pilots, names=(job.controller,))
     factory = spec.factories()[job.controller]
     pilot = factory(job.horizon or 1)
     ref = scenario_reference(job.scenario, job.duration_s, world.dt_s)
@@ -150,13 +137,11 @@ def build_jobs(
     horizons: Sequence[int],
     seeds: Sequence[int],
     durations_s: dict[str, float],
-    model_path: str | None,
     base: PlantSpec,
-    integral: bool = True,
-    observer: bool = True,
-    believed: Vehicle | None = None,
+    pilots: ControllerSpec | None = None,
 ) -> list[RobustnessJob]:
     """Every job of the sweep, in a fixed order (module docstring for what is flown once)."""
+    pilots = pilots or ControllerSpec(vehicle=base.vehicle)
     jobs = []
     for cond in conditions:
         run_seeds = list(seeds) if cond.random else list(seeds)[:1]
@@ -165,21 +150,7 @@ def build_jobs(
                 hs: list[int | None] = [None] if ctrl == "se3" else list(horizons)
                 for h in hs:
                     for s in run_seeds:
-                        jobs.append(
-                            RobustnessJob(
-                                cond.name,
-                                scen,
-                                ctrl,
-                                h,
-                                int(s),
-                                durations_s[scen],
-                                model_path,
-                                base,
-                                integral,
-                                observer,
-                                believed,
-                            )
-                        )
+                        jobs.append(RobustnessJob(cond.name, scen, ctrl, h, int(s), durations_s[scen], base, pilots))
     return jobs
 
 
@@ -236,11 +207,8 @@ def robustness(
     seeds: int = 3,
     seed: int = 0,
     duration_s: float | None = None,
-    model_path: str | None = None,
     base: PlantSpec | None = None,
-    integral: bool = True,
-    observer: bool = True,
-    believed: Vehicle | None = None,
+    pilots: ControllerSpec | None = None,
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
@@ -257,11 +225,10 @@ def robustness(
         seeds: seeds per random condition (``seed .. seed + seeds - 1``).
         seed: the first seed.
         duration_s: every scenario's length [s] (default :data:`DEFAULT_DURATION_S`).
-        model_path: DK-MPC's model file (``None``: the shipped model).
         base: the world every condition starts from (default the nominal :class:`PlantSpec`).
-        integral: DK-MPC and NMPC fly with integral action (``False``: both without).
-        observer: DK-MPC and NMPC fly with the disturbance observer (``False``: both without).
-        believed: what NMPC and SE3 believe where it is not the plant's vehicle (``base.vehicle``).
+        pilots: how the controllers fly (:class:`ControllerSpec`: DK-MPC's model file, integral action,
+            observer, settings, the vehicle NMPC and SE3 believe; its names are ``controllers``). Default:
+            the shipped model, both on, believing ``base.vehicle``.
         backend, workers, address: where the jobs run (:func:`~dkmpc.experiments.runner.run_jobs`).
         progress: report finished flights on stderr.
 
@@ -279,22 +246,10 @@ def robustness(
         raise ConfigError(f"need seeds >= 1 and horizons >= 1; found {seeds}, {list(horizons)}")
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"duration_s = {duration_s}; expected > 0")
-    ControllerSpec(names=tuple(controllers))  # checks the names
     durations = {s: float(duration_s or DEFAULT_DURATION_S[s]) for s in scenarios}
     base = base or PlantSpec()
-    jobs = build_jobs(
-        conds,
-        scenarios,
-        controllers,
-        horizons,
-        range(seed, seed + seeds),
-        durations,
-        model_path,
-        base,
-        integral,
-        observer,
-        believed,
-    )
+    pilots = dataclasses.replace(pilots or ControllerSpec(vehicle=base.vehicle), names=tuple(controllers))
+    jobs = build_jobs(conds, scenarios, controllers, horizons, range(seed, seed + seeds), durations, base, pilots)
     out = prepare_out(out_dir)
     rows = run_jobs(fly_job, jobs, backend=backend, workers=workers, address=address, progress=progress)
     summary = summarize(rows)
@@ -320,7 +275,14 @@ def robustness(
             "seeds": list(range(seed, seed + seeds)),
             "durations_s": durations,
             "base": base.to_dict(),
-            "model": model_path,
+            "model": pilots.model_path,
+            "pilots": {
+                "integral": pilots.integral,
+                "observer": pilots.observer,
+                "dkmpc": dict(pilots.dkmpc),
+                "nmpc": dict(pilots.nmpc),
+                "believed": pilots.vehicle.name,
+            },
             "backend": backend,
             "rows": rows,
             "summary": summary,

@@ -87,4 +87,5 @@ def stabilize(
             "controllers": per_controller_metrics(results),
             "figures": figures,
         },
+        world=plant_factory,
     )

@@ -132,4 +132,5 @@ def sweep(
             "rows": rows,
             "figures": figures,
         },
+        world=plant_factory,
     )

@@ -162,4 +162,5 @@ def track(
     return write_metrics(
         out,
         {"task": "track", "horizon": horizon, **named, "paths": per_path, "demand": demand, "figures": figures},
+        world=plant_factory,
     )
