@@ -12,7 +12,7 @@ velocity each step measures and the velocity the previous plan predicted for it:
 
 clamped to ``max_accel_m_s2`` per axis, and only while the vehicle is near its reference (the
 integral action's bands: with an actuation delay, a raw step's transient looks like a disturbance;
-docs/CONTROL.md, "Disturbance observer"). With a true constant disturbance ``a*`` the one-step
+docs/CONTROL.md, 4.2). With a true constant disturbance ``a*`` the one-step
 difference is ``(a* - a) dt``, so the estimate reaches ``a*`` with the time constant ``tau``.
 :class:`DisturbanceRejection` gives the estimate to DK-MPC
 (:meth:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC.set_disturbance`), whose prediction then adds it to

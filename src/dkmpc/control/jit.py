@@ -1,8 +1,8 @@
 """Compiled per-step kernels (numba), where NumPy's per-call overhead dominates a control step.
 
 A control step at 100 Hz does little arithmetic in many small calls; each NumPy call costs about a
-microsecond whatever its size. Where a step's arithmetic is measured to pay (docs/CONTROL.md, "The
-compiled step"), it is written once more as a plain loop and compiled here; the NumPy code stays its
+microsecond whatever its size. Where a step's arithmetic is measured to pay (docs/CONTROL.md,
+6), it is written once more as a plain loop and compiled here; the NumPy code stays its
 reference, and the tests replay both. Without numba, :func:`njit` gives ``None`` and the NumPy path
 runs.
 """

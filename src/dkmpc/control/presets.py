@@ -75,14 +75,14 @@ OBSTACLE_ENVELOPE_SHARE = 0.4
 #: Soft altitude floor with obstacles [m] (with obstacles a short horizon dodged downwards into the ground).
 OBSTACLE_FLOOR = {"pz": 0.5}
 #: Input weight of the ``default`` and ``obstacles`` presets (docs/CONTROL.md; a lighter one at short horizons
-#: tracked fast turns closer but crashed raw steps with two steps of delay at H = 5: "Fast paths").
+#: tracked fast turns closer but crashed raw steps with two steps of delay at H = 5).
 R_INPUT = 3.0
 #: Tracking weights of the ``default`` and ``obstacles`` presets: :data:`DEFAULT_Q_STATE` without the
 #: roll and pitch references and with a fifth of its roll- and pitch-rate weight (a flat reference's
 #: attitude and rates leave out the aerodynamics the model has learned; weighing them pulled fast
-#: turns inwards; docs/CONTROL.md, "Fast paths").
+#: turns inwards; docs/CONTROL.md, 5).
 Q_STATE: dict[str, float] = {**DEFAULT_Q_STATE, "roll": 0.0, "pitch": 0.0, "p": 0.01, "q": 0.01}
-#: Integral action of the ``default`` and ``obstacles`` presets (docs/CONTROL.md, "Fast paths": the gain
+#: Integral action of the ``default`` and ``obstacles`` presets (docs/CONTROL.md, 4.3: the gain
 #: against wind and mismatch, the turn-rate fade for fast turns).
 INTEGRAL = IntegralGains(k_i_per_s=3.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5, turn_rate_rad_s=2.0)
 #: The same integral action around NMPC in the experiments (a gain of 3 / s, DK-MPC's, left NMPC a larger

@@ -64,7 +64,7 @@ def compiler() -> str | None:
 #: Makefile's own flags stay portable, for the target.
 HOST_CFLAGS = "-std=c99 -O3 -march=native -ffp-contract=fast -Wall"
 #: Tried first: x86 compilers keep to 256-bit vectors on AVX-512 machines unless asked (the C step's panels
-#: are 512-bit vectors; docs/CONTROL.md, "C export", has what it measured).
+#: are 512-bit vectors; docs/CONTROL.md, 8).
 HOST_CFLAGS_WIDE = HOST_CFLAGS + " -mprefer-vector-width=512"
 
 

@@ -1,4 +1,4 @@
-"""Prediction baselines for :mod:`dkmpc.koopman.evaluate`: DMDc, EDMD with control, nominal physics.
+"""Prediction baselines for :mod:`dkmpc.koopman.prediction`: DMDc, EDMD with control, nominal physics.
 
 Every predictor has ``name``, ``rotor_states`` (whether it takes the 16-state
 with measured rotor speeds) and ``rollout(s0 (N, ds), u (N, L, 4)) -> (N, L+1,

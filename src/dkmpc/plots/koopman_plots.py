@@ -81,7 +81,7 @@ def error_vs_horizon(metrics: Mapping[str, Any], dt_s: float = 0.01) -> Figure:
     """Position and attitude RMSE vs prediction horizon for every model (log y).
 
     Args:
-        metrics: the object :func:`dkmpc.koopman.evaluate.evaluate` returns.
+        metrics: the object :func:`dkmpc.koopman.prediction.evaluate` returns.
         dt_s: sample time, for the secondary time axis [s].
     """
     horizons = np.asarray(metrics["horizons"], dtype=float)

@@ -5,7 +5,7 @@ attitude, velocity and body rates, but a rotor-state model's state also holds th
 speeds, and a 12-column row leaves them at hover. The terminal cost (the latent DARE solution)
 weighs the rotor states of the last row, so on a banked turn (where the rotors turn well above
 hover) it pulled the plan's thrust towards hover, and a short horizon, where that cost dominates,
-lagged behind the path (docs/CONTROL.md, "Fast paths (issue 11)").
+lagged behind the path (docs/CONTROL.md, 4.1).
 :class:`ReferenceFeedForward` completes every row before DK-MPC sees the window:
 
 1. :func:`~dkmpc.control.dkmpc.shaping.cap_tilt`: no row leans beyond the envelope's tilt limit (a path

@@ -4,7 +4,7 @@ Each takes the state, the reference window and the obstacles as arguments and
 returns a (possibly) changed window; none keeps state between steps. The
 feed-forward helpers (:func:`cap_tilt`, :func:`collective_feedforward`) are
 what :class:`~dkmpc.control.dkmpc.feedforward.ReferenceFeedForward` applies before
-DK-MPC sees a window (docs/CONTROL.md, "Fast paths").
+DK-MPC sees a window (docs/CONTROL.md, 2).
 """
 
 from __future__ import annotations
