@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/demo
 
-.PHONY: demo test lint install bench default-model reproduce clean
+.PHONY: demo test lint install bench results results-measure default-model reproduce clean
 
 $(BIN)/dkmpc: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,15 @@ lint: install
 bench: install
 	$(BIN)/python benchmarks/control_step.py
 	$(BIN)/python benchmarks/train_throughput.py
+
+# docs/RESULTS.md from the result files of docs/results/ (the render only: a second, no measurement)
+results: install
+	$(BIN)/python -m dkmpc.experiments.results_doc docs/results docs/RESULTS.md
+
+# Measure again on this machine (demo, evaluation, step-time and plant benchmarks, export --verify:
+# about 8-10 min on 2 cores) into docs/results/, then render docs/RESULTS.md
+results-measure: install
+	$(BIN)/python benchmarks/measure_results.py --out docs/results --page docs/RESULTS.md
 
 # Regenerate the model shipped in the package (seeded; README says how long it takes)
 default-model: install

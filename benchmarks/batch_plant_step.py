@@ -1,6 +1,6 @@
 """Seconds per simulated hour of flight: sequential RotorPy plant + SE3 against the batched pair.
 
-Usage: python benchmarks/batch_plant_step.py [--steps N] [--repeats R] [--batch 1 10 20 60] [--torch]
+Usage: python benchmarks/batch_plant_step.py [--steps N] [--repeats R] [--batch 1 10 20 60] [--torch] [--json]
 
 Both paths fly the same closed loop (the SE3 controller on a 1 m / 1 rad set-point from hover, aero
 on, a 2 m/s wind): the sequential one is ``RotorPyPlant(integrator="rk4")`` + ``SE3Controller``
@@ -21,6 +21,7 @@ classical RK4 as ours (the like-for-like cost).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 
@@ -29,6 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from dkmpc.control.classic.se3 import SE3Controller
 from dkmpc.control.classic.se3_batch import BatchSE3
+from dkmpc.machine import header, machine_facts
 from dkmpc.plant.batch_plant import BatchRotorPyPlant
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.rotorpy_plant import RotorPyPlant
@@ -137,35 +139,61 @@ def time_torch(sizes: list[int], steps: int) -> None:
         print(f"{b:>5}{t_shipped * 1e6:>18.0f}{t_rk4 * 1e6:>16.0f}{t_np * 1e6:>16.0f}{t_rk4 / t_np:>13.1f}")
 
 
+def _load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def _row(path: str, b: int, plant_s: float, ctrl_s: float, seq_s: float) -> dict:
+    """One table row from seconds per batch step of the plant and the controller at batch size ``b``."""
+    per = (plant_s + ctrl_s) / b
+    return {
+        "path": path,
+        "batch": b,
+        "us_per_batch_step": (plant_s + ctrl_s) * 1e6,
+        "us_per_vehicle_step": per * 1e6,
+        "plant_us_per_vehicle_step": plant_s / b * 1e6,
+        "controller_us_per_vehicle_step": ctrl_s / b * 1e6,
+        "s_per_flight_hour": per * STEPS_PER_HOUR,
+        "speedup": seq_s / per,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=300, help="steps timed per configuration")
     ap.add_argument("--repeats", type=int, default=3, help="timings per configuration; the fastest is kept")
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 10, 20, 60], help="batch sizes B")
     ap.add_argument("--torch", action="store_true", help="also time RotorPy's torch BatchedMultirotor")
+    ap.add_argument("--json", action="store_true", help="print one JSON object (without --torch's table)")
     args = ap.parse_args()
+    facts = machine_facts()
     with threadpool_limits(1):
-        print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+        load_before = _load()
         seq_plant, seq_ctrl = min((time_sequential(args.steps) for _ in range(args.repeats)), key=sum)
         seq = seq_plant + seq_ctrl
+        rows = [_row("sequential RotorPy", 1, seq_plant, seq_ctrl, seq)]
+        for b in args.batch:
+            bp, bc = min((time_batched(b, args.steps) for _ in range(args.repeats)), key=sum)
+            rows.append(_row("batched", b, bp, bc, seq))
+        if args.json:
+            out = {"machine": facts, "steps": args.steps, "repeats": args.repeats, "dt_s": DT_S, "results": rows}
+            print(json.dumps(out | {"load_before": load_before, "load_after": _load()}))
+            return
+        print(header(facts))
+        print(f"load average before: {load_before}")
         print(
             f"{'path':<22}{'B':>4}{'us/batch-step':>15}{'us/vehicle-step':>17}{'plant us':>10}{'ctrl us':>9}"
             f"{'s per flight-h':>16}{'speed-up':>10}"
         )
-        print(
-            f"{'sequential RotorPy':<22}{1:>4}{seq * 1e6:>15.0f}{seq * 1e6:>17.1f}{seq_plant * 1e6:>10.1f}"
-            f"{seq_ctrl * 1e6:>9.1f}{seq * STEPS_PER_HOUR:>16.1f}{1.0:>10.1f}"
-        )
-        for b in args.batch:
-            bp, bc = min((time_batched(b, args.steps) for _ in range(args.repeats)), key=sum)
-            per = (bp + bc) / b
+        for r in rows:
             print(
-                f"{'batched':<22}{b:>4}{(bp + bc) * 1e6:>15.0f}{per * 1e6:>17.1f}{bp / b * 1e6:>10.1f}"
-                f"{bc / b * 1e6:>9.1f}{per * STEPS_PER_HOUR:>16.1f}{seq / per:>10.1f}"
+                f"{r['path']:<22}{r['batch']:>4}{r['us_per_batch_step']:>15.0f}{r['us_per_vehicle_step']:>17.1f}"
+                f"{r['plant_us_per_vehicle_step']:>10.1f}{r['controller_us_per_vehicle_step']:>9.1f}"
+                f"{r['s_per_flight_hour']:>16.1f}{r['speedup']:>10.1f}"
             )
         if args.torch:
             time_torch([2, 10, 20, 100], args.steps)
-        print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+        print(f"load average after: {_load()}")
 
 
 if __name__ == "__main__":

@@ -30,11 +30,12 @@ from dkmpc.experiments.common import fly_all, hover_at, per_controller_metrics
 from dkmpc.experiments.setup import DkmpcFactory, PlantSpec
 from dkmpc.experiments.stabilize import DEFAULT_TARGETS
 from dkmpc.experiments.track import build_path
+from dkmpc.machine import header, machine_facts
 from dkmpc.sim.references import step_sequence
 
 HORIZONS = (5, 10, 15, 20, 25)
 SCENARIOS = ("steps", "circle", "fast_circle", "fast_figure_eight", "avoid_crossing", "avoid_head_on")
-#: The preset with its step-time settings off (docs/CONTROL.md, "Constrained steps").
+#: The preset with its step-time settings off (docs/CONTROL.md, 2.4).
 BASELINE = {"limit_steps": None, "qp_iter_limit": 10000, "max_obstacles": 0}
 DT_S = 0.01
 
@@ -48,6 +49,10 @@ class Timed:
         self.wall_us: list[float] = []
         self.cpu_us: list[float] = []
 
+    def __getattr__(self, name: str):
+        """The wrapped controller's attributes (the wrappers around it read its bounds, hover input, ...)."""
+        return getattr(self.__dict__["inner"], name)
+
     def reset(self) -> None:
         self.inner.reset()
 
@@ -60,7 +65,7 @@ class Timed:
 
 
 class TimedFactory:
-    """A :class:`DkmpcFactory` whose pilot's DK-MPC (inside its integral action) is :class:`Timed`."""
+    """A :class:`DkmpcFactory` whose pilot's DK-MPC (inside its wrappers) is :class:`Timed`."""
 
     uses_horizon = True
 
@@ -71,12 +76,14 @@ class TimedFactory:
 
     def __call__(self, horizon: int) -> Pilot:
         pilot = self.base(horizon)
-        outer = pilot.controller
-        self.mpc = getattr(outer, "inner", outer)
-        self.timed = Timed(self.mpc)
-        if outer is self.mpc:
+        parent, mpc = None, pilot.controller
+        while hasattr(mpc, "inner"):  # the wrappers (integral action, observer, feed-forward) down to LatentMPC
+            parent, mpc = mpc, mpc.inner  # type: ignore[attr-defined]
+        self.mpc = mpc
+        self.timed = Timed(mpc)
+        if parent is None:
             return Pilot(self.timed, pilot.estimator)
-        outer.inner = self.timed  # type: ignore[attr-defined]
+        parent.inner = self.timed  # type: ignore[attr-defined]
         return pilot
 
 
@@ -161,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-baseline", action="store_true", help="fly the preset only")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
+    facts = machine_facts(None if argv is None else [sys.argv[0], *argv])  # the load before the run
     horizons = [int(h) for h in args.horizons.split(",")]
     names = args.scenarios.split(",")
     bad = sorted(set(names) - set(SCENARIOS))
@@ -176,8 +184,10 @@ def main(argv: list[str] | None = None) -> int:
                     r = rows[-1]
                     print(f"{name:18s} H={H:2d} {label:8s} wall {_cell(r, 'wall_us')}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"baseline": None if args.no_baseline else json.loads(args.baseline), "results": rows}))
+        baseline = None if args.no_baseline else json.loads(args.baseline)
+        print(json.dumps({"machine": facts, "baseline": baseline, "results": rows}))
         return 0
+    print(header(facts))
     report(rows)
     return 0
 

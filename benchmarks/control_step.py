@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -49,8 +50,9 @@ from dkmpc.export.c_controller import load as load_c
 from dkmpc.export.c_export import export_c
 from dkmpc.export.daqp_source import daqp_sources
 from dkmpc.export.replay import SCENARIO_PRESET, RecordedFlight, record_flight
-from dkmpc.export.verify import build, replay_c
+from dkmpc.export.verify import build, host_cflags, replay_c
 from dkmpc.koopman.io import load_numpy_model
+from dkmpc.machine import header, machine_facts
 from dkmpc.plant.profiles import PELICAN
 
 HORIZONS = (5, 10, 15, 20, 25)
@@ -130,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=1, help="replays of each constrained run (least CPU time per step)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
-    path = args.model or str(shipped_model_path())
+    facts = machine_facts(None if argv is None else [sys.argv[0], *argv])  # the load before the run
+    cflags = None if args.no_c else host_cflags()
+    path = args.model or os.path.relpath(shipped_model_path())
     model = load_numpy_model(path)
     rows: list[dict] = []
     c_note = None
@@ -175,10 +179,38 @@ def main(argv: list[str] | None = None) -> int:
                     nmpc = Pilot(NMPC(PELICAN, NMPCConfig(horizon=H, solver=solver, **bounds)))
                     add(name, "circle", H, time_pilot(nmpc, flights["circle"], H, args.nmpc_steps))
     if args.json:
-        print(json.dumps({"model": path, "steps": args.steps, "c_note": c_note, "results": rows}))
+        out = {"machine": facts, "cflags": cflags, "model": path, "steps": args.steps, "c_note": c_note}
+        print(json.dumps(out | {"results": rows, "goals": goals(rows)}))
         return 0
+    print(header(facts, cflags))
     report(rows, path, args.steps, c_note)
     return 0
+
+
+def goals(rows: list[dict]) -> list[dict]:
+    """``[{"goal", "met"}]``: the step-time goals (docs/CONTROL.md) checked on ``rows`` (those it has)."""
+    by = {(r["controller"], r["scenario"], r["horizon"]): r for r in rows}
+    med = lambda c, H: by[c, "circle", H]["median_us"] if (c, "circle", H) in by else float("nan")
+    out = []
+    for who, label in (("dkmpc", "the Python step"), ("dkmpc_flown", "as flown"), ("dkmpc_c_ctypes", "C via ctypes")):
+        r = by.get((who, "circle", 25))
+        if r is not None:
+            met = r["median_us"] <= 60 and r["p99_us"] <= 200
+            out.append({"goal": f"H=25 median <= 60 us and p99 <= 200 us (wall), {label} (`{who}`)", "met": met})
+    nmpc = any(k[0].startswith("nmpc") for k in by)
+    for who, label in (("dkmpc_c", "C"), ("dkmpc_c_ctypes", "C via ctypes"), ("dkmpc", "Python")):
+        if nmpc and any(k[0] == who for k in by):
+            met = all(
+                med("nmpc_ipopt", H) >= 100 * med(who, H) and med("nmpc_fast", H) >= 20 * med(who, H) for H in HORIZONS
+            )
+            out.append({"goal": f">= 100x NMPC-IPOPT and >= 20x NMPC-RTI at every H, {label} (`{who}`)", "met": met})
+    constrained = [r for k, r in by.items() if k[0] == "dkmpc" and k[1] in CONSTRAINED]
+    if constrained:
+        for clock, p99, mx in (("wall", "p99_us", "max_us"), ("CPU", "cpu_p99_us", "cpu_max_us")):
+            met = all(r[p99] <= 500 and r[mx] <= 1000 for r in constrained)
+            goal = f"the preset's p99 <= 0.5 ms and max <= 1 ms on every constrained scenario and H ({clock})"
+            out.append({"goal": goal, "met": met})
+    return out
 
 
 def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None:
@@ -234,29 +266,9 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
             )
     if c_note:
         print(f"\n{c_note}")
-    goal25 = lambda who: (r := by.get((who, "circle", 25))) is not None and r["median_us"] <= 60 and r["p99_us"] <= 200
-    py_ok, flown_ok = goal25("dkmpc"), goal25("dkmpc_flown")
-    ratios = lambda who: all(
-        med("nmpc_ipopt", H) >= 100 * med(who, H) and med("nmpc_fast", H) >= 20 * med(who, H) for H in HORIZONS
-    )
-    bounded = all(
-        by[k]["p99_us"] <= 500 and by[k]["max_us"] <= 1000 for k in by if k[0] == "dkmpc" and k[1] in CONSTRAINED
-    )
-    bounded_cpu = all(
-        by[k]["cpu_p99_us"] <= 500 and by[k]["cpu_max_us"] <= 1000
-        for k in by
-        if k[0] == "dkmpc" and k[1] in CONSTRAINED
-    )
-    ct_ok = goal25("dkmpc_c_ctypes")
-    print(
-        f"\ngoals: Python H=25 median <= 60 us and p99 <= 200 us (wall): the step {'met' if py_ok else 'NOT met'}, "
-        f"as flown {'met' if flown_ok else 'NOT met'}, C via ctypes {'met' if ct_ok else 'NOT met'}; >= 100x IPOPT "
-        f"and >= 20x RTI at every H: C {'met' if ratios('dkmpc_c') else 'NOT met'}, "
-        f"C via ctypes {'met' if ratios('dkmpc_c_ctypes') else 'NOT met'}, "
-        f"Python {'met' if ratios('dkmpc') else 'NOT met'}; the preset's p99 <= 0.5 ms and max <= 1 ms on every "
-        f"constrained scenario and H: wall {'met' if bounded else 'NOT met'}, "
-        f"CPU {'met' if bounded_cpu else 'NOT met'}"
-    )
+    print("\ngoals:")
+    for g in goals(rows):
+        print(f"  {g['goal']}: {'met' if g['met'] else 'NOT met'}")
 
 
 if __name__ == "__main__":

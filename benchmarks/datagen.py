@@ -31,6 +31,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import dkmpc.sim.datagen as dg
+from dkmpc.machine import header, machine_facts
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.sim.batch_fleet import BatchPlantFleet
 
@@ -90,6 +91,7 @@ def main() -> None:
     ap.add_argument("--split", action="store_true", help="split the batched step into plant, controller and loop")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    facts = machine_facts()
     load_before = _load()
     flight_h = args.flights * args.duration_s / 3600.0
     best = {"sequential": math.inf, "batched": math.inf}
@@ -110,6 +112,7 @@ def main() -> None:
     )
     speedup = rows["sequential"]["wall_s"] / rows["batched"]["wall_s"]
     result = {
+        "machine": facts,
         "flights": args.flights,
         "duration_s": args.duration_s,
         "workers": args.workers or min(2, os.cpu_count() or 1),
@@ -125,6 +128,7 @@ def main() -> None:
     if args.json:
         print(json.dumps(result))
         return
+    print(header(facts))
     print(f"load average before: {load_before}")
     print(
         f"{args.flights} flights x {args.duration_s:g} s = {flight_h * 60:.1f} min of flight, "

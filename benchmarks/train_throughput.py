@@ -26,6 +26,7 @@ from dkmpc.data.windows import make_windows
 from dkmpc.koopman.config import preset
 from dkmpc.koopman.fit import build_model
 from dkmpc.koopman.train import train
+from dkmpc.machine import header, machine_facts
 from dkmpc.plant.profiles import PELICAN
 
 
@@ -77,6 +78,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1, help="runs per preset and device; the fastest is kept")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    facts = machine_facts()
     load_before = " ".join(f"{v:.2f}" for v in os.getloadavg())
     if args.data:
         from dkmpc.data.loaders import load_flights
@@ -94,8 +96,11 @@ def main() -> None:
         r["over_cpu"] = r["windows_per_s"] / on_cpu if on_cpu else None
     load_after = " ".join(f"{v:.2f}" for v in os.getloadavg())
     if args.json:
-        print(json.dumps({"results": rows, "load_before": load_before, "load_after": load_after}))
+        settings = {"windows": args.windows, "threads": args.threads, "repeats": args.repeats, "data": args.data}
+        out = {"machine": facts, **settings, "results": rows, "load_before": load_before, "load_after": load_after}
+        print(json.dumps(out))
         return
+    print(header(facts))
     print(f"load average before: {load_before}; torch {torch.__version__}, {args.threads} CPU thread(s)")
     print(
         f"{'preset':<9}{'device':<8}{'L':>4}{'batch':>7}{'latent':>8}{'windows':>9}{'s':>8}{'windows/s':>12}"

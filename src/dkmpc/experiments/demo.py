@@ -130,12 +130,15 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, *, seed: int = 0) -> dict[str
     from dkmpc.experiments.evaluation import evaluate_model_file
     from dkmpc.experiments.report import write_report
     from dkmpc.fileio import save_figure, write_text
+    from dkmpc.machine import machine_facts
     from dkmpc.plots.data_plots import data_figures
     from dkmpc.sim.datagen import simulate_flights
 
     out = prepare_out(out_dir)
     t_start = time.perf_counter()
-    summary: dict[str, Any] = {"config": jsonable(cfg.__dict__), "seed": seed, "timings_s": {}}
+    # the machine first: its load average is the one the run started under (docs/RESULTS.md prints it)
+    summary: dict[str, Any] = {"machine": machine_facts(), "config": jsonable(cfg.__dict__), "seed": seed}
+    summary["timings_s"] = {}
 
     t0 = _stage(f"simulating {cfg.flights} flights x {cfg.flight_s:.0f} s on RotorPy")
     fs = simulate_flights(cfg.flights, cfg.flight_s, seed, progress=True)

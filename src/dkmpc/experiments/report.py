@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from dkmpc.fileio import write_text
+from dkmpc.machine import describe, versions
 
 TASK_TITLES = {
     "stabilize": "Point stabilization (raw set-point steps)",
@@ -200,6 +201,9 @@ def build_markdown(out: Path, summary: dict) -> str:
         "closed-loop on the true plant (RotorPy, Pelican parameters, aerodynamics on).",
         "",
     ]
+    if summary.get("machine"):
+        m = summary["machine"]
+        lines += [f"Measured {describe(m)} ({versions(m)}): `{m.get('command', '')}`.", ""]
     lines += ["## Data", ""] + [f"![{p.stem}]({p.relative_to(out)})" for p in sorted((out / "data").glob("*.png"))]
     lines += ["", "## Model: open-loop prediction on held-out flights", ""]
     for name, ev in summary.get("evaluation", {}).items():

@@ -28,6 +28,7 @@ from dkmpc.export.verify import (
 )
 from dkmpc.fileio import adopt_new_files
 from dkmpc.koopman.io import load_numpy_model
+from dkmpc.machine import machine_facts
 from dkmpc.plant.profiles import PELICAN
 
 
@@ -68,6 +69,7 @@ def run_export(
     }
     if not verify:
         return report
+    report["machine"] = machine_facts()  # what the timings ran on (docs/RESULTS.md heads its table with it)
     started_s = time.time()
     lib = build(out_dir, "replay")  # the Makefile's own flags: what a user's `make` gives
     adopt_new_files(out_dir, started_s)  # the objects and library the build made are this run's files
