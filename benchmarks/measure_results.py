@@ -102,13 +102,14 @@ def _shown(cmd: list[str], work: str) -> str:
     return shlex.join(a.replace("{work}", work) for a in cmd)
 
 
-def source() -> dict | None:
-    """The code being measured: ``{"commit", "dirty"}`` of the git checkout here (``None`` outside one)."""
+def source(*outputs: str) -> dict | None:
+    """The code being measured: ``{"commit", "dirty"}`` of the git checkout here (``None`` outside one); ``dirty``:
+    tracked files changed but for ``outputs`` (the result files and the page this script writes itself)."""
+    exclude = [f":(exclude){o}" for o in outputs]
+    status_cmd = ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *exclude]
     try:
         head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=30)
-        status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
-        )
+        status = subprocess.run(status_cmd, capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.TimeoutExpired):
         return None
     if head.returncode != 0:
@@ -116,14 +117,14 @@ def source() -> dict | None:
     return {"commit": head.stdout.strip(), "dirty": bool(status.stdout.strip())}
 
 
-def measure(name: str, m: Measurement, out_dir: Path, work: str) -> Path:
+def measure(name: str, m: Measurement, out_dir: Path, work: str, page: str = str(OUT)) -> Path:
     """Run ``m``; write its result file ``out_dir/<name>.json``; returns that path.
 
     Raises:
         ResultsError: a command failed or printed no JSON.
     """
     command = " && ".join(_shown(c, work) for c in [*m.setup, m.command])
-    code = source()  # before the run: the code it runs
+    code = source(str(out_dir), page)  # before the run: the code it runs
     print(f"[measure] {name}: {command}", file=sys.stderr, flush=True)
     facts = machine_facts(argv=[m.command[0], *m.command[1:]])
     facts["command"] = command
@@ -168,7 +169,7 @@ def main() -> int:
     t0 = time.perf_counter()
     for n in names:
         try:
-            measure(n, MEASUREMENTS[n], Path(args.out), args.work)
+            measure(n, MEASUREMENTS[n], Path(args.out), args.work, args.page)
         except ResultsError as exc:
             print(f"[measure] error: {exc}", file=sys.stderr)
             failed.append(n)
