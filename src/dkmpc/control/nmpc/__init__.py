@@ -1,18 +1,30 @@
-"""Nonlinear MPC on the first-principles nominal model (the paper's baseline).
+"""Nonlinear MPC on a first-principles model of the vehicle (the paper's baseline).
 
-Multiple shooting on the nominal model's RK4 step at the control rate::
+Multiple shooting on the prediction model's step at the control rate::
 
-    min  sum_{k=0}^{H-1} (x_k - r_k)' Q (x_k - r_k) + du_k' R du_k + (x_H - r_H)' Q_H (x_H - r_H)
+    min  sum_{k=0}^{H-1} (x_k - r_k)' Q (x_k - r_k) + du_k' R du_k + e_H' Q_H e_H
          + sum_{k,m} (rho s_km^2 + w s_km)
-    s.t. x_0 = x,  x_{k+1} = F(x_k, u_k) + E d,  u_min <= u_k <= u_max,
+    s.t. s_0 = s,  s_{k+1} = F(s_k, u_k) + E d,  u_min <= u_k <= u_max,
          |p_k - c_km|^2 >= (r_m + margin)^2 - s_km,  s_km >= 0      (obstacles, optional)
 
-with ``du_k = (u_k - u_hover) / u_scale`` (``u_scale`` half the input range, as
-a min-max scaler would use), ``Q_H = terminal_factor * Q`` and ``E d`` a constant
-acceleration disturbance ``d`` (zero unless an observer sets it, :meth:`NMPC.set_disturbance`;
-``E`` moves the positions by ``d dt^2 / 2`` and the velocities by ``d dt``, as in DK-MPC:
-:func:`~dkmpc.control.dkmpc.condensed.acceleration_step`). Two solver
-set-ups:
+The model (:mod:`dkmpc.control.nmpc.model`, ``NMPCConfig.model``) is ``"full"`` by default: the
+12-state ``x_k`` and the four rotor speeds ``w_k`` (``s_k = [x_k, w_k]``), the commands ``u_k``
+followed through the motor lag, and RotorPy's aerodynamic wrench (rotor drag, induced drag,
+translational lift, flapping, parasitic drag) with the vehicle's coefficients, the airspeed being
+the vehicle's velocity; ``"rigid"`` is the nominal model (``s_k = x_k``, the command taken as the
+rotor speed, no aerodynamics). The rotor speeds ``s_0`` starts from are the ones the state given to
+:meth:`NMPC.compute` carries (16 entries), else NMPC's own motor model run on the commands it gave
+(as :class:`~dkmpc.control.estimators.RotorObserver`). With the full model the references' roll and
+pitch gain the tilt the drag takes (:mod:`dkmpc.control.nmpc.reference`, ``reference_tilt``).
+``du_k = (u_k - u_hover) / u_scale`` (``u_scale`` half the input range, as a min-max scaler would
+use); the terminal error ``e_H`` is ``x_H - r_H`` and, with rotor states, ``w_H - u_end`` (the rotor
+speeds' distance from the command they settle to: ``u_end`` the last command of the previous plan,
+hover at first; a parameter, as HPIPM takes no cost across stages), ``Q_H`` the DARE solution of
+the model linearised at hover or ``terminal_factor * Q``; ``E d`` is a constant acceleration
+disturbance ``d`` (zero unless an observer sets it, :meth:`NMPC.set_disturbance`; ``E`` moves the
+positions by ``d dt^2 / 2`` and the velocities by ``d dt``, as in DK-MPC:
+:func:`~dkmpc.control.dkmpc.condensed.acceleration_step`).
+Two solver set-ups:
 
 * ``"ipopt"``: CasADi + IPOPT (exact Hessian, MUMPS), warm-started from the
   shifted previous primal and dual solution.
@@ -31,8 +43,6 @@ the shifted previous plan (``Status.FALLBACK_PLAN``) or hover
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -41,90 +51,32 @@ from dkmpc.control.base import ControlResult, ObstacleWindow, Status
 from dkmpc.control.classic.lqr import dare
 from dkmpc.control.disturbance import disturbance_vector
 from dkmpc.control.dkmpc.condensed import acceleration_step
-from dkmpc.control.dkmpc.latent_config import DEFAULT_Q_STATE
+from dkmpc.control.nmpc.config import NMPCConfig
+from dkmpc.control.nmpc.model import casadi_step, has_aero, rotor_step, state_size
+from dkmpc.control.nmpc.reference import aero_tilt
 from dkmpc.errors import ConfigError
-from dkmpc.plant.nominal import casadi_rk4
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NU, NX, STATE_NAMES
 
+__all__ = ["NMPC", "NMPCConfig"]
+
 FAR_M = 1e3  # where unused obstacle slots are parked
-
-
-@dataclass(frozen=True)
-class NMPCConfig:
-    """NMPC settings.
-
-    Attributes:
-        horizon: H [steps]. dt_s: control (and RK4) step [s].
-        q_state: diagonal state weight by name, physical units (as DK-MPC's).
-        terminal: ``"dare"``: ``Q_H`` is the Riccati solution of the LQR of
-            the nominal model linearised at hover (the same kind of terminal
-            cost DK-MPC uses); ``"q"``: ``Q_H = terminal_factor * Q``.
-        terminal_factor: see ``terminal``.
-        r_input: weight on ``(u - u_hover) / u_scale`` (scalar or 4).
-        u_min_rad_s, u_max_rad_s: input bounds; ``None``: the vehicle's limits.
-        solver: ``"ipopt"`` or ``"fast"`` (RTI, see module docstring).
-        qpsol: QP solver of the ``"fast"`` set-up (``"hpipm"``, ``"qrqp"``, ``"osqp"``...).
-        ipopt_tol: IPOPT tolerance. ipopt_max_iter: IPOPT iteration limit.
-        max_obstacles: obstacle slots built into the problem (0: none). Only
-            with ``solver="ipopt"``: one Gauss-Newton iteration on the non-convex
-            keep-out constraints diverged in our tests (and HPIPM's structure
-            detection cannot place the slacks).
-        obstacle_margin_m: extra clearance [m].
-        slack_quadratic, slack_linear: obstacle slack penalty ``rho s^2 + w s``.
-    """
-
-    horizon: int = 10
-    dt_s: float = 0.01
-    q_state: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_Q_STATE))
-    terminal: str = "dare"
-    terminal_factor: float = 10.0
-    r_input: Any = 1.0
-    u_min_rad_s: Any = None
-    u_max_rad_s: Any = None
-    solver: str = "ipopt"
-    qpsol: str = "hpipm"
-    ipopt_tol: float = 1e-6
-    ipopt_max_iter: int = 100
-    max_obstacles: int = 0
-    obstacle_margin_m: float = 0.1
-    slack_quadratic: float = 1e5
-    slack_linear: float = 1e5
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
-            raise ConfigError(f"NMPCConfig.horizon = {self.horizon!r}; expected an integer >= 1")
-        if self.terminal not in ("dare", "q"):
-            raise ConfigError(f"NMPCConfig.terminal = {self.terminal!r}; expected 'dare' or 'q'")
-        if self.solver not in ("ipopt", "fast"):
-            raise ConfigError(f"NMPCConfig.solver = {self.solver!r}; expected 'ipopt' or 'fast'")
-        bad = sorted(set(self.q_state) - set(STATE_NAMES))
-        if bad:
-            raise ConfigError(f"NMPCConfig.q_state names {bad} are not states; expected some of {list(STATE_NAMES)}")
-        if any((not np.isfinite(v)) or v < 0 for v in self.q_state.values()):
-            raise ConfigError(f"NMPCConfig.q_state = {dict(self.q_state)}; expected finite weights >= 0")
-        r = np.asarray(self.r_input, float)
-        if r.shape not in ((), (4,)) or np.any(r <= 0) or not np.all(np.isfinite(r)):
-            raise ConfigError(f"NMPCConfig.r_input = {self.r_input!r}; expected 1 or 4 positive numbers")
-        for name in ("dt_s", "ipopt_tol", "slack_quadratic"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"NMPCConfig.{name} = {getattr(self, name)!r}; expected > 0")
-        for name in ("terminal_factor", "obstacle_margin_m", "slack_linear"):
-            if not getattr(self, name) >= 0:
-                raise ConfigError(f"NMPCConfig.{name} = {getattr(self, name)!r}; expected >= 0")
-        if self.max_obstacles and self.solver != "ipopt":
-            raise ConfigError("NMPC obstacles (max_obstacles > 0) need solver='ipopt'")
-        if self.max_obstacles < 0 or self.ipopt_max_iter < 1:
-            raise ConfigError("NMPCConfig.max_obstacles must be >= 0 and ipopt_max_iter >= 1")
+#: HPIPM's complementarity tolerance with rotor states (``res_m_max``; its default 1e-8 is not reached there).
+HPIPM_COMPLEMENTARITY = 1e-7
 
 
 class NMPC:
     """Nonlinear MPC baseline (implements :class:`~dkmpc.control.base.Controller`).
 
     Args:
-        vehicle: the vehicle's constants (the nominal model's).
+        vehicle: the vehicle's constants (the prediction model's).
         config: the controller's settings.
+
+    Attributes:
+        model_states: the length of the model's state (12, or 16 with the rotor speeds).
+        rotor_speeds: ``(4,)`` the rotor speeds NMPC's own motor model expects now [rad/s] (from the
+            commands it gave; the next step starts from them unless its state carries measured ones).
     """
 
     def __init__(self, vehicle: Vehicle = PELICAN, config: NMPCConfig | None = None) -> None:
@@ -134,7 +86,12 @@ class NMPC:
         self.config = cfg = config or NMPCConfig()
         self.dt_s = float(cfg.dt_s)
         self.H = self.horizon = H = cfg.horizon
-        self.state_dim = NX
+        self.state_dim = NX + NU if cfg.measured_rotors else NX
+        self.model = cfg.model
+        self._shape_tilt = cfg.model == "full" and cfg.reference_tilt == "aero" and has_aero(p)
+        if self._shape_tilt:  # its kernel compiled (or loaded) now, not in a flight's first step
+            aero_tilt(np.zeros((2, NX)), p, self.dt_s)
+        self.model_states = nxm = state_size(cfg.model)
         lo = p.u_min if cfg.u_min_rad_s is None else np.broadcast_to(np.asarray(cfg.u_min_rad_s, float), (4,))
         hi = p.u_max if cfg.u_max_rad_s is None else np.broadcast_to(np.asarray(cfg.u_max_rad_s, float), (4,))
         if np.any(lo >= hi):
@@ -142,32 +99,35 @@ class NMPC:
         self.u_min, self.u_max = np.array(lo, float), np.array(hi, float)
         self.u_hover = np.clip(p.hover_input, self.u_min, self.u_max)
         u_scale = 0.5 * (self.u_max - self.u_min)
-        F = casadi_rk4(p, self.dt_s)
+        F = self._step = casadi_step(p, self.dt_s, cfg.model)
         M = cfg.max_obstacles
         self.M = M
         q = np.array([float(cfg.q_state.get(n, 0.0)) for n in STATE_NAMES])
         r = np.broadcast_to(np.asarray(cfg.r_input, float), (4,))
-        # decision variables in stage order (x0, u0, x1, u1, ..., xH, slacks)
-        x0 = ca.SX.sym("x0p", NX)
-        X = [x0] + [ca.SX.sym(f"x{k}", NX) for k in range(1, H + 1)]  # x_0 is the parameter
+        # decision variables in stage order (s0, u0, s1, u1, ..., sH, slacks)
+        x0 = ca.SX.sym("x0p", nxm)
+        X = [x0] + [ca.SX.sym(f"x{k}", nxm) for k in range(1, H + 1)]  # s_0 is the parameter
         U = [ca.SX.sym(f"u{k}", NU) for k in range(H)]
         S = ca.SX.sym("s", H * M)
         R = ca.SX.sym("ref", NX, H + 1)
         C = ca.SX.sym("obs_c", 3, H * M)
         rad = ca.SX.sym("obs_r", M)
         dist = ca.SX.sym("dist", 3)  # an acceleration disturbance [m/s^2] (set_disturbance), zero by default
-        kick = ca.mtimes(ca.DM(acceleration_step(self.dt_s)), dist)
+        w_term = ca.SX.sym("w_term", nxm - NX)  # where the rotor speeds settle at the end: the last plan's end
+        kick = ca.mtimes(ca.DM(acceleration_step(self.dt_s, nxm)), dist)
         J = 0
         g = []
         for k in range(H):
-            e = X[k] - R[:, k]
+            e = X[k][:NX] - R[:, k]
             du = (U[k] - self.u_hover) / u_scale
             J += ca.dot(q * e, e) + ca.dot(r * du, du)
             g.append(F(X[k], U[k]) + kick - X[k + 1])
         self.P = self._terminal_weight(F, q, r / u_scale**2)
-        e = X[H] - R[:, H]
+        e = X[H][:NX] - R[:, H]
+        if nxm > NX:  # the rotor speeds against the command they settle to (module docstring)
+            e = ca.vertcat(e, X[H][NX:] - w_term)
         J += ca.dot(e, ca.mtimes(ca.DM(self.P), e))
-        n_eq = NX * H
+        n_eq = nxm * H
         g_obs = []
         for k in range(H):
             for m in range(M):
@@ -180,14 +140,14 @@ class NMPC:
             parts += [X[k]] + ([U[k]] if k < H else [])
         parts += [S]
         w = ca.vertcat(*parts)
-        pvec = ca.vertcat(x0, ca.vec(R), ca.vec(C), rad, dist)
+        pvec = ca.vertcat(x0, ca.vec(R), ca.vec(C), rad, dist, w_term)
         gv = ca.vertcat(*g, *g_obs)
         nlp = {"x": w, "p": pvec, "f": J, "g": gv}
         self._nw, self._ng, self._n_eq = int(w.shape[0]), int(gv.shape[0]), n_eq
         self._lbg = np.concatenate([np.zeros(n_eq), np.zeros(H * M)])
         self._ubg = np.concatenate([np.zeros(n_eq), np.full(H * M, np.inf)])
-        stage = NX + NU  # layout u0, x1, u1, ..., x_H, slacks
-        self._ix = np.array([NU + (k - 1) * stage + np.arange(NX) for k in range(1, H + 1)])
+        stage = nxm + NU  # layout u0, s1, u1, ..., s_H, slacks
+        self._ix = np.array([NU + (k - 1) * stage + np.arange(nxm) for k in range(1, H + 1)])
         self._iu = np.array([k * stage + np.arange(NU) for k in range(H)])
         lbw, ubw = np.full(self._nw, -np.inf), np.full(self._nw, np.inf)
         lbw[self._iu.reshape(-1)] = np.tile(self.u_min, H)
@@ -220,7 +180,10 @@ class NMPC:
             qpsol = self.qpsol = cfg.qpsol
             qp_opts: dict[str, Any] = {"error_on_fail": False}
             if qpsol == "hpipm":
-                qp_opts.update({"hpipm": {"iter_max": 100, "warm_start": 0}})
+                hp: dict[str, Any] = {"iter_max": 100, "warm_start": 0}
+                if nxm > NX:  # with the rotor states its complementarity residual stalls above the default
+                    hp["res_m_max"] = HPIPM_COMPLEMENTARITY  # 1e-8: 100 iterations for what it had after 4
+                qp_opts.update({"hpipm": hp})
             elif qpsol == "qrqp":
                 qp_opts.update({"print_iter": False, "print_header": False})
             elif qpsol == "osqp":
@@ -244,15 +207,18 @@ class NMPC:
     def _terminal_weight(self, F, q: np.ndarray, r_phys: np.ndarray) -> np.ndarray:
         import casadi as ca
 
+        nxm = self.model_states
+        q_model = np.concatenate([q, np.zeros(nxm - NX)])  # the rotor speeds' own error is not weighed
         if self.config.terminal == "q":
-            return self.config.terminal_factor * np.diag(q)
-        xs, us = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+            return self.config.terminal_factor * np.diag(q_model)
+        xs, us = ca.SX.sym("x", nxm), ca.SX.sym("u", NU)
         jac = ca.Function("hover_linearisation", [xs, us], [ca.jacobian(F(xs, us), xs), ca.jacobian(F(xs, us), us)])
-        A, B = (np.asarray(m) for m in jac(np.zeros(NX), self.u_hover))
-        return dare(A, B, np.diag(q), np.diag(r_phys))[0]
+        hover = np.concatenate([np.zeros(NX), self.u_hover[: nxm - NX]])  # at rest, the rotors at hover
+        A, B = (np.asarray(m) for m in jac(hover, self.u_hover))
+        return dare(A, B, np.diag(q_model), np.diag(r_phys))[0]
 
     def set_disturbance(self, accel_m_s2: np.ndarray | None) -> None:
-        """Predict with a constant acceleration ``accel_m_s2`` (3,) (world frame) [m/s^2] added to the nominal
+        """Predict with a constant acceleration ``accel_m_s2`` (3,) (world frame) [m/s^2] added to the
         model's from the next step on (``None``: none); a disturbance observer sets it
         (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), as for DK-MPC.
 
@@ -265,7 +231,8 @@ class NMPC:
         self._dist[:] = disturbance_vector(accel_m_s2)
 
     def reset(self) -> None:
-        """Forget the warm start, the previous plan and the disturbance."""
+        """Forget the warm start, the previous plan and the disturbance; the motor model back to hover."""
+        self._rotors = self.vehicle.hover_input.copy()
         self._dist = np.zeros(3)
         self._w = None
         self._lam_g = None
@@ -294,6 +261,30 @@ class NMPC:
         rr[:k_m] = obstacles.radii_m
         return full.reshape(H * M, 3).T, rr
 
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """``(4,)`` the rotor speeds NMPC's motor model expects now [rad/s] (a copy)."""
+        return self._rotors.copy()
+
+    def model_state(self, x: np.ndarray) -> np.ndarray:
+        """The model's state ``s_0`` for the state ``x`` (12 or 16 entries): the 12-state and, for a model with
+        rotor states, the rotor speeds ``x`` carries, else those of NMPC's motor model."""
+        x = np.asarray(x, float)
+        if self.model_states == NX:
+            return x[:NX].copy()
+        return np.concatenate([x[:NX], x[NX:] if x.shape[0] > NX else self._rotors])
+
+    def rollout(self, s0: np.ndarray, commands: np.ndarray) -> np.ndarray:
+        """``(K+1, n)`` the model's prediction from the model state ``s0`` (n, :attr:`model_states`) under the
+        commands ``(K, 4)`` [rad/s], with the disturbance set now (what the OCP's equality rows compute)."""
+        s = np.asarray(s0, float).copy()
+        kick = acceleration_step(self.dt_s, self.model_states) @ self._dist
+        out = [s]
+        for u in np.asarray(commands, float):
+            s = np.asarray(self._step(s, u)).reshape(-1) + kick
+            out.append(s)
+        return np.array(out)
+
     def _initial_guess(self, x: np.ndarray) -> np.ndarray:
         if self._w is not None:
             w = self._w.copy()
@@ -310,20 +301,29 @@ class NMPC:
         """One NMPC step.
 
         Args:
-            x: ``(12,)`` current state. ref: ``(H+1, 12)`` reference states.
+            x: ``(12,)`` current state, or ``(16,)`` with the rotor speeds [rad/s] (the model with rotor states
+                starts from them; from NMPC's own motor model with a 12-state).
+            ref: ``(H+1, 12)`` reference states.
             obstacles: keep-out spheres over the horizon (needs ``max_obstacles`` slots), or ``None``.
+
+        Returns:
+            The command; ``predicted_x`` ``(H+1, 12)`` the predicted 12-states.
         """
         t0 = time.perf_counter()
         x = np.asarray(x, float)
         ref = np.asarray(ref, float)
-        if x.shape != (NX,) or ref.shape[:1] != (self.H + 1,) or ref.ndim != 2 or ref.shape[1] < NX:
-            raise ConfigError(f"NMPC got x {x.shape}, ref {ref.shape}; expected (12,) and ({self.H + 1}, 12)")
-        ok = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(ref[:, :NX])))
+        if x.shape not in ((NX,), (NX + NU,)) or ref.shape[:1] != (self.H + 1,) or ref.ndim != 2 or ref.shape[1] < NX:
+            raise ConfigError(f"NMPC got x {x.shape}, ref {ref.shape}; expected (12,) or (16,) and ({self.H + 1}, 12)")
+        s0 = self.model_state(x)
+        if self._shape_tilt:  # the drag-free reference's tilt made the model's (NMPCConfig.reference_tilt)
+            ref = aero_tilt(ref, self.vehicle, self.dt_s)
+        ok = bool(np.all(np.isfinite(s0)) and np.all(np.isfinite(ref[:, :NX])))
         sol = None
         if ok:
-            w0 = self._initial_guess(x)
+            w0 = self._initial_guess(s0)
             cc, rr = self._obstacle_parameters(obstacles)
-            p = np.concatenate([x, ref[:, :NX].reshape(-1), cc.T.reshape(-1), rr, self._dist])
+            w_term = w0[self._iu[-1]] if self.model_states > NX else np.zeros(0)
+            p = np.concatenate([s0, ref[:, :NX].reshape(-1), cc.T.reshape(-1), rr, self._dist, w_term])
             args: dict[str, np.ndarray] = dict(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
             if self._lam_g is not None and self._lam_x is not None:
                 args["lam_g0"], args["lam_x0"] = self._lam_g, self._lam_x
@@ -344,7 +344,7 @@ class NMPC:
             self._lam_x = np.asarray(sol["lam_x"]).reshape(-1)
             self._plan = np.clip(w[self._iu], self.u_min, self.u_max)
             self._plan_age = 0
-            u, status, pred = self._plan[0], Status.OK, np.vstack([x, w[self._ix]])
+            u, status, pred = self._plan[0], Status.OK, np.vstack([s0, w[self._ix]])[:, :NX]
         elif self._plan is not None and self._plan_age < self.H - 1:
             self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
             self._plan_age += 1
@@ -353,6 +353,9 @@ class NMPC:
             self._plan, self._w, self._lam_g = None, None, None
             u, status, pred = self.u_hover, Status.FALLBACK_HOVER, None
         u = np.clip(np.asarray(u, float), self.u_min, self.u_max)
+        if self.model_states > NX:  # the motor model follows the command given, from where this step started
+            start = s0[NX:] if np.all(np.isfinite(s0[NX:])) else self._rotors
+            self._rotors = rotor_step(start, u, self.dt_s, self.vehicle.motor_tau_s)
         return ControlResult(
             u=u.copy(),
             status=status,
