@@ -116,7 +116,7 @@ def simulate(
     Returns:
         The flight (states, commands, statuses, times); :func:`metrics` scores it.
     """
-    return run_closed_loop(
+    res = run_closed_loop(
         plant,
         pilot.controller,
         reference,
@@ -127,3 +127,5 @@ def simulate(
         name=type(pilot.controller).__name__,
         progress=progress,
     )
+    res.tilt_limit_rad = pilot.tilt_limit_rad
+    return res

@@ -39,8 +39,9 @@ def test_info_json_reports_the_qp(model_file, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["latent_dim"] == 24 and info["horizon"] == 7 and info["solver"] == "daqp"
     # the default preset is what the experiments fly: 5 soft limits (roll, pitch, vx, vy, vz), one slack each,
-    # from the vehicle (tilt: 20 % thrust margin) and the model's training speeds (x 1.25: s_half 3, 2 here)
-    tilt = float(np.arccos(1.2 / PELICAN.thrust_to_weight))
+    # from the vehicle (tilt: 60 % of the thrust beyond the weight holds altitude) and the model's training
+    # speeds (x 1.25: s_half 3, 2 here)
+    tilt = float(np.arccos(1.0 / (1.0 + 0.6 * (PELICAN.thrust_to_weight - 1.0))))
     assert info["preset"] == "default"
     assert info["state_limits"] == pytest.approx({"roll": tilt, "pitch": tilt, "vx": 3.75, "vy": 3.75, "vz": 2.5})
     assert info["variables"] == 28 + 5 and info["constraints"] == 2 * 7 * 5 and info["hessian_shape"] == [33, 33]

@@ -65,12 +65,17 @@ def test_presets_derive_the_envelope_from_the_vehicle_and_the_model(km):
     from dkmpc.control.presets import envelope, preset_pilot, tilt_limit_rad
     from dkmpc.plant.profiles import CRAZYFLIE, PELICAN
 
-    # known answers: arccos(1.2 / thrust-to-weight); a stronger vehicle may tilt further
-    assert tilt_limit_rad(PELICAN) == pytest.approx(np.arccos(1.2 / PELICAN.thrust_to_weight))
+    # known answers: holding altitude at the limit takes 60 % of the thrust beyond the weight,
+    # 1 / cos(tilt) = 1 + 0.6 (T/W - 1); a stronger vehicle may tilt further
+    assert tilt_limit_rad(PELICAN) == pytest.approx(np.arccos(1.0 / (1.0 + 0.6 * (PELICAN.thrust_to_weight - 1.0))))
+    assert np.degrees(tilt_limit_rad(PELICAN)) == pytest.approx(47.2, abs=0.1)  # T/W 1.79
     strong = PELICAN.replace(rotor_speed_max_rad_s=1200.0)
     assert tilt_limit_rad(strong) > tilt_limit_rad(PELICAN) > 0.0
-    weak = PELICAN.replace(rotor_speed_max_rad_s=PELICAN.hover_speed_rad_s * 1.05)
-    assert tilt_limit_rad(weak) == 0.0  # cannot keep the margin at any tilt
+    # a vehicle that lifts only 1.29 x its weight keeps 31 deg (a fixed 20 % margin left it 21 deg)
+    heavy = PELICAN.replace(mass_kg=PELICAN.mass_kg * PELICAN.thrust_to_weight / 1.287)
+    assert np.degrees(tilt_limit_rad(heavy)) == pytest.approx(31.4, abs=0.1)
+    weak = PELICAN.replace(rotor_speed_max_rad_s=PELICAN.hover_speed_rad_s * 1.001)
+    assert 0.0 < tilt_limit_rad(weak) < np.radians(3.0)  # barely hovers: barely tilts
     m = km.hover(rotor_states=True)  # its scaler: vx, vy half range 3 m/s, vz 2 m/s, centred at 0
     env = envelope(m, CRAZYFLIE)
     assert env.speed_xy_m_s == pytest.approx(1.25 * 3.0) and env.speed_z_m_s == pytest.approx(1.25 * 2.0)
@@ -85,8 +90,14 @@ def test_presets_derive_the_envelope_from_the_vehicle_and_the_model(km):
     assert not isinstance(
         preset_pilot(m, 10, "default", PELICAN, observer=False).controller.inner, DisturbanceRejection
     )
-    with pytest.raises(ConfigError, match="thrust-to-weight"):
-        envelope(m, weak)
+    assert envelope(m, weak).tilt_rad == pytest.approx(tilt_limit_rad(weak))  # flies, barely tilting
+    # the pilot says its tilt limit; a comparison's tighter one replaces the vehicle's (obstacles: a share)
+    assert pilot.tilt_limit_rad == pytest.approx(tilt_limit_rad(PELICAN))
+    assert preset_pilot(m, 10, "default", PELICAN, tilt_rad=0.3).tilt_limit_rad == pytest.approx(0.3)
+    assert preset_pilot(m, 10, "obstacles", PELICAN, tilt_rad=0.3).tilt_limit_rad == pytest.approx(0.4 * 0.3)
+    assert preset_pilot(m, 10, "plain").tilt_limit_rad is None
+    with pytest.raises(ConfigError, match="tilt_rad"):
+        preset_pilot(m, 10, "default", PELICAN, tilt_rad=2.0)
 
 
 def test_paper_preset_is_the_papers_cost_and_nothing_else(km):

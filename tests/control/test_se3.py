@@ -101,3 +101,38 @@ def test_bad_shapes():
         c.compute(np.zeros(11), np.zeros((2, 12)))
     with pytest.raises(ConfigError):
         c.compute(np.zeros(12), np.zeros((2, 11)))
+
+
+def test_a_tilt_limit_keeps_a_far_set_point_within_it():
+    """A 5 m step asks RotorPy's position loop for more tilt than 0.25 rad: capped, the flight stays within
+    it (the attitude loop lags a little) and still gets there; uncapped (the negative control) it tilts far more."""
+
+    def ref(k):
+        r = np.zeros((2, 12))
+        r[:, 0] = 5.0
+        r[:, 2] = 1.0
+        return r
+
+    x0 = np.zeros(12)
+    x0[2] = 1.0
+    capped, _ = _closed_loop(SE3Controller(tilt_max_rad=0.25), ref, x0, 500)
+    free, _ = _closed_loop(SE3Controller(), ref, x0, 500)
+    tilt = lambda xs: np.arccos(np.cos(xs[:, 3]) * np.cos(xs[:, 4]))
+    assert tilt(capped).max() < 0.25 + 0.02
+    assert tilt(free).max() > 0.4
+    assert abs(capped[-1, 0] - 5.0) < abs(5.0 - x0[0])  # on its way
+
+
+def test_the_capped_force_is_the_cone_edge_and_an_inside_one_is_untouched():
+    c = SE3Controller(tilt_max_rad=0.3)
+    flat = c.flat_output(np.zeros((2, 12)))
+    x = np.zeros(12)
+    x[0] = -5.0  # far behind: the position loop pulls hard along +x
+    fb = -c._ctrl.kp_pos * (x[0:3] - flat["x"]) - c._ctrl.kd_pos * (x[6:9] - flat["x_dot"])
+    a = fb + c.capped_flat_output(x, flat)["x_ddot"] + np.array([0.0, 0.0, c._ctrl.g])
+    assert np.arctan2(np.hypot(a[0], a[1]), a[2]) == pytest.approx(0.3)
+    assert a[2] == pytest.approx(c._ctrl.g) and a[1] == pytest.approx(0.0)  # the vertical kept, the direction too
+    x[0] = -0.01
+    assert c.capped_flat_output(x, flat) is flat
+    with pytest.raises(ConfigError, match="tilt_max_rad"):
+        SE3Controller(tilt_max_rad=1.6)

@@ -154,9 +154,9 @@ def test_stabilize_in_a_world(tmp_path, capsys):
 def test_robustness_command(tmp_path, capsys):
     out = tmp_path / "rb"
     rc = main(["robustness", "--conditions", "calm,wind3+mass+20", "--scenarios", "hover", "--controllers", "se3",
-               "--seeds", "2", "--duration-s", "0.3", "--workers", "1", "--out", str(out), "--json"])  # fmt: skip
+               "--seeds", "2", "--duration-s", "0.3", "--workers", "1", "--out", str(out)])  # fmt: skip
     assert rc == 0
-    m = json.loads(capsys.readouterr().out)
+    m = json.loads((out / "metrics.json").read_text())
     assert [r["condition"] for r in m["rows"]] == ["calm", "wind3+mass+20"]  # nothing random: one seed each
     assert (out / "report.md").is_file() and (out / "metrics.json").is_file() and len(list(out.glob("*.png"))) == 3
     assert main(["robustness", "--conditions", "calm", "--out", str(out)]) == 2
@@ -180,7 +180,8 @@ def test_ray_missing_is_one_line(monkeypatch):
 
 def test_settings_reach_the_controllers():
     from dkmpc.cli import build_parser
-    from dkmpc.cli.experiments import _controllers, pilot_settings
+    from dkmpc.cli.pilots import controller_spec as _controllers
+    from dkmpc.cli.pilots import pilot_settings
 
     parser = build_parser()
     on = _controllers(parser.parse_args(["track", "--out", "o"]))
@@ -265,10 +266,10 @@ def test_robustness_flies_the_plant_apart_from_the_vehicle_believed(tmp_path, ca
 
     heavy = _vehicle_toml(tmp_path / "heavy.toml", name="heavy", mass_kg=1.25 * PELICAN.mass_kg)
     base = ["robustness", "--conditions", "calm", "--scenarios", "hover", "--controllers", "se3", "--seeds", "1",
-            "--duration-s", "2", "--workers", "1", "--json", "--vehicle", "pelican"]  # fmt: skip
+            "--duration-s", "2", "--workers", "1", "--vehicle", "pelican"]  # fmt: skip
     offsets = {}
     for label, extra in (("nominal", []), ("heavy", ["--plant", str(heavy)])):
         assert main([*base, *extra, "--out", str(tmp_path / label)]) == 0
-        (row,) = json.loads(capsys.readouterr().out)["rows"]
+        (row,) = json.loads((tmp_path / label / "metrics.json").read_text())["rows"]
         offsets[label] = row["steady_offset_m"]
     assert offsets["heavy"] > 10 * offsets["nominal"] and offsets["heavy"] > 0.05  # SE3 believes the Pelican: it sags

@@ -9,7 +9,7 @@ from dkmpc.errors import ConfigError
 from dkmpc.experiments.common import World, fly_all, hover_at, signals_of
 from dkmpc.experiments.setup import ControllerSpec, PlantSpec
 from dkmpc.experiments.track import build_path, track
-from dkmpc.plant.profiles import PELICAN
+from dkmpc.plant.profiles import CRAZYFLIE, PELICAN
 from dkmpc.plant.wind import ConstantWind, DrydenGusts
 from dkmpc.sim.references import circle, figure_eight, helix, lissajous, step_sequence
 from dkmpc.sim.sensors import SensorModel
@@ -196,3 +196,29 @@ def test_a_reference_that_starts_moving_is_joined_on_the_move(tmp_path, fakes, m
     ctrl = {"pd": lambda h: fakes.pilot(fakes.FakePD(horizon=h))}
     fly_references(ctrl, World(fakes.FakePlant, SignalChain()), {"moving": ref}, tmp_path, horizon=2, seed=0)
     assert len(starts) == 1 and np.allclose(starts[0][6:9], [3.0, 0.5, 0.0], atol=1e-6)
+
+
+def test_a_comparison_flies_the_tightest_tilt_limit_and_says_whose():
+    import math
+
+    from dkmpc.control.presets import tilt_limit_rad
+
+    heavy = PlantSpec(mass_scale=1.25, thrust_scale=0.9).true_vehicle()  # lifts 1.29 x its weight
+    spec = ControllerSpec(names=("dkmpc", "nmpc_fast", "se3"), vehicle=PELICAN, plant=heavy)
+    assert spec.tilt_limits_rad() == {"dkmpc": tilt_limit_rad(heavy), "nmpc_fast": tilt_limit_rad(PELICAN)}
+    assert spec.shared_tilt_rad() == (tilt_limit_rad(heavy), "dkmpc")
+    assert math.degrees(tilt_limit_rad(heavy)) < math.degrees(tilt_limit_rad(PELICAN)) - 10
+    note = spec.envelope_note()
+    assert "dkmpc's, the tightest" in note and f"{math.degrees(tilt_limit_rad(heavy)):.0f} deg" in note
+    # without DK-MPC, NMPC's belief sets it; SE3 alone flies its vehicle's rule
+    others = ControllerSpec(names=("nmpc_fast", "se3"), vehicle=PELICAN, plant=heavy)
+    assert others.shared_tilt_rad() == (tilt_limit_rad(PELICAN), "nmpc_fast")
+    se3 = ControllerSpec(names=("se3",), vehicle=CRAZYFLIE)
+    assert se3.shared_tilt_rad() == (tilt_limit_rad(CRAZYFLIE), "se3")
+    pilot = se3.factories()["se3"](1)
+    assert pilot.tilt_limit_rad == tilt_limit_rad(CRAZYFLIE) == pilot.controller.tilt_max_rad
+    # 'own': each its own, SE3 none (the negative control)
+    own = ControllerSpec(names=("se3",), vehicle=CRAZYFLIE, envelope="own")
+    assert own.shared_tilt_rad() is None and own.factories()["se3"](1).tilt_limit_rad is None
+    with pytest.raises(ConfigError, match="envelope"):
+        ControllerSpec(envelope="loose")

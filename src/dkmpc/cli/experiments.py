@@ -3,22 +3,28 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
 
 from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
-from dkmpc.cli.world import add_plant_flag, add_world_flags, plant_spec, plant_vehicle
+from dkmpc.cli.pilots import (
+    DEFAULT_CONTROLLERS,
+    add_pilot_settings,
+    add_runner,
+    add_vehicle_flag,
+    believed_vehicle,
+    controller_names,
+    controller_spec,
+    ray_address,
+)
+from dkmpc.cli.world import add_plant_flag, add_world_flags, plant_spec
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, CONTROLLER_NAMES, ControllerSpec, PlantSpec
-from dkmpc.plant.profiles import PELICAN, vehicle_profile
-from dkmpc.plant.vehicle import Vehicle
 
 #: What a task writes into its output folder.
 TASK_PATTERNS = ("metrics.json", "*.png")
@@ -26,7 +32,6 @@ TASK_PATTERNS = ("metrics.json", "*.png")
 ROBUSTNESS_PATTERNS = ("metrics.json", "report.md", "*.png")
 #: What the demo writes into its output folder.
 DEMO_PATTERNS = ("report.md", "report.html", "summary.json", "data/*", "models/*", "evaluate/**/*", "tasks/**/*")
-DEFAULT_CONTROLLERS = ("dkmpc", "nmpc_fast", "se3")
 #: The built-in paths of ``track --path`` (experiments.track.PATH_SIZES_M).
 PATH_NAMES = ("circle", "figure_eight", "helix", "lissajous")
 
@@ -49,102 +54,10 @@ def _condition_list(s: str) -> list[str]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _names(args: argparse.Namespace) -> list[str]:
-    return list(args.controllers or DEFAULT_CONTROLLERS)
-
-
-#: The ``--set`` keys of the tasks beside ``dkmpc.FIELD`` and ``nmpc.FIELD``.
-PILOT_SWITCHES = ("integral", "observer")
-
-
-def pilot_settings(pairs) -> dict[str, Any]:
-    """``--set`` of a task: ``integral``, ``observer`` (true/false), ``dkmpc.FIELD`` (a
-    :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig` field) and ``nmpc.FIELD`` (an
-    :class:`~dkmpc.control.nmpc.NMPCConfig` field), checked here: a bad one is refused before any work.
-
-    Returns:
-        ``{"integral": bool, "observer": bool, "dkmpc": {...}, "nmpc": {...}}``.
-
-    Raises:
-        ConfigError: an unknown key or a value its config refuses.
-    """
-    given = a.settings(pairs)
-    out: dict[str, Any] = {"integral": True, "observer": True, "dkmpc": {}, "nmpc": {}}
-    for key, value in given.items():
-        part, dot, field = key.partition(".")
-        if not dot and key in PILOT_SWITCHES:
-            if not isinstance(value, bool):
-                raise ConfigError(f"--set {key}={value!r}: expected true or false")
-            out[key] = value
-        elif dot and part in ("dkmpc", "nmpc") and field:
-            out[part][field] = value
-        else:
-            raise ConfigError(
-                f"--set {key}: unknown; expected {', '.join(PILOT_SWITCHES)}, dkmpc.FIELD or nmpc.FIELD "
-                "(the fields of LatentMPCConfig and NMPCConfig, docs/CONTROL.md)"
-            )
-    if out["dkmpc"]:
-        from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
-
-        _check_fields("dkmpc", LatentMPCConfig, out["dkmpc"])
-    if out["nmpc"]:
-        from dkmpc.control.nmpc import NMPCConfig
-
-        _check_fields("nmpc", NMPCConfig, out["nmpc"])
-    return out
-
-
-def _check_fields(part: str, config: type, values: dict[str, Any]) -> None:
-    """Build ``config`` from ``values`` alone, so an unknown field or a refused value is said now."""
-    names = [f.name for f in dataclasses.fields(config) if f.name not in ("horizon", "solver")]
-    unknown = sorted(set(values) - set(names))
-    if unknown:
-        raise ConfigError(f"--set {part}.{unknown[0]}: unknown; expected one of {part}.{{{','.join(names)}}}")
-    try:
-        config(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-    except (ConfigError, TypeError, ValueError) as exc:
-        raise ConfigError(f"--set {part}.*: {exc}") from None
-
-
-def _vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:
-    """``--vehicle``, else ``--plant``, else the DK-MPC model's own vehicle when DK-MPC flies, else the Pelican."""
-    if getattr(args, "vehicle", None):
-        return vehicle_profile(args.vehicle)
-    if getattr(args, "plant", None):
-        return vehicle_profile(args.plant)
-    if "dkmpc" in names:
-        from dkmpc.experiments.setup import model_vehicle, shipped_model_path
-        from dkmpc.koopman.io import load_numpy_model
-
-        own = model_vehicle(load_numpy_model(args.model or shipped_model_path()))
-        if own is not None:
-            return own
-    return PELICAN
-
-
-def _controllers(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> ControllerSpec:
-    s = pilot_settings(args.set)
-    return ControllerSpec(
-        names=tuple(_names(args)),
-        model_path=args.model,
-        dkmpc=s["dkmpc"],
-        nmpc=s["nmpc"],
-        integral=s["integral"],
-        vehicle=vehicle,
-        observer=s["observer"],
-        plant=plant_vehicle(args),
-    )
-
-
-def _ray_address(args: argparse.Namespace) -> str | None:
-    """The Ray cluster a ``--backend ray`` run joins: Ray's own ``RAY_ADDRESS`` (none: a local Ray)."""
-    return os.environ.get("RAY_ADDRESS") or None if args.backend == "ray" else None
-
-
 def _emit(args: argparse.Namespace, metrics: dict, what: str = "metrics.json") -> int:
     from dkmpc.experiments.common import jsonable
 
-    if args.json:
+    if getattr(args, "json", False):
         print(json.dumps(jsonable(metrics)))
     else:
         print(f"wrote {args.out}/{what} and {len(metrics.get('figures', []))} figure(s)", file=sys.stderr)
@@ -171,11 +84,11 @@ def _track(args: argparse.Namespace, ctrl, plant, out, dur: dict, common: dict) 
     return track.track(ctrl, plant, out, horizon=args.horizon, references=refs, **named, **dur, **common)
 
 
-def _warn_beyond_envelope(demand: dict, vehicle) -> None:
+def _warn_beyond_envelope(demand: dict, spec: ControllerSpec) -> None:
     """One line on stderr per path that asks for more tilt than DK-MPC's soft tilt limit allows."""
-    from dkmpc.control.presets import tilt_limit_rad
-
-    limit = tilt_limit_rad(vehicle)
+    shared = spec.shared_tilt_rad()
+    limit = shared[0] if shared is not None else spec.tilt_limits_rad()["dkmpc"]
+    vehicle = spec.plant or spec.vehicle
     for name, d in demand.items():
         if d["peak_tilt_rad"] > limit:
             print(
@@ -190,13 +103,17 @@ def cmd_task(args: argparse.Namespace) -> int:
     from dkmpc.experiments import avoid, moving_target, stabilize, sweep
 
     # the controllers and the plant first: a refused combination leaves no output behind
-    vehicle = _vehicle(args, _names(args))
-    spec = _controllers(args, vehicle)
+    vehicle = believed_vehicle(args, controller_names(args))
+    spec = controller_spec(args, vehicle)
     ctrl = spec.factories(max_obstacles=AVOID_MAX_OBSTACLES if args.command == "avoid" else 0)
     plant = plant_spec(args, vehicle).factory()
     reference = args.path if isinstance(getattr(args, "path", None), str) and args.command == "track" else None
-    out = claim_output(args.out, inputs=[args.model, reference], force=args.force, folder_patterns=TASK_PATTERNS)
-    common = {"seed": args.seed, "progress": not args.json}
+    out = claim_output(
+        args.out, inputs=[args.model, reference, args.residual_model], force=args.force, folder_patterns=TASK_PATTERNS
+    )
+    if len(spec.names) > 1:
+        print(f"note: {spec.envelope_note()}", file=sys.stderr)
+    common = {"seed": args.seed, "progress": not getattr(args, "json", False)}
     # --duration-s overrides each task's own default length
     dur = {"duration_s": args.duration_s} if args.duration_s else {}
     if args.command == "stabilize":
@@ -206,7 +123,7 @@ def cmd_task(args: argparse.Namespace) -> int:
     elif args.command == "track":
         m = _track(args, ctrl, plant, out, dur, common)
         if "dkmpc" in ctrl:
-            _warn_beyond_envelope(m["demand"], plant_vehicle(args) or vehicle)
+            _warn_beyond_envelope(m["demand"], spec)
         warn_range(m)
         if args.json and len(ctrl) == 1 and len(m["paths"]) == 1:
             # one controller on one path: print that run's metrics object
@@ -227,7 +144,7 @@ def cmd_task(args: argparse.Namespace) -> int:
             path=args.path,
             backend=args.backend,
             workers=args.workers or 1,
-            address=_ray_address(args),
+            address=ray_address(args),
             **extra,
             **dur,
             **common,
@@ -262,11 +179,13 @@ def solver_status(m: dict) -> int:
 def cmd_robustness(args: argparse.Namespace) -> int:
     from dkmpc.experiments.robustness import robustness
 
-    pilots = pilot_settings(args.set)
-    out = claim_output(args.out, inputs=[args.model], force=args.force, folder_patterns=ROBUSTNESS_PATTERNS)
-    names = list(args.controllers)
-    believed = _vehicle(args, names)
-    plant = plant_vehicle(args)
+    names = controller_names(args)
+    spec = controller_spec(args, believed_vehicle(args, names))  # refused here: no output left behind
+    spec.factories()  # the model files read and checked against the vehicles before any output
+    inputs = [args.model, args.residual_model]
+    out = claim_output(args.out, inputs=inputs, force=args.force, folder_patterns=ROBUSTNESS_PATTERNS)
+    if len(names) > 1:
+        print(f"note: {spec.envelope_note()}", file=sys.stderr)
     m = robustness(
         out,
         conditions=args.conditions,
@@ -276,21 +195,12 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         seed=args.seed,
         duration_s=args.duration_s,
-        base=PlantSpec(vehicle=plant or believed),
-        pilots=ControllerSpec(
-            names=tuple(names),
-            model_path=args.model,
-            dkmpc=pilots["dkmpc"],
-            nmpc=pilots["nmpc"],
-            integral=pilots["integral"],
-            observer=pilots["observer"],
-            vehicle=believed,
-            plant=plant,
-        ),
+        base=PlantSpec(vehicle=spec.plant or spec.vehicle),
+        pilots=spec,
         backend=args.backend,
         workers=args.workers,
-        address=_ray_address(args),
-        progress=not args.json,
+        address=ray_address(args),
+        progress=True,
     )
     return _emit(args, m, "metrics.json, report.md")
 
@@ -307,45 +217,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     run_demo(out, cfg, seed=args.seed)
     print(f"report: {out}/report.md and {out}/report.html", file=sys.stderr)
     return 0
-
-
-def _add_runner(p: argparse.ArgumentParser, default_workers: str) -> None:
-    from dkmpc.experiments.runner import BACKENDS
-
-    p.add_argument(
-        "--backend",
-        choices=BACKENDS,
-        default="local",
-        help="local processes (default) or a Ray cluster ('pip install dkmpc[ray]')",
-    )
-    p.add_argument(
-        "--workers",
-        type=a.workers,
-        default=None,
-        help=f"local processes, or the CPUs of a local Ray (default {default_workers}); --backend ray joins the "
-        "cluster at RAY_ADDRESS where it is set",
-    )
-
-
-def _add_vehicle_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--vehicle",
-        default=None,
-        help="the vehicle flown (plant and controllers): a profile name or a .toml file (default: the DK-MPC "
-        "model's own vehicle, else pelican); a model of another vehicle is refused",
-    )
-
-
-def _add_pilot_settings(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--set",
-        type=a.setting,
-        action="append",
-        metavar="KEY=VALUE",
-        help="a controller setting, repeatable: integral=false or observer=false (DK-MPC and NMPC both fly "
-        "without it; on by default), dkmpc.FIELD=VALUE or nmpc.FIELD=VALUE (a field of LatentMPCConfig or "
-        "NMPCConfig, e.g. dkmpc.r_rate=0.1 or nmpc.r_input=2)",
-    )
 
 
 def _add_robustness(subparsers, names) -> None:
@@ -390,11 +261,10 @@ def _add_robustness(subparsers, names) -> None:
     )
     p.add_argument("--model", default=None, help="DK-MPC model file (default: the shipped model)")
     add_plant_flag(p)
-    _add_pilot_settings(p)
-    _add_vehicle_flag(p)
-    _add_runner(p, "the CPU count")
+    add_pilot_settings(p)
+    add_vehicle_flag(p)
+    add_runner(p, "the CPU count")
     p.add_argument("--out", required=True, help="output folder for metrics.json, report.md and figures")
-    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     add_force(p)
     p.set_defaults(func=cmd_robustness)
 
@@ -450,16 +320,17 @@ def add_commands(subparsers) -> None:
                 default=[5, 10, 15, 20, 25],
                 help="comma-separated horizons [steps] (each 1..200)",
             )
-            _add_runner(p, "1: step times measured alone")
+            add_runner(p, "1: step times measured alone")
         else:
             p.add_argument("--horizon", type=a.horizon, default=10, help="MPC horizon [steps] (1..200, default 10)")
         p.add_argument("--duration-s", type=a.duration_s, default=None, help="run length [s] (task default)")
-        _add_pilot_settings(p)
-        _add_vehicle_flag(p)
+        add_pilot_settings(p)
+        add_vehicle_flag(p)
         add_world_flags(p)
         p.add_argument("--seed", type=a.seed, default=0, help="seeds the gusts and the sensor noise (default 0)")
         p.add_argument("--out", required=True, help="output folder for metrics.json and figures")
-        p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+        if name != "sweep":  # a sweep's many runs are read from its metrics.json
+            p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
         add_force(p)
         p.set_defaults(func=cmd_task)
     _add_robustness(subparsers, names)

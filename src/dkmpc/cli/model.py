@@ -15,6 +15,8 @@ from dkmpc.errors import ConfigError
 from dkmpc.fileio import read_input_text
 from dkmpc.koopman.config import PRESETS, KoopmanConfig, preset
 
+#: The ``train --preset`` that learns NMPC's acceleration residual instead of a Koopman model.
+RESIDUAL_PRESET = "nmpc-residual"
 #: What ``evaluate`` writes into its output folder.
 EVALUATE_PATTERNS = ("metrics.json", "*.png")
 
@@ -57,7 +59,74 @@ def _apply_config_file(cfg: KoopmanConfig, path: Path) -> KoopmanConfig:
         raise ConfigError(f"--config {path}: {exc}") from None
 
 
+def _residual_config(args: argparse.Namespace):
+    """``--preset nmpc-residual``'s :class:`~dkmpc.control.nmpc.residual.ResidualConfig`: ``--config``,
+    ``--set``, ``--seed`` over the defaults."""
+    import tomllib
+    from dataclasses import asdict
+
+    from dkmpc.control.nmpc.residual import ResidualConfig
+
+    if args.split is not None:
+        raise ConfigError("--split is for the Koopman presets; the residual holds whole flights out (val_fraction)")
+    changes: dict = {}
+    if args.config:
+        path = Path(args.config)
+        text = read_input_text(path, "config file")
+        try:
+            loaded = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"--config {path}: not a readable config ({exc})") from None
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"--config {path}: a config must be an object of fields")
+        changes.update(loaded)
+    given = a.settings(args.set)
+    if args.seed is not None:
+        if "seed" in given:
+            raise ConfigError("--seed and --set seed both set seed; give one")
+        given["seed"] = args.seed
+    changes.update(given)
+    base = ResidualConfig()
+    if isinstance(changes.get("hidden"), int):
+        changes["hidden"] = [changes["hidden"]]  # hidden=32: one layer
+    try:
+        return base.replace(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
+    except ConfigError as exc:
+        raise ConfigError(f"--set/--config: {exc}; the fields: {list(asdict(base))}") from None
+
+
+def _train_residual(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    cfg = _residual_config(args)
+    if args.show_config:
+        print(json.dumps({**asdict(cfg), "hidden": list(cfg.hidden)}, indent=2))
+        return 0
+    if not args.data or not args.out:
+        raise ConfigError("train needs --data FILE and --out FILE (or --show-config)")
+    out = claim_output(args.out, inputs=[args.data], force=args.force)
+    from dkmpc.control.nmpc.residual import fit_residual, save_residual
+    from dkmpc.data.loaders import load_flights
+    from dkmpc.koopman.fit import data_vehicle
+    from dkmpc.plant.profiles import vehicle_profile
+
+    fs = load_flights(args.data)
+    believed = vehicle_profile(args.vehicle) if args.vehicle else data_vehicle(fs)
+    model = fit_residual(fs, believed, cfg)
+    path = save_residual(out, model)
+    r = model.report
+    print(
+        f"learned NMPC's acceleration residual on {believed.name}'s {cfg.nmpc_model} model from {r['flights']} flights "
+        f"({r['samples']} samples): held-out RMSE {r['val_rmse_model_m_s2']:.3g} -> "
+        f"{r['val_rmse_with_residual_m_s2']:.3g} m/s^2; wrote {path} (fly it: --controllers nmpc_residual "
+        f"--residual-model {path})"
+    )
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.preset == RESIDUAL_PRESET:
+        return _train_residual(args)
     cfg = resolve_config(args)
     if args.show_config:
         print(json.dumps(cfg.to_dict(), indent=2))
@@ -199,7 +268,13 @@ def add_commands(subparsers) -> None:
     """Register ``dkmpc train``, ``dkmpc evaluate`` and ``dkmpc model info``."""
     p = subparsers.add_parser("train", help="train a deep Koopman model on flight logs")
     p.add_argument("--data", help="flight logs (.npz, Pelican .mat, .csv or a folder of .csv)")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="default", help="configuration (default: default)")
+    p.add_argument(
+        "--preset",
+        choices=[*sorted(PRESETS), RESIDUAL_PRESET],
+        default="default",
+        help="configuration (default: default); nmpc-residual learns NMPC's acceleration residual instead of a "
+        "Koopman model (its --vehicle: the vehicle NMPC believes, default the data's)",
+    )
     p.add_argument(
         "--config",
         metavar="FILE",

@@ -276,6 +276,8 @@ class Pilot:
         training_range: for a controller flying by a learned model, the ``{channel: [min, max]}`` its
             model was trained on (:mod:`dkmpc.koopman.ranges`; the experiments say when a flight leaves
             it), else ``None``.
+        tilt_limit_rad: the largest roll and pitch the controller flies to [rad] (soft or hard, as the
+            controller keeps it; the experiments record it beside each run), ``None``: no limit.
 
     Raises:
         ConfigError: the estimator's output does not fit the controller.
@@ -284,6 +286,7 @@ class Pilot:
     controller: Controller
     estimator: Estimator = field(default_factory=StateOnly)
     training_range: Mapping[str, Any] | None = None
+    tilt_limit_rad: float | None = None
 
     def __post_init__(self) -> None:
         if self.estimator.state_dim != self.controller.state_dim:

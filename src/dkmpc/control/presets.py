@@ -7,9 +7,11 @@ all three see the same controller (the measurements that chose them are in
 docs/CONTROL.md).
 
 The flight envelope comes from the vehicle and from what the model was trained on,
-not from constants (:func:`envelope`): the soft tilt limit keeps
-:data:`THRUST_MARGIN` of the collective thrust for holding altitude,
-``tilt <= arccos(THRUST_MARGIN / thrust_to_weight)``; the soft speed limits are the
+not from constants (:func:`envelope`): at the soft tilt limit, holding altitude takes
+:data:`TILT_THRUST_SHARE` of the thrust the vehicle has beyond its weight, the rest stays for
+climbing and attitude, ``1 / cos(tilt) = 1 + TILT_THRUST_SHARE (thrust_to_weight - 1)``
+(:func:`tilt_limit_rad`: 47 deg for the Pelican, 31 deg for one that lifts only 1.29 x its
+weight, where a fixed 20 % margin left 21 deg); the soft speed limits are the
 largest speeds in the model's training data times :data:`SPEED_MARGIN` (a linear
 latent model is only right near the states it was trained on; the vehicle itself
 is not speed-limited in any useful sense). The reference governor widens its
@@ -62,8 +64,8 @@ from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NU, NX
 
-#: Share of the collective thrust kept for altitude at the tilt limit (1.2: 20 % above the weight).
-THRUST_MARGIN = 1.2
+#: Share of the thrust beyond the weight that the tilt may take (module docstring, :func:`tilt_limit_rad`).
+TILT_THRUST_SHARE = 0.6
 #: The speed limits are the model's training speeds times this.
 SPEED_MARGIN = 1.25
 #: Soft yaw-rate limit with obstacles [rad/s] (pressed by the keep-out rows, the QP otherwise spent
@@ -117,8 +119,10 @@ class Envelope:
 
 
 def tilt_limit_rad(vehicle: Vehicle) -> float:
-    """The tilt at which the collective thrust at full rotor speed still holds :data:`THRUST_MARGIN` x the weight."""
-    return math.acos(min(1.0, THRUST_MARGIN / vehicle.thrust_to_weight))
+    """The soft tilt limit of ``vehicle`` [rad]: holding altitude there takes :data:`TILT_THRUST_SHARE` of
+    the collective thrust it has beyond its weight at full rotor speed (0 for a vehicle that cannot hover)."""
+    excess = vehicle.thrust_to_weight - 1.0
+    return math.acos(1.0 / (1.0 + TILT_THRUST_SHARE * excess)) if excess > 0 else 0.0
 
 
 def envelope(model: NumpyKoopman, vehicle: Vehicle) -> Envelope:
@@ -128,12 +132,12 @@ def envelope(model: NumpyKoopman, vehicle: Vehicle) -> Envelope:
     vz: the extremes of its training data; a heading-frame model's horizontal range covers both axes).
 
     Raises:
-        ConfigError: the model has no velocity states, or the vehicle cannot keep the thrust margin.
+        ConfigError: the model has no velocity states, or the vehicle cannot lift its weight.
     """
-    if vehicle.thrust_to_weight <= THRUST_MARGIN:
+    if vehicle.thrust_to_weight <= 1.0:
         raise ConfigError(
-            f"vehicle {vehicle.name!r} has a thrust-to-weight ratio of {vehicle.thrust_to_weight:.2f}; the presets "
-            f"keep {THRUST_MARGIN:.2f} x the weight for altitude and need more (use 'plain' and your own limits)"
+            f"vehicle {vehicle.name!r} has a thrust-to-weight ratio of {vehicle.thrust_to_weight:.2f}: it cannot "
+            "hover, and the presets derive the tilt limit from the thrust beyond the weight"
         )
     names = list(model.state_names)
     if not {"vx", "vy", "vz"} <= set(names):
@@ -156,11 +160,16 @@ def dkmpc_settings(
     preset: str = "default",
     vehicle: Vehicle = PELICAN,
     overrides: Mapping[str, Any] | None = None,
+    tilt_rad: float | None = None,
 ) -> dict[str, Any]:
     """The :class:`LatentMPCConfig` fields of ``preset`` on ``model`` flying ``vehicle`` (all but the horizon).
 
+    Args:
+        tilt_rad: the envelope's tilt instead of the vehicle's own (:func:`tilt_limit_rad`), e.g. the
+            tighter one of a comparison (``obstacles`` flies its share of it).
+
     Raises:
-        ConfigError: an unknown preset.
+        ConfigError: an unknown preset, or a tilt that is not in (0, pi/2).
     """
     if preset not in PRESETS:
         raise ConfigError(f"unknown DK-MPC preset {preset!r}; expected one of {list(PRESETS)}")
@@ -173,6 +182,10 @@ def dkmpc_settings(
         }
         return {**PAPER_COST, **bounds, **dict(overrides or {})}
     env = envelope(model, vehicle)
+    if tilt_rad is not None:
+        if not 0.0 < tilt_rad < math.pi / 2:
+            raise ConfigError(f"tilt_rad = {tilt_rad!r}; expected a tilt in (0, pi/2) rad")
+        env = Envelope(float(tilt_rad), env.speed_xy_m_s, env.speed_z_m_s)
     if preset == "obstacles":  # dodging is not racing: a share of the envelope
         f = OBSTACLE_ENVELOPE_SHARE
         env = Envelope(f * env.tilt_rad, f * env.speed_xy_m_s, f * env.speed_z_m_s)
@@ -205,9 +218,10 @@ def dkmpc_config(
     preset: str = "default",
     vehicle: Vehicle = PELICAN,
     overrides: Mapping[str, Any] | None = None,
+    tilt_rad: float | None = None,
 ) -> LatentMPCConfig:
-    """``preset`` on ``model`` at ``horizon`` as a checked :class:`LatentMPCConfig`."""
-    settings = dkmpc_settings(model, preset, vehicle, overrides)
+    """``preset`` on ``model`` at ``horizon`` as a checked :class:`LatentMPCConfig` (:func:`dkmpc_settings`)."""
+    settings = dkmpc_settings(model, preset, vehicle, overrides, tilt_rad)
     return LatentMPCConfig.from_dict({**settings, "horizon": int(horizon)})
 
 
@@ -227,7 +241,8 @@ def dkmpc_pilot(
     ``observer`` its prediction carries an observed disturbance
     (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), and the whole is wrapped in integral
     action when ``integral`` is given. ``compiled=False``: the wrappers' bookkeeping in their Python
-    reference code, not compiled (the DK-MPC step's own is ``config.compiled_step``)."""
+    reference code, not compiled (the DK-MPC step's own is ``config.compiled_step``). The pilot's
+    ``tilt_limit_rad`` is the config's soft roll limit (``None`` without one)."""
     mpc = LatentMPC(model, config)
     est = estimator_for(model.state_dim, mpc.dt_s, motor_tau_s, mpc.u_hover)
     ctrl: Controller = mpc
@@ -236,9 +251,11 @@ def dkmpc_pilot(
     if observer is not None:
         ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s), compiled)
     trained = model_training_range(model.meta, model.s_center, model.s_half, model.heading_frame)
-    if integral is None:
-        return Pilot(ctrl, est, trained)
-    return Pilot(IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max, compiled), est, trained)
+    tilt = config.state_abs_max.get("roll")
+    tilt_limit = float(tilt) if tilt is not None else None
+    if integral is not None:
+        ctrl = IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max, compiled)
+    return Pilot(ctrl, est, trained, tilt_limit)
 
 
 def preset_pilot(
@@ -251,14 +268,16 @@ def preset_pilot(
     *,
     integral: bool = True,
     observer: bool = True,
+    tilt_rad: float | None = None,
 ) -> Pilot:
     """DK-MPC as the experiments fly it: ``preset``'s config at ``horizon``, the estimator, the rotor
     feed-forward, the disturbance observer and the integral action (none of them for ``plain`` and
     ``paper``; no integral action with ``integral=False``, no observer with ``observer=False``).
-    ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's."""
+    ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's; ``tilt_rad``: the
+    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`)."""
     if motor_tau_s is None:
         motor_tau_s = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
-    cfg = dkmpc_config(model, horizon, preset, vehicle, overrides)
+    cfg = dkmpc_config(model, horizon, preset, vehicle, overrides, tilt_rad)
     if preset in ("plain", "paper"):
         return dkmpc_pilot(model, cfg, motor_tau_s)
     tilt = float(cfg.state_abs_max.get("roll", tilt_limit_rad(vehicle)))

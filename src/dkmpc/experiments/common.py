@@ -107,6 +107,7 @@ def fly_all(
             name=name,
             progress=progress,
         )
+        res.tilt_limit_rad = pilot.tilt_limit_rad
         if pilot.training_range:
             res.range_excess = range_excess(pilot.training_range, flight_columns(res.x, res.u, res.rotor_speeds))
     return out

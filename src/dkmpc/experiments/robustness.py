@@ -64,7 +64,8 @@ DEFAULT_SCENARIOS = ("hover", "steps")
 DEFAULT_HORIZONS = (10, 25)
 HOVER_POINT = (0.0, 0.0, 1.5, 0.0)
 ROW_KEYS = ("rmse_position_m", "max_error_m", "steady_offset_m", "r2_position", "solver_failures",
-            "controller_bugs", "saturated_fraction", "crashed", "crash_reason", "exit", "duration_s")  # fmt: skip
+            "controller_bugs", "saturated_fraction", "crashed", "crash_reason", "exit", "duration_s",
+            "tilt_limit_rad")  # fmt: skip
 
 
 def scenario_reference(name: str, duration_s: float, dt_s: float) -> Reference:
@@ -119,6 +120,7 @@ def fly_job(job: RobustnessJob) -> dict:
         signals=world.signals(),
         name=job.controller,
     )
+    res.tilt_limit_rad = pilot.tilt_limit_rad
     m = metrics_dict(res)
     row = {"condition": job.condition, "scenario": job.scenario, "controller": job.controller,
            "horizon": job.horizon, "seed": job.seed}  # fmt: skip

@@ -12,40 +12,34 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
-from dkmpc.control.base import Pilot
-from dkmpc.errors import ConfigError, DkmpcError
+from dkmpc.errors import ConfigError
 from dkmpc.experiments.common import ControllerFactory, World
+from dkmpc.experiments.factories import (  # noqa: F401 (re-exported: the factories' names where experiments look)
+    SHIPPED_MODEL,
+    DkmpcFactory,
+    NmpcFactory,
+    Se3Factory,
+    dkmpc_factory,
+    model_vehicle,
+    nmpc_factory,
+    se3_factory,
+    shipped_model_path,
+)
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.rotorpy_plant import RotorPyPlant
-from dkmpc.plant.vehicle import Vehicle, vehicle_differences
+from dkmpc.plant.vehicle import Vehicle
 from dkmpc.plant.wind import ConstantWind, DrydenGusts, WindField
 from dkmpc.sim.sensors import SensorModel
 from dkmpc.sim.world import SignalChain
 
 #: Controller names an experiment accepts.
-CONTROLLER_NAMES = ("dkmpc", "nmpc_fast", "nmpc_ipopt", "se3")
-#: The model file shipped inside the package (see ``make default-model``).
-SHIPPED_MODEL = "default_model.safetensors"
+CONTROLLER_NAMES = ("dkmpc", "nmpc_fast", "nmpc_ipopt", "nmpc_residual", "se3")
+#: How a comparison sets the controllers' tilt limits (:attr:`ControllerSpec.envelope`).
+ENVELOPES = ("shared", "own")
 #: Obstacle slots the controllers get in the avoid task (its scenarios have at most 3 spheres).
 AVOID_MAX_OBSTACLES = 3
-
-
-def shipped_model_path() -> Path:
-    """Path of the default model shipped with the package.
-
-    Raises:
-        DkmpcError: the package was installed without it.
-    """
-    path = Path(str(resources.files("dkmpc") / "assets" / SHIPPED_MODEL))
-    if not path.is_file():
-        raise DkmpcError(f"the shipped model {path} is missing; regenerate it with 'make default-model'")
-    return path
-
-
 #: The strongest mean wind per axis and gust intensity a :class:`PlantSpec` takes [m/s].
 MAX_WIND_M_S = 30.0
 MAX_GUST_M_S = 20.0
@@ -197,6 +191,14 @@ class ControllerSpec:
             believe; the plant's nominal vehicle unless ``plant`` is given.
         plant: the vehicle the plant simulates where it differs from ``vehicle`` (``None``: the same).
             DK-MPC flies by it: its model learned that vehicle, and a model of another one is refused.
+        envelope: ``"shared"``: every controller flies the same tilt limit, the tightest of the
+            controllers' own (:meth:`tilt_limits_rad`, :meth:`shared_tilt_rad`); ``"own"``: DK-MPC its
+            vehicle's (:func:`~dkmpc.control.presets.tilt_limit_rad`), NMPC the same rule on the vehicle it
+            believes, SE3 none (RotorPy's).
+        tilt_rad: the tilt limit every controller flies, given (a comparison across several specs, as
+            ``dkmpc learning`` makes); ``None``: from ``envelope``.
+        residual_model: the learned acceleration residual ``nmpc_residual`` flies
+            (:mod:`dkmpc.control.nmpc.residual`; its vehicle must be ``vehicle``).
     """
 
     names: Sequence[str] = ("dkmpc", "nmpc_fast", "se3")
@@ -207,6 +209,9 @@ class ControllerSpec:
     vehicle: Vehicle = PELICAN
     observer: bool = True
     plant: Vehicle | None = None
+    envelope: str = "shared"
+    tilt_rad: float | None = None
+    residual_model: str | None = None
 
     def __post_init__(self) -> None:
         bad = [n for n in self.names if n not in CONTROLLER_NAMES]
@@ -214,6 +219,53 @@ class ControllerSpec:
             raise ConfigError(
                 f"controllers {list(self.names)}: expected a non-empty subset of {list(CONTROLLER_NAMES)}"
             )
+        if self.envelope not in ENVELOPES:
+            raise ConfigError(f"envelope {self.envelope!r}: expected one of {list(ENVELOPES)}")
+        if self.tilt_rad is not None and not 0.0 < self.tilt_rad < math.pi / 2:
+            raise ConfigError(f"tilt_rad = {self.tilt_rad!r}; expected a tilt in (0, pi/2) rad")
+        if "nmpc_residual" in self.names and not self.residual_model:
+            raise ConfigError(
+                "nmpc_residual needs its residual model (--residual-model FILE; train it with "
+                "'dkmpc train --preset nmpc-residual')"
+            )
+
+    def tilt_limits_rad(self) -> dict[str, float]:
+        """Each MPC's own tilt limit [rad] (:func:`~dkmpc.control.presets.tilt_limit_rad`): DK-MPC's from the
+        vehicle it flies (the plant's), NMPC's from the vehicle it believes; SE3 has none of its own."""
+        from dkmpc.control.presets import tilt_limit_rad
+
+        own = {"dkmpc": tilt_limit_rad(self.plant or self.vehicle)}
+        own.update({n: tilt_limit_rad(self.vehicle) for n in self.names if n.startswith("nmpc_")})
+        return {n: v for n, v in own.items() if n in self.names}
+
+    def shared_tilt_rad(self) -> tuple[float, str] | None:
+        """The tilt limit every controller flies with the ``shared`` envelope [rad] and whose it is (the
+        tightest of :meth:`tilt_limits_rad`; SE3 alone: its vehicle's rule), ``None`` with ``own``; the given
+        ``tilt_rad`` where there is one."""
+        if self.tilt_rad is not None:
+            return self.tilt_rad, "given"
+        if self.envelope != "shared":
+            return None
+        from dkmpc.control.presets import tilt_limit_rad
+
+        own = self.tilt_limits_rad() or {"se3": tilt_limit_rad(self.vehicle)}
+        name = min(own, key=lambda n: (own[n], n))
+        return own[name], name
+
+    def envelope_note(self) -> str:
+        """One line saying which tilt limit the controllers fly and where it comes from."""
+        shared = self.shared_tilt_rad()
+        if shared is None:
+            own = ", ".join(f"{n} {math.degrees(v):.0f} deg" for n, v in self.tilt_limits_rad().items())
+            return f"each controller flies its own tilt limit ({own or 'none'}; SE3 none)"
+        tilt, whose = shared
+        if whose == "given":
+            return f"every controller flies the given tilt limit of {math.degrees(tilt):.0f} deg ({tilt:.3f} rad)"
+        vehicle = (self.plant or self.vehicle) if whose == "dkmpc" else self.vehicle
+        return (
+            f"every controller flies a tilt limit of {math.degrees(tilt):.0f} deg ({tilt:.3f} rad): {whose}'s, the "
+            f"tightest, from {vehicle.name}'s thrust-to-weight of {vehicle.thrust_to_weight:.2f}"
+        )
 
     def factories(self, max_obstacles: int = 0) -> dict[str, ControllerFactory]:
         """name -> ``f(horizon) -> Controller``.
@@ -223,6 +275,8 @@ class ControllerSpec:
                 them only with IPOPT, so with obstacles every NMPC flies as
                 ``nmpc_ipopt`` (named so in the results).
         """
+        shared = self.shared_tilt_rad()
+        tilt = shared[0] if shared is not None else None
         out: dict[str, ControllerFactory] = {}
         for name in self.names:
             if name == "dkmpc":
@@ -233,162 +287,21 @@ class ControllerSpec:
                     integral=self.integral,
                     vehicle=self.plant or self.vehicle,
                     observer=self.observer,
+                    tilt_rad=tilt,
                 )
             elif name.startswith("nmpc_"):
-                if max_obstacles:
-                    nmpc = {**self.nmpc, "max_obstacles": int(max_obstacles)}
-                    out["nmpc_ipopt"] = NmpcFactory(
-                        "ipopt", nmpc, integral=self.integral, vehicle=self.vehicle, observer=self.observer
-                    )
-                else:
-                    solver = name.removeprefix("nmpc_")
-                    out[name] = NmpcFactory(
-                        solver, self.nmpc, integral=self.integral, vehicle=self.vehicle, observer=self.observer
-                    )
+                nmpc = {**self.nmpc, "max_obstacles": int(max_obstacles)} if max_obstacles else dict(self.nmpc)
+                residual = self.residual_model if name == "nmpc_residual" else None
+                solver = "ipopt" if max_obstacles else "fast" if residual else name.removeprefix("nmpc_")
+                out[name if residual else f"nmpc_{solver}"] = NmpcFactory(
+                    solver,
+                    nmpc,
+                    integral=self.integral,
+                    vehicle=self.vehicle,
+                    observer=self.observer,
+                    tilt_rad=tilt,
+                    residual_model=residual,
+                )
             else:
-                out[name] = Se3Factory(self.vehicle)
+                out[name] = Se3Factory(self.vehicle, tilt_rad=tilt)
         return out
-
-
-def model_vehicle(model: Any) -> Vehicle | None:
-    """The vehicle a model (:class:`~dkmpc.koopman.numpy_model.NumpyKoopman`) was trained on, if its file says."""
-    facts = getattr(model, "vehicle", None)
-    return getattr(facts, "vehicle", None)
-
-
-class DkmpcFactory:
-    """``f(horizon) -> Pilot`` of DK-MPC (picklable: the model travels with it to a worker).
-
-    Args:
-        model_path: the model file (``None``: the shipped model), loaded once here.
-        overrides: :class:`~dkmpc.control.dkmpc.latent_config.LatentMPCConfig` overrides.
-        obstacles: the ``obstacles`` preset instead of ``default`` (:mod:`dkmpc.control.presets`; DK-MPC
-            as the preset flies it, its integral action included).
-        integral: ``False`` flies it without the integral action.
-        preset: another DK-MPC preset by name (e.g. ``"paper"``), instead of ``default`` / ``obstacles``.
-        vehicle: the vehicle flown (its bounds and envelope; the plant's nominal vehicle); ``None``: the
-            model's own.
-
-    Raises:
-        ConfigError: the model was trained on another vehicle than ``vehicle``.
-    """
-
-    uses_horizon = True
-
-    def __init__(
-        self,
-        model_path: str | Path | None,
-        overrides: Mapping[str, Any] | None = None,
-        *,
-        obstacles: bool = False,
-        integral: bool = True,
-        preset: str | None = None,
-        vehicle: Vehicle | None = None,
-        observer: bool = True,
-    ) -> None:
-        from dkmpc.koopman.io import load_numpy_model
-
-        self.integral = integral
-        self.observer = observer
-        self.model_path = str(model_path or shipped_model_path())
-        self.overrides = dict(overrides or {})
-        self.preset = preset or ("obstacles" if obstacles else "default")
-        self.model = load_numpy_model(self.model_path)
-        own = model_vehicle(self.model)
-        diff = vehicle_differences(own, vehicle) if vehicle is not None and own is not None else []
-        if diff and own is not None and vehicle is not None:
-            raise ConfigError(
-                f"{self.model_path}: a model of the {own.name!r} cannot fly the {vehicle.name!r} "
-                f"({'; '.join(diff[:3])}, model vs flown); fly it on its own vehicle ({own.name}) or train one on "
-                "this vehicle's flights"
-            )
-        self.vehicle = vehicle or own or PELICAN
-
-    def __call__(self, horizon: int) -> Pilot:
-        from dkmpc.control.presets import preset_pilot
-
-        return preset_pilot(
-            self.model,
-            horizon,
-            self.preset,
-            self.vehicle,
-            self.overrides,
-            integral=self.integral,
-            observer=self.observer,
-        )
-
-
-class NmpcFactory:
-    """``f(horizon) -> Pilot`` of NMPC with ``solver`` ``"ipopt"`` or ``"fast"`` on the nominal model, with
-    integral action (:data:`~dkmpc.control.presets.NMPC_INTEGRAL`) unless ``integral=False`` and DK-MPC's
-    disturbance observer (:data:`~dkmpc.control.presets.OBSERVER`) unless ``observer=False``."""
-
-    uses_horizon = True
-
-    def __init__(
-        self,
-        solver: str,
-        overrides: Mapping[str, Any] | None = None,
-        *,
-        integral: bool = True,
-        vehicle: Vehicle = PELICAN,
-        observer: bool = True,
-    ) -> None:
-        self.solver = solver
-        self.overrides = dict(overrides or {})
-        self.integral = integral
-        self.vehicle = vehicle
-        self.observer = observer
-
-    def __call__(self, horizon: int) -> Pilot:
-        from dkmpc.control.base import Controller
-        from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection
-        from dkmpc.control.nmpc import NMPC, NMPCConfig
-        from dkmpc.control.offset_free import IntegralAction
-        from dkmpc.control.presets import NMPC_INTEGRAL, OBSERVER
-
-        cfg = NMPCConfig(**{**self.overrides, "horizon": int(horizon), "solver": self.solver})
-        nmpc = NMPC(self.vehicle, config=cfg)
-        ctrl: Controller = nmpc
-        if self.observer:
-            ctrl = DisturbanceRejection(nmpc, nmpc, AccelerationObserver(OBSERVER, nmpc.dt_s))
-        if not self.integral:
-            return Pilot(ctrl)
-        return Pilot(IntegralAction(ctrl, NMPC_INTEGRAL, nmpc.u_min, nmpc.u_max))
-
-
-class Se3Factory:
-    """``f(horizon) -> Pilot`` of RotorPy's geometric controller (feed-forward on; the horizon is ignored)."""
-
-    uses_horizon = False
-
-    def __init__(self, vehicle: Vehicle = PELICAN) -> None:
-        self.vehicle = vehicle
-
-    def __call__(self, horizon: int) -> Pilot:
-        from dkmpc.control.classic.se3 import SE3Controller
-
-        return Pilot(SE3Controller(self.vehicle, feedforward=True))
-
-
-def dkmpc_factory(
-    model_path: str | Path | None,
-    overrides: Mapping[str, Any] | None = None,
-    *,
-    obstacles: bool = False,
-    integral: bool = True,
-) -> ControllerFactory:
-    """DK-MPC on the model file at ``model_path`` (:class:`DkmpcFactory`)."""
-    return DkmpcFactory(model_path, overrides, obstacles=obstacles, integral=integral)
-
-
-def nmpc_factory(
-    solver: str, overrides: Mapping[str, Any] | None = None, *, integral: bool = True
-) -> ControllerFactory:
-    """NMPC with ``solver`` (:class:`NmpcFactory`)."""
-    return NmpcFactory(solver, overrides, integral=integral)
-
-
-def se3_factory(vehicle: Vehicle = PELICAN) -> ControllerFactory:
-    """RotorPy's SE3 controller (:class:`Se3Factory`)."""
-    return Se3Factory(vehicle)

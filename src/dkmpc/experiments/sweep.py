@@ -34,6 +34,7 @@ DEFAULT_HORIZONS = (5, 10, 15, 20, 25)
 ROW_KEYS = (
     "controller",
     "horizon",
+    "tilt_limit_rad",
     "r2_position",
     "rmse_position_m",
     "max_error_m",
@@ -73,6 +74,7 @@ def fly_sweep_job(job: SweepJob) -> dict:
         name=job.name,
         progress=job.progress,
     )
+    res.tilt_limit_rad = pilot.tilt_limit_rad
     m = metrics_dict(res)
     return {k: m[k] for k in ROW_KEYS}
 

@@ -127,6 +127,8 @@ class ClosedLoopResult:
         range_excess: the channels of the flight outside the training range of the controller's model
             (:func:`dkmpc.koopman.ranges.range_excess`, filled by the experiments), empty when none or
             when the controller has no model.
+        tilt_limit_rad: the tilt limit the pilot flew with (:attr:`~dkmpc.control.base.Pilot.tilt_limit_rad`,
+            filled by the experiments), ``None``: none or not recorded.
     """
 
     controller: str
@@ -155,6 +157,7 @@ class ClosedLoopResult:
     commands: np.ndarray | None = None
     cpu_time_s: np.ndarray | None = None
     range_excess: list[dict] = field(default_factory=list)
+    tilt_limit_rad: float | None = None
 
     @property
     def n_steps(self) -> int:

@@ -5,11 +5,15 @@ RotorPy 3.0.0 implements it (``rotorpy.controllers.quadrotor_control.SE3Control`
 given the Pelican's parameters. It reads position, velocity and yaw from the
 reference (and, with ``feedforward``, the acceleration and yaw rate from finite
 differences of the reference), and returns rotor speeds. RotorPy's controller
-does not saturate; the command is clipped to the rotor-speed bounds here.
+does not saturate; the command is clipped to the rotor-speed bounds here. With a tilt
+limit, the force RotorPy's position loop asks for is kept in the cone of that tilt before
+RotorPy turns it into an attitude (:meth:`SE3Controller.capped_flat_output`), so a comparison
+can fly SE3 in the same envelope as the MPCs.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -33,6 +37,7 @@ class SE3Controller:
         kp_pos, kd_pos: ``(3,)`` position/velocity gains [1/s^2, 1/s]
             (default RotorPy's ``[6.5, 6.5, 15]``, ``[4, 4, 9]``).
         kp_att, kd_att: attitude gains [1/s^2, 1/s] (default RotorPy's 310, 57).
+        tilt_max_rad: the largest tilt of the commanded thrust [rad] (``None``: RotorPy's, unlimited).
     """
 
     def __init__(
@@ -44,9 +49,13 @@ class SE3Controller:
         kd_pos: np.ndarray | None = None,
         kp_att: float | None = None,
         kd_att: float | None = None,
+        tilt_max_rad: float | None = None,
     ) -> None:
         if not dt_s > 0:
             raise ConfigError(f"dt_s = {dt_s}; expected > 0")
+        if tilt_max_rad is not None and not 0.0 < tilt_max_rad < math.pi / 2:
+            raise ConfigError(f"tilt_max_rad = {tilt_max_rad!r}; expected a tilt in (0, pi/2) rad")
+        self.tilt_max_rad = None if tilt_max_rad is None else float(tilt_max_rad)
         self.vehicle = vehicle
         self.dt_s = float(dt_s)
         self.horizon: int | None = None  # feedback with feed-forward: no prediction horizon
@@ -90,6 +99,24 @@ class SE3Controller:
             "yaw_dot": yaw_dot,
         }
 
+    def capped_flat_output(self, x: np.ndarray, flat: dict) -> dict:
+        """``flat`` with its acceleration changed so that the force RotorPy's position loop computes from it,
+        ``m (-kp e_p - kd e_v + x_ddot + g e_z)``, tilts at most :attr:`tilt_max_rad` from the vertical;
+        ``flat`` itself where it already does (or without a limit)."""
+        if self.tilt_max_rad is None:
+            return flat
+        c = self._ctrl
+        feedback = -c.kp_pos * (x[0:3] - flat["x"]) - c.kd_pos * (x[6:9] - flat["x_dot"])
+        accel = feedback + flat["x_ddot"] + np.array([0.0, 0.0, c.g])
+        up = max(float(accel[2]), 1e-3 * c.g)  # a force pointing down: no tilt can make it, keep it upright
+        room = up * math.tan(self.tilt_max_rad)
+        horizontal = float(np.hypot(accel[0], accel[1]))
+        if accel[2] >= up and horizontal <= room:
+            return flat
+        scale = room / horizontal if horizontal > room else 1.0
+        capped = np.array([scale * accel[0], scale * accel[1], up])
+        return {**flat, "x_ddot": capped - feedback - np.array([0.0, 0.0, c.g])}
+
     def compute(self, x: np.ndarray, ref: np.ndarray, obstacles: ObstacleWindow | None = None) -> ControlResult:
         """One control step.
 
@@ -116,7 +143,7 @@ class SE3Controller:
             "q": euler_to_quat(x[3:6]),
             "w": x[9:12],
         }
-        out = self._ctrl.update(0.0, state, self.flat_output(ref))
+        out = self._ctrl.update(0.0, state, self.capped_flat_output(x, self.flat_output(ref)))
         u = np.asarray(out["cmd_motor_speeds"], dtype=float)
         status = Status.OK
         if not np.all(np.isfinite(u)):

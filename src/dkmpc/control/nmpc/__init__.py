@@ -72,6 +72,8 @@ class NMPC:
     Args:
         vehicle: the vehicle's constants (the prediction model's).
         config: the controller's settings.
+        residual: a learned acceleration residual added to the prediction model
+            (:class:`~dkmpc.control.nmpc.residual.ResidualModel`, learned on ``config.model`` of ``vehicle``).
 
     Attributes:
         model_states: the length of the model's state (12, or 16 with the rotor speeds).
@@ -79,11 +81,16 @@ class NMPC:
             commands it gave; the next step starts from them unless its state carries measured ones).
     """
 
-    def __init__(self, vehicle: Vehicle = PELICAN, config: NMPCConfig | None = None) -> None:
+    def __init__(self, vehicle: Vehicle = PELICAN, config: NMPCConfig | None = None, residual: Any = None) -> None:
         import casadi as ca
 
         self.vehicle = p = vehicle
         self.config = cfg = config or NMPCConfig()
+        if residual is not None and residual.nmpc_model != cfg.model:
+            raise ConfigError(
+                f"the residual corrects NMPC's {residual.nmpc_model!r} model; this NMPC flies {cfg.model!r}"
+            )
+        self.residual = residual
         self.dt_s = float(cfg.dt_s)
         self.H = self.horizon = H = cfg.horizon
         self.state_dim = NX + NU if cfg.measured_rotors else NX
@@ -99,7 +106,7 @@ class NMPC:
         self.u_min, self.u_max = np.array(lo, float), np.array(hi, float)
         self.u_hover = np.clip(p.hover_input, self.u_min, self.u_max)
         u_scale = 0.5 * (self.u_max - self.u_min)
-        F = self._step = casadi_step(p, self.dt_s, cfg.model)
+        F = self._step = casadi_step(p, self.dt_s, cfg.model, residual.casadi() if residual is not None else None)
         M = cfg.max_obstacles
         self.M = M
         q = np.array([float(cfg.q_state.get(n, 0.0)) for n in STATE_NAMES])
@@ -135,6 +142,11 @@ class NMPC:
                 g_obs.append(ca.dot(d, d) - (rad[m] + cfg.obstacle_margin_m) ** 2 + S[k * M + m])
         if M:
             J += cfg.slack_quadratic * ca.dot(S, S) + cfg.slack_linear * ca.sum1(S)
+        if cfg.tilt_max_rad is not None:  # the soft tilt limit's penalty (NMPCConfig.tilt_max_rad)
+            for k in range(1, H + 1):
+                for j in (3, 4):  # roll, pitch
+                    v = ca.fmax(0, ca.fabs(X[k][j]) - cfg.tilt_max_rad)
+                    J += cfg.slack_quadratic * v * v + cfg.slack_linear * v
         parts = [U[0]]
         for k in range(1, H + 1):
             parts += [X[k]] + ([U[k]] if k < H else [])

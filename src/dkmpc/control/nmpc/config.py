@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -59,7 +60,12 @@ class NMPCConfig:
             keep-out constraints diverged in our tests (and HPIPM's structure
             detection cannot place the slacks).
         obstacle_margin_m: extra clearance [m].
-        slack_quadratic, slack_linear: obstacle slack penalty ``rho s^2 + w s``.
+        slack_quadratic, slack_linear: obstacle slack penalty ``rho s^2 + w s``; the same penalty on the
+            tilt limit's excess.
+        tilt_max_rad: a soft limit on the predicted roll and pitch [rad] from the first predicted step on
+            (each bounded, as DK-MPC's soft limits are: the penalty ``rho v^2 + w v`` of the excess
+            ``v = max(0, |angle| - tilt_max_rad)`` in the cost, no extra variables, so the RTI's QP keeps
+            its structure); ``None`` (default): none.
     """
 
     horizon: int = 10
@@ -81,6 +87,7 @@ class NMPCConfig:
     obstacle_margin_m: float = 0.1
     slack_quadratic: float = 1e5
     slack_linear: float = 1e5
+    tilt_max_rad: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
@@ -111,6 +118,12 @@ class NMPCConfig:
         for name in ("terminal_factor", "obstacle_margin_m", "slack_linear"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"NMPCConfig.{name} = {getattr(self, name)!r}; expected >= 0")
+        if self.tilt_max_rad is not None and (
+            isinstance(self.tilt_max_rad, bool)
+            or not isinstance(self.tilt_max_rad, (int, float))
+            or not 0.0 < self.tilt_max_rad < math.pi / 2
+        ):
+            raise ConfigError(f"tilt_max_rad = {self.tilt_max_rad!r}; expected a tilt in (0, pi/2) rad")
         if self.max_obstacles and self.solver != "ipopt":
             raise ConfigError("NMPC obstacles (max_obstacles > 0) need solver='ipopt'")
         if self.max_obstacles < 0 or self.ipopt_max_iter < 1:

@@ -167,8 +167,21 @@ def casadi_body_xdot(vehicle: Vehicle, aero: bool = True):
     return ca.Function("f", [x, w], [xd], ["x", "w"], ["xdot"])
 
 
-def casadi_step(vehicle: Vehicle, dt_s: float, model: str = "full"):
-    """One step of ``model`` with the command held for ``dt_s`` (module docstring).
+def _residual_xdot(residual, x, w):
+    """What a learned residual adds to the 12-state's derivative: ``R r_b(x, w)`` in the velocity rows
+    (``residual``: ``casadi.Function`` ``(x, w) -> r_b``, :meth:`~dkmpc.control.nmpc.residual.ResidualModel.casadi`)."""
+    import casadi as ca
+
+    rot = _rotation(x)
+    r_b = residual(x, w)
+    acc = [rot[i][0] * r_b[0] + rot[i][1] * r_b[1] + rot[i][2] * r_b[2] for i in range(3)]
+    return ca.vertcat(0, 0, 0, 0, 0, 0, *acc, 0, 0, 0)
+
+
+def casadi_step(vehicle: Vehicle, dt_s: float, model: str = "full", residual=None):
+    """One step of ``model`` with the command held for ``dt_s`` (module docstring); with ``residual`` (a
+    learned acceleration residual as a ``casadi.Function`` ``(x, w) -> r_b``) its world-frame acceleration
+    is added, evaluated at the step's midpoint and held, as the aerodynamic terms are.
 
     Returns:
         ``casadi.Function('F', [s (n), u (4)], [s_next (n)])``, ``n`` :func:`state_size`: for ``"full"`` and
@@ -178,9 +191,18 @@ def casadi_step(vehicle: Vehicle, dt_s: float, model: str = "full"):
     import casadi as ca
 
     _check(model)
-    if model == "rigid":
+    if model == "rigid" and residual is None:
         return casadi_rk4(vehicle, dt_s)
     f = casadi_xdot(vehicle)  # the rigid body driven by the rotor speeds
+    if model == "rigid":  # the command is the rotor speed at once; the residual held at the midpoint
+        xs, us = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        held = _residual_xdot(residual, xs + 0.5 * dt_s * f(xs, us), us)
+        k1 = f(xs, us) + held
+        k2 = f(xs + 0.5 * dt_s * k1, us) + held
+        k3 = f(xs + 0.5 * dt_s * k2, us) + held
+        k4 = f(xs + dt_s * k3, us) + held
+        xn = xs + (dt_s / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function("F", [xs, us], [xn], ["s", "u"], ["s_next"])
     s = ca.SX.sym("s", NX + NU)
     u = ca.SX.sym("u", NU)
     x, w0 = s[:NX], s[NX:]
@@ -193,6 +215,8 @@ def casadi_step(vehicle: Vehicle, dt_s: float, model: str = "full"):
     if model == "full" and has_aero(vehicle):  # the aerodynamic terms at the step's midpoint, held
         a0 = _aero_xdot(vehicle, x, w0)
         aero = _aero_xdot(vehicle, x + 0.5 * dt_s * (r1 + a0), w_half)
+    if residual is not None:
+        aero = aero + _residual_xdot(residual, x + 0.5 * dt_s * (r1 + aero), w_half)
     k1 = r1 + aero
     k2 = f(x + 0.5 * dt_s * k1, w_half) + aero
     k3 = f(x + 0.5 * dt_s * k2, w_half) + aero
