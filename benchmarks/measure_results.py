@@ -47,6 +47,13 @@ MEASUREMENTS = {
     "demo": Measurement(
         "demo", "Headline: dkmpc demo", ["dkmpc", "demo", "--out", "{work}/demo", "--force"], "{work}/demo/summary.json"
     ),
+    "learning": Measurement(
+        "learning",
+        "Learning on vehicles unlike their profile: dkmpc learning (a reduced plan)",
+        ["dkmpc", "learning", "--seeds", "2", "--minutes", "5,15", "--speeds-m-s", "1,2,3", "--paths"]
+        + ["circle,figure_eight", "--conditions", "calm", "--horizons", "10", "--out", "{work}/learning", "--force"],
+        "{work}/learning/metrics.json",
+    ),
     "evaluate_shipped": Measurement(
         "evaluate",
         "Open-loop prediction of the shipped model",

@@ -132,7 +132,8 @@ def test_nmpc_with_the_learned_residual_tracks_the_unlike_vehicle_closer_than_no
     from dkmpc.experiments.track import build_path
     from dkmpc.sim.metrics import metrics_dict
 
-    path = save_residual(tmp_path / "r.safetensors", fit_residual(flights, PELICAN, ResidualConfig(hidden=(16,), epochs=30, batch_size=64, lr=1e-2, seed=1)))
+    cfg = ResidualConfig(hidden=(16,), epochs=30, batch_size=64, lr=1e-2, seed=1)
+    path = save_residual(tmp_path / "r.safetensors", fit_residual(flights, PELICAN, cfg))
     world = PlantSpec(drag_scale=3, motor_tau_scale=2, mass_scale=1.25, thrust_scale=0.9)
     ref = build_path("circle", 3.0, 0.01, 1.5, 2.0)
     rmse = {}
@@ -160,7 +161,7 @@ def test_nmpc_keeps_a_soft_tilt_limit_and_says_it():
     ref = step_sequence(np.array([[4.0, 0.0, 1.5, 0.0]]), 2.5, 0.01)
     x0 = np.zeros(12)
     x0[2] = 1.5
-    tilt = lambda r: float(np.max(np.maximum(np.abs(r.x[:, 3]), np.abs(r.x[:, 4]))))  # noqa: E731
+    tilt = lambda r: float(np.max(np.maximum(np.abs(r.x[:, 3]), np.abs(r.x[:, 4]))))
     capped, pilot = _fly(ControllerSpec(names=("nmpc_fast",), tilt_rad=0.2), PlantSpec().factory(), ref, x0)
     free, free_pilot = _fly(ControllerSpec(names=("nmpc_fast",), envelope="own"), PlantSpec().factory(), ref, x0)
     assert pilot.tilt_limit_rad == 0.2 and free_pilot.tilt_limit_rad is None

@@ -73,3 +73,33 @@ def test_the_experiment_flies_every_controller_on_each_drawn_vehicle(tmp_path):
     assert len(list((out / "models").glob("*.safetensors"))) == 2 and (out / "data" / "vehicle-4.npz").is_file()
     assert [t["kind"] for t in m["training"]] == ["dkmpc", "nmpc_residual"]
     assert np.isfinite(m["training"][1]["val_rmse_with_residual_m_s2"])
+
+
+def test_results_page_renders_the_experiment_from_its_json(tmp_path):
+    from pathlib import Path
+
+    from dkmpc.experiments.results_cells import Shortfalls
+    from dkmpc.experiments.results_data import Result, make_result
+    from dkmpc.experiments.results_tasks import learning as render
+
+    summary = []
+    for name, minutes, rmse in (("dkmpc", 5.0, 0.4), ("nmpc_residual", 5.0, 0.9), ("nmpc_fast", None, 1.7),
+                                ("nmpc_oracle", None, 0.2)):  # fmt: skip
+        summary.append({"controller": name, "minutes": minutes, "path": "circle", "peak_speed_m_s": 2.0,
+                        "condition": "calm", "horizon": 10, "runs": 2, "crashes": 0,
+                        "rmse_cm": {"median": rmse, "min": rmse, "max": rmse}})  # fmt: skip
+    plan = {"profile": "pelican", "ranges": {"mass_scale": [0.8, 1.3]}, "minutes": [5.0], "paths": ["circle"],
+            "conditions": ["calm"], "horizons": [10], "speeds_m_s": [2.0], "flight_s": 40.0, "run_s": 12.0}  # fmt: skip
+    produced = {"machine": {"cpu": "test CPU"}, "plan": plan, "summary": summary,
+                "vehicles": [{"seed": 0, "scales": {"mass_scale": 1.1}, "thrust_to_weight": 1.6}]}  # fmt: skip
+    r = Result(Path("learning.json"), make_result("learning", produced, "dkmpc learning --out X"))
+    sf = Shortfalls()
+    text = "\n".join(render(r, sf))
+    assert "| 2 | 0.20 | **0.40** | 0.90 | 1.70 | `dkmpc, 5 min` |" in text  # the oracle beside, unranked
+    assert "mass 0.8-1.3x" in text and "| 0 | 1.10 | 1.60 |" in text
+    assert not sf.items  # DK-MPC ahead: no shortfall
+    # the negative control: nominal NMPC ahead is said in the shortfalls
+    summary[2]["rmse_cm"]["median"] = 0.3
+    sf = Shortfalls()
+    r = Result(Path("learning.json"), make_result("learning", produced, "dkmpc learning --out X"))
+    assert "**0.30** | `nmpc_fast` |" in "\n".join(render(r, sf)) and len(sf.items) == 1

@@ -276,7 +276,9 @@ def learning(
     """
     from dkmpc.control.presets import tilt_limit_rad
     from dkmpc.experiments.learning_report import learning_figures, learning_markdown, summarize
+    from dkmpc.machine import machine_facts
 
+    machine = machine_facts()  # first: its load average is the one the run started under
     out = prepare_out(out_dir)
     run = {"backend": backend, "workers": workers, "address": address, "progress": progress}
     worlds = draw_worlds(plan.profile, plan.seeds, plan.ranges)
@@ -286,7 +288,7 @@ def learning(
     data = [
         DataJob(s, w, most, str(out / "data" / f"vehicle-{s}.npz"), plan.flight_s) for s, w in zip(plan.seeds, worlds)
     ]
-    run_jobs(simulate_job, data, desc="vehicles simulated", **run)
+    run_jobs(simulate_job, data, desc="vehicles simulated", unit="vehicle", **run)
     train = [
         TrainJob(
             kind,
@@ -300,7 +302,7 @@ def learning(
         for m in plan.minutes
         for kind in LEARNED
     ]
-    trained = run_jobs(train_job, train, desc="models trained", **run)
+    trained = run_jobs(train_job, train, desc="models trained", unit="model", **run)
     fly = []
     for d, world in zip(data, worlds):
         tilt = min(tilt_limit_rad(true_vehicle(world, d.seed)), tilt_limit_rad(plan.profile))
@@ -339,6 +341,7 @@ def learning(
     metrics = write_metrics(
         out,
         {
+            "machine": machine,
             "task": "learning",
             "plan": _plan_dict(plan),
             "vehicles": vehicles,

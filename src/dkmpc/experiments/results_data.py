@@ -28,6 +28,7 @@ VERSION = 1
 #: The kinds of result, in the order of the page, with the title a file of that kind gets by default.
 KINDS = {
     "demo": "Headline: dkmpc demo",
+    "learning": "Learning on vehicles unlike their profile: dkmpc learning",
     "evaluate": "Open-loop prediction",
     "control_step": "Time per control step",
     "closed_loop_step": "Step time in the closed loop",

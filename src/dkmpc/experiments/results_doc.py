@@ -26,6 +26,7 @@ RESULTS_DIR = Path("docs/results")
 OUT = Path("docs/RESULTS.md")
 RENDER: dict[str, Callable[[Result, Shortfalls], list[str]]] = {
     "demo": results_tasks.demo,
+    "learning": results_tasks.learning,
     "evaluate": results_tasks.evaluate,
     "control_step": results_bench.control_step,
     "closed_loop_step": results_bench.closed_loop_step,

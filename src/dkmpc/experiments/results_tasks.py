@@ -167,3 +167,89 @@ def demo(r: Result, sf: Shortfalls) -> list[str]:
 def evaluate(r: Result, sf: Shortfalls) -> list[str]:
     """``dkmpc evaluate --json``: the open-loop table of one model against the baselines."""
     return evaluation_table(r.results, r.title, sf)
+
+
+def learning(r: Result, sf: Shortfalls) -> list[str]:
+    """``dkmpc learning``: the drawn vehicles, then per path, condition and horizon the median RMSE over the
+    vehicles by peak speed; DK-MPC and NMPC's residual per data size and nominal NMPC ranked, the oracle
+    (NMPC told the true vehicle, which no user has) beside them, unranked."""
+    res = r.results
+    plan = res.get("plan", {})
+    summary = res.get("summary", [])
+    ranges = plan.get("ranges", {})
+    lines = [
+        f"{len(res.get('vehicles', []))} vehicles drawn around the `{plan.get('profile', DASH)}` profile (uniform in "
+        + ", ".join(f"{k.removesuffix('_scale')} {lo:g}-{hi:g}x" for k, (lo, hi) in ranges.items())
+        + f"), each with its own flights of {num(plan.get('flight_s'), 0)} s; DK-MPC (`default`) and NMPC's "
+        f"acceleration residual trained on {', '.join(f'{m:g}' for m in plan.get('minutes', []))} min of them; every "
+        f"run {num(plan.get('run_s'), 0)} s on the vehicle's true plant, all controllers in one tilt envelope (the "
+        "tighter of the drawn vehicle's and the profile's). Median position RMSE [cm] over the vehicles; a crash "
+        "is said beside it.",
+        "",
+        table(
+            ["seed", *(k.removesuffix("_scale") for k in ranges), "thrust-to-weight"],
+            [
+                [
+                    str(v.get("seed")),
+                    *(num(v.get("scales", {}).get(k), 2) for k in ranges),
+                    num(v.get("thrust_to_weight"), 2),
+                ]
+                for v in res.get("vehicles", [])
+            ],
+        ),
+    ]
+    lines = [*lines[:2], *lines[2], ""]
+    minutes = sorted({e["minutes"] for e in summary if e.get("minutes") is not None})
+    cols = [*(f"dkmpc, {m:g} min" for m in minutes), *(f"nmpc_residual, {m:g} min" for m in minutes), "nmpc_fast"]
+    index = {
+        (e["controller"], e.get("minutes"), e["path"], e["peak_speed_m_s"], e["condition"], e["horizon"]): e
+        for e in summary
+    }
+
+    def entry(col: str, *case) -> dict | None:
+        name, _, size = col.partition(", ")
+        m = float(size.removesuffix(" min")) if size else None
+        return index.get((name, m, *case))
+
+    for path in plan.get("paths", []):
+        for cond in plan.get("conditions", []):
+            for h in plan.get("horizons", []):
+                rows = []
+                for speed in plan.get("speeds_m_s", []):
+                    case = (path, speed, cond, h)
+                    es = {c: entry(c, *case) for c in cols}
+                    vals = {c: (e or {}).get("rmse_cm", {}).get("median") for c, e in es.items()}
+                    texts = {
+                        c: f"{num(vals[c], 2)} ({e['crashes']}/{e['runs']} crashed)"
+                        for c, e in es.items()
+                        if e is not None and e.get("crashes")
+                    }
+                    crashed = list(texts)
+                    oracle = entry("nmpc_oracle", *case)
+                    o_val = (oracle or {}).get("rmse_cm", {}).get("median")
+                    where = (r.title, f"{path}, {cond}, H = {h}, {speed:g} m/s")
+                    rows.append(
+                        ranked_row(
+                            [f"{speed:g}", num(o_val, 2)],
+                            cols,
+                            vals,
+                            "low",
+                            lambda v: num(v, 2),
+                            texts=texts,
+                            skip=crashed,
+                            shortfalls=sf,
+                            where=where,
+                        )
+                    )
+                lines += [f"**{path}, {cond}, H = {h}**:", ""]
+                lines += table(
+                    [
+                        "peak speed [m/s]",
+                        "`nmpc_oracle` (told the true vehicle, not ranked)",
+                        *(head(c) for c in cols),
+                        "best",
+                    ],
+                    rows,
+                )
+                lines += [""]
+    return lines

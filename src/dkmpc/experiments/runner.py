@@ -68,6 +68,7 @@ def run_jobs(
     address: str | None = None,
     progress: bool = False,
     desc: str = "flights",
+    unit: str = "flight",
 ) -> list[R]:
     """``[fn(job) for job in jobs]``, run on ``backend``.
 
@@ -78,7 +79,7 @@ def run_jobs(
         workers: local processes (default :func:`default_workers`), or the CPUs of a local Ray.
         address: the Ray cluster to join (``"auto"``, ``"ray://host:10001"``, ...); ``None``: a local Ray.
         progress: report finished jobs on stderr.
-        desc: what the progress line counts.
+        desc: what the progress line counts; unit: one job, in the progress line's words.
 
     Returns:
         The results, in the order of ``jobs``.
@@ -95,7 +96,7 @@ def run_jobs(
         raise ConfigError(f"a cluster address ({address}) needs backend 'ray'; found {backend!r}")
     jobs = list(jobs)
     n_workers = workers or default_workers()
-    bar = progress_bar(len(jobs), desc, unit="flight", enabled=progress, leave=False)
+    bar = progress_bar(len(jobs), desc, unit=unit, enabled=progress, leave=False)
     try:
         if backend == "ray":
             return _run_ray(fn, jobs, n_workers if workers else None, address, bar)
