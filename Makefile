@@ -40,7 +40,7 @@ bench: install
 results: install
 	$(BIN)/python -m dkmpc.experiments.results_doc docs/results docs/RESULTS.md
 
-# Measure again on this machine (demo, evaluation, step-time and plant benchmarks, export --verify:
+# Measure again on this machine (demo, learning, evaluation, step-time and plant benchmarks, export --verify:
 # about 8-10 min on 2 cores) into docs/results/, then render docs/RESULTS.md
 results-measure: install
 	$(BIN)/python benchmarks/measure_results.py --out docs/results --page docs/RESULTS.md
