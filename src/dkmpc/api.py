@@ -66,9 +66,11 @@ def pilot(
     """A controller by its command-line name (:data:`CONTROLLER_NAMES`), set up as the experiments fly it.
 
     Args:
-        name: ``"dkmpc"``, ``"nmpc_fast"`` (NMPC, real-time iteration), ``"nmpc_ipopt"`` or ``"se3"``.
+        name: ``"dkmpc"``, ``"nmpc_fast"`` (NMPC, real-time iteration), ``"nmpc_ipopt"``, ``"nmpc_residual"``
+            (NMPC-RTI with a learned acceleration residual) or ``"se3"``.
         horizon: the MPC horizon [steps] (SE3 has none).
-        model: DK-MPC's model file (default: the shipped model).
+        model: DK-MPC's model file (default: the shipped model); for ``nmpc_residual`` the residual's
+            (``dkmpc train --preset nmpc-residual``).
         vehicle: what the controller believes (a profile name, a TOML file or a :class:`Vehicle`; default:
             DK-MPC's model's own vehicle, else the Pelican). A DK-MPC model of another vehicle is refused.
         integral, observer: DK-MPC's and NMPC's integral action and disturbance observer (on by default).
@@ -84,7 +86,8 @@ def pilot(
         return DkmpcFactory(model_path, integral=integral, vehicle=believed, observer=observer)(int(horizon))
     spec = ControllerSpec(
         names=(name,),
-        model_path=model_path,
+        model_path=model_path if name != "nmpc_residual" else None,
+        residual_model=model_path if name == "nmpc_residual" else None,
         integral=integral,
         observer=observer,
         vehicle=vehicle_profile(vehicle or "pelican"),

@@ -106,6 +106,12 @@ def test_dkmpc_train_learns_a_residual_into_any_file_name(flights, tmp_path, cap
     model = load_residual(out)
     assert model.vehicle.name == "pelican" and model.report["config"]["seed"] == 2
     assert [w.shape for w in model.weights] == [(8, 10), (3, 8)]
+    import dkmpc
+
+    flown = dkmpc.pilot("nmpc_residual", 5, model=out)  # the script's way: the residual as the model
+    assert flown.controller.inner.inner.residual.vehicle.name == "pelican"  # integral -> observer -> NMPC
+    with pytest.raises(ConfigError, match="needs its residual model"):
+        dkmpc.pilot("nmpc_residual", 5)
     assert main([*argv, "--set", "epochs=2"]) == 2  # an earlier output is refused without --force
     assert "--force" in capsys.readouterr().err
     assert main(["train", "--preset", "nmpc-residual", "--set", "lr=2", "--show-config"]) == 2
@@ -167,3 +173,23 @@ def test_nmpc_keeps_a_soft_tilt_limit_and_says_it():
     assert pilot.tilt_limit_rad == 0.2 and free_pilot.tilt_limit_rad is None
     assert tilt(capped) < 0.2 + 0.03  # soft: a little over, never far
     assert tilt(free) > 0.35  # the negative control: a 4 m step without the limit tilts far more
+
+
+def test_a_reference_beyond_the_tilt_limit_is_cut_not_chased():
+    """A 3 m/s circle of 3 m asks 34 deg of a vehicle that lifts 1.29x its weight, whose limit is 31 deg:
+    NMPC flies it within the limit (the negative control: a linear penalty term, a kink at the limit, diverged)."""
+    from dkmpc.experiments.common import start_on
+    from dkmpc.experiments.setup import ControllerSpec
+    from dkmpc.experiments.track import build_path
+    from dkmpc.sim.metrics import metrics_dict
+
+    heavy = PlantSpec(mass_scale=1.25, thrust_scale=0.9, motor_tau_scale=2, drag_scale=3).true_vehicle()
+    ref = build_path("circle", 6.0, 0.01, 3.0, 3.0)
+    world = PlantSpec(vehicle=heavy).factory()
+    out = {}
+    for label, nmpc in (("default", {}), ("kinked", {"tilt_linear": 1e5})):
+        res, pilot = _fly(ControllerSpec(names=("nmpc_fast",), vehicle=heavy, nmpc=nmpc), world, ref, start_on(ref))
+        out[label] = (metrics_dict(res), float(np.max(np.abs(res.x[:, 3:5]))), pilot.tilt_limit_rad)
+    m, tilt, limit = out["default"]
+    assert not m["crashed"] and m["rmse_position_m"] < 0.05 and tilt < limit + 0.01
+    assert out["kinked"][0]["rmse_position_m"] > 3 * m["rmse_position_m"]

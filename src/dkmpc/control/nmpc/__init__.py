@@ -146,7 +146,7 @@ class NMPC:
             for k in range(1, H + 1):
                 for j in (3, 4):  # roll, pitch
                     v = ca.fmax(0, ca.fabs(X[k][j]) - cfg.tilt_max_rad)
-                    J += cfg.slack_quadratic * v * v + cfg.slack_linear * v
+                    J += cfg.tilt_quadratic * v * v + cfg.tilt_linear * v
         parts = [U[0]]
         for k in range(1, H + 1):
             parts += [X[k]] + ([U[k]] if k < H else [])

@@ -60,12 +60,15 @@ class NMPCConfig:
             keep-out constraints diverged in our tests (and HPIPM's structure
             detection cannot place the slacks).
         obstacle_margin_m: extra clearance [m].
-        slack_quadratic, slack_linear: obstacle slack penalty ``rho s^2 + w s``; the same penalty on the
-            tilt limit's excess.
+        slack_quadratic, slack_linear: obstacle slack penalty ``rho s^2 + w s``.
         tilt_max_rad: a soft limit on the predicted roll and pitch [rad] from the first predicted step on
-            (each bounded, as DK-MPC's soft limits are: the penalty ``rho v^2 + w v`` of the excess
-            ``v = max(0, |angle| - tilt_max_rad)`` in the cost, no extra variables, so the RTI's QP keeps
-            its structure); ``None`` (default): none.
+            (each bounded, as DK-MPC's soft limits are: the penalty ``tilt_quadratic v^2 + tilt_linear v``
+            of the excess ``v = max(0, |angle| - tilt_max_rad)`` in the cost, no extra variables, so the
+            RTI's QP keeps its structure); ``None`` (default): none.
+        tilt_quadratic, tilt_linear: that penalty's weights [1/rad^2, 1/rad]. The defaults (quadratic
+            only) held the limit to 0.4 deg on a raw 4 m step and to 0.1 deg on a circle that asks 3 deg
+            more than it allows (a 1.29 thrust-to-weight vehicle at 3 m/s on 3 m); a linear term (the
+            kink at the limit) made the one-iteration RTI diverge on that circle.
     """
 
     horizon: int = 10
@@ -88,6 +91,8 @@ class NMPCConfig:
     slack_quadratic: float = 1e5
     slack_linear: float = 1e5
     tilt_max_rad: float | None = None
+    tilt_quadratic: float = 1e5
+    tilt_linear: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
@@ -115,7 +120,7 @@ class NMPCConfig:
         for name in ("dt_s", "ipopt_tol", "slack_quadratic"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"NMPCConfig.{name} = {getattr(self, name)!r}; expected > 0")
-        for name in ("terminal_factor", "obstacle_margin_m", "slack_linear"):
+        for name in ("terminal_factor", "obstacle_margin_m", "slack_linear", "tilt_quadratic", "tilt_linear"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"NMPCConfig.{name} = {getattr(self, name)!r}; expected >= 0")
         if self.tilt_max_rad is not None and (
