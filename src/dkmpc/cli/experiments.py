@@ -22,7 +22,7 @@ from dkmpc.cli.pilots import (
     controller_spec,
     ray_address,
 )
-from dkmpc.cli.world import add_plant_flag, add_world_flags, plant_spec
+from dkmpc.cli.world import add_conditions_flag, add_horizons_flag, add_plant_flag, add_world_flags, plant_spec
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.setup import AVOID_MAX_OBSTACLES, CONTROLLER_NAMES, ControllerSpec, PlantSpec
 
@@ -43,15 +43,6 @@ def _track_paths(s: str) -> list[str] | str:
     if not names and (s.strip().lower().endswith(".csv") or os.sep in s or Path(s).exists()):
         return s
     return a.name_list(PATH_NAMES)(s)
-
-
-def _condition_list(s: str) -> list[str]:
-    from dkmpc.experiments.conditions import parse_conditions
-
-    try:
-        return [c.name for c in parse_conditions(s)]
-    except ConfigError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _emit(args: argparse.Namespace, metrics: dict, what: str = "metrics.json") -> int:
@@ -224,13 +215,7 @@ def _add_robustness(subparsers, names) -> None:
 
     text = "Monte Carlo sweep: conditions x scenarios x controllers x horizons x seeds"
     p = subparsers.add_parser("robustness", help=text, description=text)
-    p.add_argument(
-        "--conditions",
-        type=_condition_list,
-        default=list(DEFAULT_CONDITIONS),
-        help="comma-separated conditions, e.g. calm,wind6,mass+20,wind6+mass+20,gusts2,noise,delay2,noaero "
-        f"(default {','.join(DEFAULT_CONDITIONS)})",
-    )
+    add_conditions_flag(p, DEFAULT_CONDITIONS)
     p.add_argument(
         "--scenarios",
         type=a.name_list(SCENARIOS),
@@ -243,12 +228,7 @@ def _add_robustness(subparsers, names) -> None:
         default=list(DEFAULT_CONTROLLERS),
         help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)} (default {','.join(DEFAULT_CONTROLLERS)})",
     )
-    p.add_argument(
-        "--horizons",
-        type=a.number_list(a.horizon),
-        default=list(DEFAULT_HORIZONS),
-        help="comma-separated horizons [steps] (default 10,25)",
-    )
+    add_horizons_flag(p, DEFAULT_HORIZONS)
     p.add_argument(
         "--seeds", type=a.int_at_least(1, 1000, "seeds"), default=3, help="seeds per random condition (default 3)"
     )
@@ -314,12 +294,7 @@ def add_commands(subparsers) -> None:
             )
         if name == "sweep":
             p.add_argument("--path", choices=PATH_NAMES, default="circle", help="the path flown (default circle)")
-            p.add_argument(
-                "--horizons",
-                type=a.number_list(a.horizon),
-                default=[5, 10, 15, 20, 25],
-                help="comma-separated horizons [steps] (each 1..200)",
-            )
+            add_horizons_flag(p, (5, 10, 15, 20, 25))
             add_runner(p, "1: step times measured alone")
         else:
             p.add_argument("--horizon", type=a.horizon, default=10, help="MPC horizon [steps] (1..200, default 10)")

@@ -9,19 +9,11 @@ from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
 from dkmpc.cli.pilots import add_runner, ray_address
+from dkmpc.cli.world import add_conditions_flag, add_horizons_flag
 from dkmpc.errors import ConfigError
 
 #: What the experiment writes into its output folder.
 LEARNING_PATTERNS = ("metrics.json", "report.md", "*.png", "data/*", "models/*")
-
-
-def _conditions(s: str) -> list[str]:
-    from dkmpc.experiments.conditions import parse_conditions
-
-    try:
-        return [c.name for c in parse_conditions(s)]
-    except ConfigError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _plan(args: argparse.Namespace):
@@ -105,18 +97,8 @@ def add_commands(subparsers) -> None:
         default=list(DEFAULT_PATHS),
         help=f"paths, comma-separated (default {','.join(DEFAULT_PATHS)}; sizes {PATH_SIZES_M} m)",
     )
-    p.add_argument(
-        "--conditions",
-        type=_conditions,
-        default=list(DEFAULT_CONDITIONS),
-        help=f"comma-separated conditions (default {','.join(DEFAULT_CONDITIONS)})",
-    )
-    p.add_argument(
-        "--horizons",
-        type=a.number_list(a.horizon),
-        default=list(DEFAULT_HORIZONS),
-        help="comma-separated horizons [steps] (default 10,25)",
-    )
+    add_conditions_flag(p, DEFAULT_CONDITIONS)
+    add_horizons_flag(p, DEFAULT_HORIZONS)
     p.add_argument(
         "--set",
         type=a.setting,

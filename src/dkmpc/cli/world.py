@@ -21,6 +21,39 @@ def condition(s: str) -> Condition:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def condition_list(s: str) -> list[str]:
+    """``--conditions``: comma-separated condition names, each checked (no files: a sweep names its worlds)."""
+    from dkmpc.experiments.conditions import parse_conditions
+
+    try:
+        return [c.name for c in parse_conditions(s)]
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_conditions_flag(p: argparse.ArgumentParser, default: tuple[str, ...]) -> None:
+    """``--conditions NAME,...`` (robustness, learning)."""
+    p.add_argument(
+        "--conditions",
+        type=condition_list,
+        default=list(default),
+        help=f"comma-separated conditions, e.g. calm,wind6,mass+20,wind6+mass+20,gusts2,noise,delay2,noaero "
+        f"(default {','.join(default)})",
+    )
+
+
+def add_horizons_flag(p: argparse.ArgumentParser, default: tuple[int, ...]) -> None:
+    """``--horizons H,...`` (sweep, robustness, learning)."""
+    from dkmpc.cli import args as a
+
+    p.add_argument(
+        "--horizons",
+        type=a.number_list(a.horizon),
+        default=list(default),
+        help=f"comma-separated horizons [steps] (each 1..{a.MAX_HORIZON}; default {','.join(map(str, default))})",
+    )
+
+
 def plant_vehicle(args: argparse.Namespace) -> Vehicle | None:
     """``--plant``: the vehicle the plant simulates, where it is given."""
     return vehicle_profile(args.plant) if getattr(args, "plant", None) else None

@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -70,6 +71,41 @@ def start_on(reference: Reference) -> np.ndarray:
     return x0
 
 
+def fly_pilot(
+    pilot: Pilot,
+    plant_factory: PlantFactory,
+    reference: Reference,
+    x0: np.ndarray,
+    *,
+    seed: int,
+    name: str,
+    duration_s: float | None = None,
+    progress: bool = False,
+    **loop: Any,
+) -> ClosedLoopResult:
+    """Fly ``pilot`` on a fresh plant of ``plant_factory`` along ``reference`` from ``x0``, through the world's
+    signal chain (:func:`signals_of`) with a Generator seeded with ``seed``; the result records the pilot's
+    tilt limit and, for a pilot flying by a learned model, where the flight left its training range.
+    ``loop``: more of :func:`~dkmpc.sim.closed_loop.run_closed_loop`'s keywords (obstacles, arena, ...)."""
+    res = run_closed_loop(
+        plant_factory(),
+        pilot.controller,
+        reference,
+        x0,
+        estimator=pilot.estimator,
+        duration_s=reference.duration_s if duration_s is None else duration_s,
+        rng=np.random.default_rng(seed),
+        signals=signals_of(plant_factory),
+        name=name,
+        progress=progress,
+        **loop,
+    )
+    res.tilt_limit_rad = pilot.tilt_limit_rad
+    if pilot.training_range:
+        res.range_excess = range_excess(pilot.training_range, flight_columns(res.x, res.u, res.rotor_speeds))
+    return res
+
+
 def fly_all(
     controllers: Mapping[str, ControllerFactory],
     plant_factory: PlantFactory,
@@ -89,27 +125,20 @@ def fly_all(
     flies by a learned model records where the flight left that model's training range
     (``range_excess``)."""
     out = {}
-    signals = signals_of(plant_factory)
     for name, factory in controllers.items():
-        pilot = factory(horizon)
-        res = out[name] = run_closed_loop(
-            plant_factory(),
-            pilot.controller,
+        out[name] = fly_pilot(
+            factory(horizon),
+            plant_factory,
             reference,
             x0,
-            estimator=pilot.estimator,
+            seed=seed,
+            name=name,
             duration_s=duration_s,
-            rng=np.random.default_rng(seed),
-            signals=signals,
+            progress=progress,
             obstacles=obstacles,
             vehicle_radius_m=vehicle_radius_m,
             arena=arena or Arena(),
-            name=name,
-            progress=progress,
         )
-        res.tilt_limit_rad = pilot.tilt_limit_rad
-        if pilot.training_range:
-            res.range_excess = range_excess(pilot.training_range, flight_columns(res.x, res.u, res.rotor_speeds))
     return out
 
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from dkmpc.errors import ConfigError
-from dkmpc.experiments.common import prepare_out, save_figure, start_on, write_metrics
+from dkmpc.experiments.common import fly_pilot, prepare_out, save_figure, start_on, write_metrics
 from dkmpc.experiments.conditions import Condition, parse_conditions
 from dkmpc.experiments.runner import run_jobs
 from dkmpc.experiments.setup import ControllerSpec, PlantSpec
@@ -188,27 +188,13 @@ def peak_to_mean(path: str, dt_s: float, run_s: float = RUN_S) -> float:
 
 def fly_job(job: FlyJob) -> dict:
     """Fly one :class:`FlyJob` on its vehicle's true plant; returns its row."""
-    from dkmpc.sim.closed_loop import run_closed_loop
     from dkmpc.sim.metrics import metrics_dict
 
-    spec = pilots(job)
-    plant_world = Condition.parse(job.condition).apply(job.world)
-    (factory,) = spec.factories().values()
-    pilot = factory(job.horizon)
-    speed = job.peak_speed_m_s * peak_to_mean(job.path, plant_world.dt_s, job.run_s)
-    ref = build_path(job.path, job.run_s, plant_world.dt_s, speed, PATH_SIZES_M[job.path])
-    res = run_closed_loop(
-        plant_world(),
-        pilot.controller,
-        ref,
-        start_on(ref),
-        estimator=pilot.estimator,
-        duration_s=ref.duration_s,
-        rng=np.random.default_rng(job.seed),
-        signals=plant_world.signals(),
-        name=job.controller,
-    )
-    res.tilt_limit_rad = pilot.tilt_limit_rad
+    world = Condition.parse(job.condition).apply(job.world)
+    (factory,) = pilots(job).factories().values()
+    speed = job.peak_speed_m_s * peak_to_mean(job.path, world.dt_s, job.run_s)
+    ref = build_path(job.path, job.run_s, world.dt_s, speed, PATH_SIZES_M[job.path])
+    res = fly_pilot(factory(job.horizon), world.factory(), ref, start_on(ref), seed=job.seed, name=job.controller)
     m = metrics_dict(res)
     row = {
         "seed": job.seed,

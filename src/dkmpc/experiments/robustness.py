@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from dkmpc.errors import ConfigError
-from dkmpc.experiments.common import hover_at, prepare_out, save_figure, write_metrics
+from dkmpc.experiments.common import fly_pilot, hover_at, prepare_out, save_figure, write_metrics
 from dkmpc.experiments.conditions import Condition, parse_conditions
 from dkmpc.experiments.runner import run_jobs
 from dkmpc.experiments.setup import ControllerSpec, PlantSpec
@@ -38,7 +38,6 @@ from dkmpc.experiments.stabilize import DEFAULT_TARGETS
 from dkmpc.experiments.track import build_path
 from dkmpc.fileio import write_text
 from dkmpc.plots.robustness_plots import plot_crash_rate, plot_run_metric
-from dkmpc.sim.closed_loop import run_closed_loop
 from dkmpc.sim.metrics import metrics_dict
 from dkmpc.sim.references import Reference, step_sequence
 
@@ -107,20 +106,8 @@ def fly_job(job: RobustnessJob) -> dict:
     world = Condition.parse(job.condition).apply(job.base)
     spec = dataclasses.replace(job.pilots, names=(job.controller,))
     factory = spec.factories()[job.controller]
-    pilot = factory(job.horizon or 1)
     ref = scenario_reference(job.scenario, job.duration_s, world.dt_s)
-    res = run_closed_loop(
-        world(),
-        pilot.controller,
-        ref,
-        hover_at(ref),
-        estimator=pilot.estimator,
-        duration_s=ref.duration_s,
-        rng=np.random.default_rng(job.seed),
-        signals=world.signals(),
-        name=job.controller,
-    )
-    res.tilt_limit_rad = pilot.tilt_limit_rad
+    res = fly_pilot(factory(job.horizon or 1), world.factory(), ref, hover_at(ref), seed=job.seed, name=job.controller)
     m = metrics_dict(res)
     row = {"condition": job.condition, "scenario": job.scenario, "controller": job.controller,
            "horizon": job.horizon, "seed": job.seed}  # fmt: skip

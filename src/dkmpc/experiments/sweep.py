@@ -12,21 +12,18 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from dkmpc.experiments.common import (
     ControllerFactory,
     PlantFactory,
+    fly_pilot,
     hover_at,
     prepare_out,
     save_figure,
-    signals_of,
     write_metrics,
 )
 from dkmpc.experiments.runner import run_jobs
 from dkmpc.experiments.track import DEFAULT_SPEED_M_S, build_paths
 from dkmpc.plots.closed_loop_plots import plot_horizon_sweep
-from dkmpc.sim.closed_loop import run_closed_loop
 from dkmpc.sim.metrics import metrics_dict
 from dkmpc.sim.references import Reference
 
@@ -61,20 +58,16 @@ class SweepJob:
 
 def fly_sweep_job(job: SweepJob) -> dict:
     """Fly one sweep run; returns its row (:data:`ROW_KEYS`)."""
-    pilot = job.factory(job.horizon)
-    res = run_closed_loop(
-        job.plant_factory(),
-        pilot.controller,
-        job.reference,
-        hover_at(job.reference),
-        estimator=pilot.estimator,
-        duration_s=job.reference.duration_s,
-        rng=np.random.default_rng(job.seed),
-        signals=signals_of(job.plant_factory),
+    ref = job.reference
+    res = fly_pilot(
+        job.factory(job.horizon),
+        job.plant_factory,
+        ref,
+        hover_at(ref),
+        seed=job.seed,
         name=job.name,
         progress=job.progress,
     )
-    res.tilt_limit_rad = pilot.tilt_limit_rad
     m = metrics_dict(res)
     return {k: m[k] for k in ROW_KEYS}
 
