@@ -340,3 +340,30 @@ def test_cli_export_verify_reports_the_differences_and_both_python_steps(tmp_pat
         assert rep[key] > 0
     assert rep["python_over_c"] == pytest.approx(rep["python_median_us"] / rep["c_median_us"])
     assert rep["python_numpy_over_c"] == pytest.approx(rep["python_numpy_median_us"] / rep["c_median_us"])
+
+
+def test_verify_says_where_the_c_step_disagrees_and_the_command_exits_3(monkeypatch, tmp_path, capsys):
+    import json
+
+    from dkmpc.cli import main
+    from dkmpc.export import job
+    from dkmpc.export.verify import MAX_DIFF_RAD_S, disagreements
+
+    agree = {"states": 1000, "max_abs_diff_rad_s": 1e-9, "status_mismatches": 0}
+    assert disagreements(agree) == []
+    far = {**agree, "max_abs_diff_rad_s": 10 * MAX_DIFF_RAD_S, "status_mismatches": 2}
+    assert len(disagreements(far)) == 2 and "1e-05 rad/s" in disagreements(far)[0]
+
+    def fake_export(model, horizon, out, *, preset, verify, daqp_src):
+        return {"horizon": horizon, "preset": preset, "out": str(out), "verify": far}
+
+    monkeypatch.setattr(job, "run_export", fake_export)
+    model = tmp_path / "m.safetensors"
+    model.write_bytes(b"")
+    argv = ["export", "--model", str(model), "--horizon", "5", "--out", str(tmp_path / "c"), "--verify", "--json"]
+    assert main(argv) == 3
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["agrees"] is False and captured.err.count("error: ") == 2
+    far.update(agree)  # the negative control: an agreeing report exits 0
+    assert main([*argv, "--force"]) == 0
+    assert json.loads(capsys.readouterr().out)["agrees"] is True

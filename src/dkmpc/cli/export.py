@@ -10,18 +10,28 @@ from dkmpc.cli import args as a
 from dkmpc.cli.outputs import claim_output
 from dkmpc.control.presets import PRESETS
 
+#: The exit status of an export whose C step disagrees with the Python pilot (``--verify``).
+EXIT_DISAGREES = 3
+
 
 def _export(args: argparse.Namespace) -> int:
     from dkmpc.export.c_export import EXPORT_PATTERNS
     from dkmpc.export.job import run_export
+    from dkmpc.export.verify import disagreements
 
     out = claim_output(args.out, inputs=[args.model, args.daqp_src], force=args.force, folder_patterns=EXPORT_PATTERNS)
     report = run_export(args.model, args.horizon, out, preset=args.preset, verify=args.verify, daqp_src=args.daqp_src)
+    wrong = disagreements(report["verify"]) if report.get("verify") else []
+    for line in wrong:
+        print(f"error: {line}", file=sys.stderr)
+    status = EXIT_DISAGREES if wrong else 0
     if args.json:
         flat = {k: v for k, v in report.items() if k != "verify"}
         flat.update(report.get("verify", {}))
+        if report.get("verify"):
+            flat["agrees"] = not wrong
         print(json.dumps(flat))
-        return 0
+        return status
     print(f"wrote the C controller (H = {report['horizon']}, preset {report['preset']!r}) to {report['out']}/")
     print(f"  build: make -C {report['out']}   (a C99 compiler and libm; DAQP {report['daqp_version']} inside)")
     print(f"  covers: {report['covers']}")
@@ -39,7 +49,7 @@ def _export(args: argparse.Namespace) -> int:
             f"{v['step_heap_allocations']} heap allocations in the C steps",
             file=sys.stdout,
         )
-    return 0
+    return status
 
 
 def add_commands(subparsers) -> None:

@@ -224,6 +224,24 @@ def compare(c: dict, py: dict, u_min: np.ndarray, u_max: np.ndarray, warmup: int
     }
 
 
+#: The largest command difference between the C step and the Python pilot ``--verify`` accepts [rad/s].
+MAX_DIFF_RAD_S = 1e-6
+
+
+def disagreements(report: dict) -> list[str]:
+    """What a verify report (:func:`over_rounds`) says the C step got wrong: one line per breach of
+    :data:`MAX_DIFF_RAD_S` or of the statuses; empty when C and Python agree."""
+    lines = []
+    if report["max_abs_diff_rad_s"] > MAX_DIFF_RAD_S:
+        lines.append(
+            f"the C step's commands differ from the Python pilot's by up to {report['max_abs_diff_rad_s']:.3g} rad/s "
+            f"(at most {MAX_DIFF_RAD_S:g} accepted) over {report['states']} states"
+        )
+    if report.get("status_mismatches"):
+        lines.append(f"the C step's status differs from the Python pilot's on {report['status_mismatches']} states")
+    return lines
+
+
 def over_rounds(reports: list[dict]) -> dict:
     """One report of several :func:`compare` rounds of the same steps: each timing the median over the rounds
     (``python_over_c`` the ratio of the two medians).
