@@ -50,8 +50,9 @@ MEASUREMENTS = {
     "learning": Measurement(
         "learning",
         "Learning on vehicles unlike their profile: dkmpc learning (a reduced plan)",
-        ["dkmpc", "learning", "--seeds", "2", "--minutes", "5,15", "--speeds-m-s", "1,2,3", "--paths"]
-        + ["circle,figure_eight", "--conditions", "calm", "--horizons", "10", "--out", "{work}/learning", "--force"],
+        ["dkmpc", "learning", "--seeds", "2", "--minutes", "5,15", "--speeds-m-s", "1,3", "--paths"]
+        + ["circle,figure_eight", "--conditions", "calm,wind3+gusts1+noise", "--horizons", "10,25"]
+        + ["--out", "{work}/learning", "--force"],
         "{work}/learning/metrics.json",
     ),
     "evaluate_shipped": Measurement(
