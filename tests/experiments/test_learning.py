@@ -56,7 +56,21 @@ def test_the_experiment_flies_every_controller_on_each_drawn_vehicle(tmp_path):
         flight_s=10.0,
         run_s=3.0,
     )
-    m = learning(tmp_path / "out", plan, workers=1)
+    from dkmpc.cli.learning import LEARNING_PATTERNS
+    from dkmpc.cli.outputs import claim_output
+    from dkmpc.fileio import close_run_folders
+
+    claim_output(tmp_path / "out", folder_patterns=LEARNING_PATTERNS)
+    try:
+        m = learning(tmp_path / "out", plan, workers=1)
+    finally:
+        close_run_folders()
+    # the data and models the workers wrote are the run's: a rerun with --force may replace them
+    listed = json.loads((tmp_path / "out" / ".dkmpc-manifest.json").read_text())["files"]
+    assert {"data/vehicle-4.npz", "plan.json", "metrics.json"} <= set(listed)
+    assert sum(f.startswith("models/") for f in listed) == 2
+    claim_output(tmp_path / "out", force=True, folder_patterns=LEARNING_PATTERNS)
+    close_run_folders()
     rows = {r["controller"]: r for r in m["rows"]}
     assert set(rows) == {"dkmpc", "nmpc_residual", "nmpc_fast", "nmpc_oracle"}
     assert rows["dkmpc"]["minutes"] == 0.5 and rows["nmpc_fast"]["minutes"] is None

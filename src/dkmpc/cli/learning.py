@@ -13,7 +13,7 @@ from dkmpc.cli.world import add_conditions_flag, add_horizons_flag
 from dkmpc.errors import ConfigError
 
 #: What the experiment writes into its output folder.
-LEARNING_PATTERNS = ("metrics.json", "report.md", "*.png", "data/*", "models/*")
+LEARNING_PATTERNS = ("metrics.json", "plan.json", "report.md", "*.png", "data/*", "models/*")
 
 
 def _plan(args: argparse.Namespace):

@@ -21,7 +21,9 @@ speeds (the path's mean speed set so that its largest speed is the one named) in
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,12 +32,12 @@ from typing import Any
 import numpy as np
 
 from dkmpc.errors import ConfigError
-from dkmpc.experiments.common import fly_pilot, prepare_out, save_figure, start_on, write_metrics
+from dkmpc.experiments.common import fly_pilot, jsonable, prepare_out, save_figure, start_on, write_metrics
 from dkmpc.experiments.conditions import Condition, parse_conditions
 from dkmpc.experiments.runner import run_jobs
 from dkmpc.experiments.setup import ControllerSpec, PlantSpec
 from dkmpc.experiments.track import build_path
-from dkmpc.fileio import write_text
+from dkmpc.fileio import adopt_new_files, write_text
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle
 
@@ -265,7 +267,10 @@ def learning(
     from dkmpc.machine import machine_facts
 
     machine = machine_facts()  # first: its load average is the one the run started under
+    started_s = time.time()
     out = prepare_out(out_dir)
+    # the run's first write: an earlier run's files (--force) go now, before the workers write theirs
+    write_text(out / "plan.json", json.dumps(jsonable(_plan_dict(plan)), indent=2) + "\n")
     run = {"backend": backend, "workers": workers, "address": address, "progress": progress}
     worlds = draw_worlds(plan.profile, plan.seeds, plan.ranges)
     (out / "data").mkdir(exist_ok=True)
@@ -289,6 +294,7 @@ def learning(
         for kind in LEARNED
     ]
     trained = run_jobs(train_job, train, desc="models trained", unit="model", **run)
+    adopt_new_files(out, started_s)  # the data and models the workers wrote are this run's files
     fly = []
     for d, world in zip(data, worlds):
         tilt = min(tilt_limit_rad(true_vehicle(world, d.seed)), tilt_limit_rad(plan.profile))
