@@ -99,6 +99,8 @@ def believed_vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:
 
 
 def controller_spec(args: argparse.Namespace, vehicle: Vehicle = PELICAN) -> ControllerSpec:
+    """The :class:`ControllerSpec` of a task's flags: the names, the model files, ``--set`` and what the
+    controllers believe (``vehicle``) apart from what flies (``--plant``)."""
     s = pilot_settings(args.set)
     return ControllerSpec(
         names=tuple(controller_names(args)),
