@@ -43,16 +43,21 @@ def resolve_config(args: argparse.Namespace) -> KoopmanConfig:
         raise ConfigError(f"--set: {exc}") from None
 
 
-def _apply_config_file(cfg: KoopmanConfig, path: Path) -> KoopmanConfig:
-    """``cfg`` updated by the JSON or TOML config file at ``path``."""
+def _read_config_file(path: Path):
+    """The content of ``--config``: a JSON file, or TOML where its name ends in ``.toml``."""
     import tomllib
 
     text = read_input_text(path, "config file")
     try:
-        loaded = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+        return tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
         kind = "TOML" if path.suffix.lower() == ".toml" else "JSON"
         raise ConfigError(f"--config {path}: not a readable {kind} config ({exc})") from None
+
+
+def _apply_config_file(cfg: KoopmanConfig, path: Path) -> KoopmanConfig:
+    """``cfg`` updated by the JSON or TOML config file at ``path``."""
+    loaded = _read_config_file(path)
     try:
         return KoopmanConfig.from_dict(loaded, base=cfg)
     except ConfigError as exc:
@@ -62,7 +67,6 @@ def _apply_config_file(cfg: KoopmanConfig, path: Path) -> KoopmanConfig:
 def _residual_config(args: argparse.Namespace):
     """``--preset nmpc-residual``'s :class:`~dkmpc.control.nmpc.residual.ResidualConfig`: ``--config``,
     ``--set``, ``--seed`` over the defaults."""
-    import tomllib
     from dataclasses import asdict
 
     from dkmpc.control.nmpc.residual import ResidualConfig
@@ -72,11 +76,7 @@ def _residual_config(args: argparse.Namespace):
     changes: dict = {}
     if args.config:
         path = Path(args.config)
-        text = read_input_text(path, "config file")
-        try:
-            loaded = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
-        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(f"--config {path}: not a readable config ({exc})") from None
+        loaded = _read_config_file(path)
         if not isinstance(loaded, dict):
             raise ConfigError(f"--config {path}: a config must be an object of fields")
         changes.update(loaded)

@@ -21,6 +21,7 @@ speeds (the path's mean speed set so that its largest speed is the one named) in
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import time
@@ -270,7 +271,8 @@ def learning(
     started_s = time.time()
     out = prepare_out(out_dir)
     # the run's first write: an earlier run's files (--force) go now, before the workers write theirs
-    write_text(out / "plan.json", json.dumps(jsonable(_plan_dict(plan)), indent=2) + "\n")
+    plan_facts = _plan_dict(plan)
+    write_text(out / "plan.json", json.dumps(jsonable(plan_facts), indent=2) + "\n")
     run = {"backend": backend, "workers": workers, "address": address, "progress": progress}
     worlds = draw_worlds(plan.profile, plan.seeds, plan.ranges)
     (out / "data").mkdir(exist_ok=True)
@@ -280,8 +282,8 @@ def learning(
         DataJob(s, w, most, str(out / "data" / f"vehicle-{s}.npz"), plan.flight_s) for s, w in zip(plan.seeds, worlds)
     ]
     run_jobs(simulate_job, data, desc="vehicles simulated", unit="vehicle", **run)
-    train = [
-        TrainJob(
+    train = {
+        (d.seed, m, kind): TrainJob(
             kind,
             d.path,
             plan.flights_for(m),
@@ -292,32 +294,30 @@ def learning(
         for d in data
         for m in plan.minutes
         for kind in LEARNED
-    ]
-    trained = run_jobs(train_job, train, desc="models trained", unit="model", **run)
+    }
+    trained = run_jobs(train_job, list(train.values()), desc="models trained", unit="model", **run)
     adopt_new_files(out, started_s)  # the data and models the workers wrote are this run's files
     fly = []
     for d, world in zip(data, worlds):
         tilt = min(tilt_limit_rad(true_vehicle(world, d.seed)), tilt_limit_rad(plan.profile))
-        for path in plan.paths:
-            for speed in plan.speeds_m_s:
-                for cond in plan.conditions:
-                    for h in plan.horizons:
-                        base = {
-                            "seed": d.seed,
-                            "world": world,
-                            "path": path,
-                            "peak_speed_m_s": speed,
-                            "condition": cond,
-                            "horizon": h,
-                            "tilt_rad": tilt,
-                            "run_s": plan.run_s,
-                        }
-                        for name in ("nmpc_fast", "nmpc_oracle"):
-                            fly.append(FlyJob(controller=name, minutes=None, model=None, **base))
-                        for m in plan.minutes:
-                            for kind in LEARNED:
-                                model = str(out / "models" / f"vehicle-{d.seed}-{m:g}min-{kind}.safetensors")
-                                fly.append(FlyJob(controller=kind, minutes=m, model=model, **base))
+        cases = itertools.product(plan.paths, plan.speeds_m_s, plan.conditions, plan.horizons)
+        for path, speed, cond, h in cases:
+            base = {
+                "seed": d.seed,
+                "world": world,
+                "path": path,
+                "peak_speed_m_s": speed,
+                "condition": cond,
+                "horizon": h,
+                "tilt_rad": tilt,
+                "run_s": plan.run_s,
+            }
+            fly += [FlyJob(controller=name, minutes=None, model=None, **base) for name in ("nmpc_fast", "nmpc_oracle")]
+            fly += [
+                FlyJob(controller=kind, minutes=m, model=train[d.seed, m, kind].out, **base)
+                for m in plan.minutes
+                for kind in LEARNED
+            ]
     rows = run_jobs(fly_job, fly, desc="flights", **run)
     summary = summarize(rows)
     figures = [save_figure(fig, out, name) for name, fig in learning_figures(rows, summary, plan)]
@@ -335,7 +335,7 @@ def learning(
         {
             "machine": machine,
             "task": "learning",
-            "plan": _plan_dict(plan),
+            "plan": plan_facts,
             "vehicles": vehicles,
             "training": trained,
             "rows": rows,

@@ -200,16 +200,17 @@ def learning(r: Result, sf: Shortfalls) -> list[str]:
     ]
     lines = [*lines[:2], *lines[2], ""]
     minutes = sorted({e["minutes"] for e in summary if e.get("minutes") is not None})
-    cols = [*(f"dkmpc, {m:g} min" for m in minutes), *(f"nmpc_residual, {m:g} min" for m in minutes), "nmpc_fast"]
+    #: column -> (controller, minutes of data)
+    runs = {f"{n}, {m:g} min": (n, m) for n in ("dkmpc", "nmpc_residual") for m in minutes}
+    runs.update(nmpc_fast=("nmpc_fast", None), nmpc_oracle=("nmpc_oracle", None))
+    cols = [c for c in runs if c != "nmpc_oracle"]
     index = {
         (e["controller"], e.get("minutes"), e["path"], e["peak_speed_m_s"], e["condition"], e["horizon"]): e
         for e in summary
     }
 
     def entry(col: str, *case) -> dict | None:
-        name, _, size = col.partition(", ")
-        m = float(size.removesuffix(" min")) if size else None
-        return index.get((name, m, *case))
+        return index.get((*runs[col], *case))
 
     for path in plan.get("paths", []):
         for cond in plan.get("conditions", []):

@@ -22,6 +22,7 @@ facts, the NMPC model the residual is relative to, the training report; ``weight
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -107,6 +108,17 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def features(x: np.ndarray, w: np.ndarray, hover_speed_rad_s: float) -> np.ndarray:
+    """``(N, 10)`` the network's inputs (:data:`FEATURES`): the body airspeed ``R^T v`` [m/s], the body rates
+    [rad/s] and the rotor speeds over ``hover_speed_rad_s``, of states ``x`` ``(N, 12)`` and rotor speeds
+    ``w`` ``(N, 4)``."""
+    x = np.atleast_2d(np.asarray(x, float))
+    w = np.atleast_2d(np.asarray(w, float))
+    rot = euler_to_rotmat(x[:, 3:6])  # (N, 3, 3) body to world
+    va = np.einsum("nji,nj->ni", rot, x[:, 6:9])  # R^T v
+    return np.concatenate([va, x[:, 9:12], w / hover_speed_rad_s], axis=1)
+
+
 @dataclass(frozen=True)
 class ResidualModel:
     """The learned residual: a ``tanh`` MLP on scaled features (module docstring).
@@ -132,12 +144,8 @@ class ResidualModel:
     report: dict = field(default_factory=dict)
 
     def features(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """``(N, 10)`` features of states ``x`` ``(N, 12)`` and rotor speeds ``w`` ``(N, 4)``."""
-        x = np.atleast_2d(np.asarray(x, float))
-        w = np.atleast_2d(np.asarray(w, float))
-        rot = euler_to_rotmat(x[:, 3:6])  # (N, 3, 3) body to world
-        va = np.einsum("nji,nj->ni", rot, x[:, 6:9])  # R^T v
-        return np.concatenate([va, x[:, 9:12], w / self.hover_speed_rad_s], axis=1)
+        """``(N, 10)`` features of states ``x`` ``(N, 12)`` and rotor speeds ``w`` ``(N, 4)`` (:func:`features`)."""
+        return features(x, w, self.hover_speed_rad_s)
 
     def __call__(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``(N, 3)`` body-frame acceleration residual [m/s^2] at ``x`` ``(N, 12)``, ``w`` ``(N, 4)``."""
@@ -237,8 +245,7 @@ def fit_residual(flights, vehicle: Vehicle, config: ResidualConfig | None = None
     val_ids = set(rng.permutation(ids)[:n_val].tolist())
     is_val = np.array([o in val_ids for o in owner])
     hover = float(np.mean(vehicle.hover_input))
-    probe = ResidualModel((), (), np.zeros(10), np.ones(10), np.ones(3), hover, vehicle, cfg.nmpc_model)
-    feats = probe.features(x, w)
+    feats = features(x, w, hover)
     center, scale = feats[~is_val].mean(0), feats[~is_val].std(0) + 1e-6
     out_scale = r[~is_val].std(0) + 1e-6
     torch.manual_seed(cfg.seed)
@@ -281,7 +288,7 @@ def fit_residual(flights, vehicle: Vehicle, config: ResidualConfig | None = None
         "val_rmse_with_residual_m_s2": after,
         "config": {**asdict(cfg), "hidden": list(cfg.hidden)},
     }
-    return ResidualModel(model.weights, model.biases, center, scale, out_scale, hover, vehicle, cfg.nmpc_model, report)
+    return dataclasses.replace(model, report=report)
 
 
 def _sha256(arrays: dict[str, np.ndarray]) -> str:
