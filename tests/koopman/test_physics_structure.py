@@ -202,3 +202,58 @@ def test_polish_is_dropped_when_validation_gets_worse(lin_fs, hover_model, monke
     rec = polish_dynamics(model, tr, va, cfg.train)
     assert not rec["kept"] and rec["train_loss_after"] < rec["train_loss_before"]
     assert torch.equal(model.A.weight, a0) and torch.equal(model.B.weight, b0)
+
+
+def test_fitted_kinematics_learn_how_the_log_integrates(lin_fs, hover_model):
+    """Flights whose logged position is ``p[k+1] = p[k] + c dt v[k]`` with ``c`` 0.9 / 1.1 / 1.0 per axis
+    (an estimator's velocity against motion capture): with ``kinematics_fitted`` the least-squares start
+    keeps the position's own coefficient at 1 and finds ``c`` in the rest of the row, so one step of
+    position is exact; the fixed trapezoid (``kinematics_fitted`` off) misses it by ``(1 - c) dt v``."""
+    from dkmpc.data.flight import Flight, FlightSet
+
+    c = np.array([0.9, 1.1, 1.0])
+    flights = []
+    for f in lin_fs:
+        x = f.x.copy()
+        x[1:, POS] = x[0, POS] + np.cumsum(c * 0.01 * x[:-1, VEL], axis=0)
+        flights.append(Flight(f.t_s, x, f.u, f.rotor_speeds, dict(f.meta)))
+    fs = FlightSet(flights, dict(lin_fs.meta))
+    base = preset("plain").replace(
+        latent_dim=14, hidden=(4,), rotor_states=False, kinematic_rows=True, multistep_len=1, trig_inputs=False
+    )
+    w = make_windows(fs, 1)
+    errors = {}
+    for fitted in (True, False):
+        model = hover_model(base.replace(kinematics_fitted=fitted), fs).double()
+        init_dynamics_lstsq(model, ScaledWindows(model, w), ridge=1e-12)
+        model.sync_dynamics()
+        a, _ = model.dynamics()
+        if fitted:  # the position rows: the identity on the position, the rest fitted
+            np.testing.assert_array_equal(a[0:3, 0:3].detach().numpy(), np.eye(3))
+        pred = model.rollout(w.s[:, 0], w.u)
+        errors[fitted] = np.abs(pred[:, 1, POS] - w.s[:, 1, POS]).max()
+    assert errors[True] < 1e-9
+    assert errors[False] > 1e-5  # the negative control: the trapezoid of the logged velocity
+    with pytest.raises(ConfigError, match="kinematics_fitted"):
+        base.replace(kinematic_rows=False, kinematics_fitted=True)
+
+
+def test_step_weights_give_the_short_horizons_their_share(hover_model, lin_fs):
+    """``step_weight_power`` weighs step j of the prediction loss by j^-power, normalised to mean 1: a
+    prediction wrong only at the first step costs (L / H_L) times more at power 1 than at power 0."""
+    from dkmpc.koopman.losses import prediction_loss
+
+    cfg = preset("plain").replace(latent_dim=14, hidden=(4,), rotor_states=False, multistep_len=4, trig_inputs=False)
+    model = hover_model(cfg, lin_fs).double()
+    z0 = torch.zeros(1, 14, dtype=torch.float64)
+    u = torch.zeros(1, 4, 4, dtype=torch.float64)
+    s_next = torch.zeros(1, 4, 12, dtype=torch.float64)
+    s_next[0, 0, 6] = 1.0  # only step 1 is missed
+    off = torch.zeros(14, dtype=torch.float64)
+    with torch.no_grad():
+        flat = float(prediction_loss(model, z0, s_next, u, off, cfg.train))
+        steep = float(prediction_loss(model, z0, s_next, u, off, cfg.replace(step_weight_power=1.0).train))
+    assert flat == pytest.approx(1.0 / (4 * 12))
+    assert steep == pytest.approx(flat * 4 / (1 + 1 / 2 + 1 / 3 + 1 / 4))
+    with pytest.raises(ConfigError, match="step_weight_power"):
+        cfg.replace(step_weight_power=-1.0)

@@ -109,6 +109,13 @@ class ModelConfig:
             by the small-angle kinematics ``angle[k+1] = angle[k] + dt (rate[k] +
             rate[k+1]) / 2`` with the body rates ``p, q, r`` (like ``kinematic_rows``
             for position). Needs ``state_inclusive`` and ``hover_origin``.
+        kinematics_fitted: the rows ``kinematic_rows`` and ``kinematic_attitude`` name are
+            fitted instead of fixed: each integrated state keeps the coefficient 1 on itself
+            (the position rows the identity on the whole position: translation invariance), and
+            the rest of its rows of ``A`` and ``B`` is fitted to the data (least squares first,
+            then trained), so a log whose velocity is not exactly the derivative of its position
+            (an estimator's velocity against motion capture; on the Crazyflie payload logs
+            ``dp/dt`` is 0.91-1.07 ``v`` per axis) is predicted as it was logged. Needs one of them.
         motor_rows: the rotor-state rows of ``A, B`` are not learned but the
             first-order motor lag of the vehicle (``motor_tau_s`` of the model's
             vehicle facts): ``w[k+1] - w_h = (1 - alpha) (w[k] - w_h) + alpha (u[k]
@@ -159,6 +166,7 @@ class ModelConfig:
     hover_origin: bool = True
     kinematic_rows: bool = True
     kinematic_attitude: bool = False
+    kinematics_fitted: bool = False
     motor_rows: bool = False
     physics_rows: bool = False
     physics_translation: bool = False
@@ -199,6 +207,8 @@ class ModelConfig:
                 "heading_frame needs state_inclusive (the horizontal position must be a latent "
                 "coordinate for the dynamics to leave it out)"
             )
+        if self.kinematics_fitted and not (self.kinematic_rows or self.kinematic_attitude):
+            raise ConfigError("kinematics_fitted needs kinematic_rows or kinematic_attitude (the rows it fits)")
         if self.motor_rows and not self.rotor_states:
             raise ConfigError("motor_rows needs rotor_states (the rows it fixes are the rotor states')")
         if self.physics_rows and not self.thrust_features:

@@ -49,7 +49,7 @@ FORMAT_VERSION = 3
 #: The first format version whose files carry ``weights_sha256``.
 CHECKSUM_SINCE = 3
 #: Model fields added after version 1 (their defaults are what a version-1 model did).
-_AFTER_V1 = {"kinematic_attitude", "motor_rows", "physics_rows", "rate_rows", "rotor_source"}
+_AFTER_V1 = {"kinematic_attitude", "kinematics_fitted", "motor_rows", "physics_rows", "rate_rows", "rotor_source"}
 #: Version-1 names of training fields, by their current names (for provenance of old files).
 _V1_TRAIN_NAMES = {
     "l1_recon": "recon_weight",

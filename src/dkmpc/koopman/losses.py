@@ -14,7 +14,8 @@ the first four are the paper's lambda1..lambda4) with
   (biases and ``A, B`` excluded, so it does not pull the dynamics to zero);
 * ``L_pred = mean_{j=1..L} ||s_j - dec(A^j-propagated latent)||^2``: the
   decoded multi-step prediction over the window (beyond the paper), each
-  channel weighted by :func:`channel_weights` (normalised to mean 1) if given.
+  channel weighted by :func:`channel_weights` (normalised to mean 1) if given,
+  and step ``j`` by ``j^-step_weight_power`` (normalised to mean 1).
 
 "Mean" is over batch, steps and state channels (a mean squared error).
 """
@@ -97,6 +98,10 @@ def prediction_loss(
     w = channel_weights(cfg, model.s_half)
     if w is not None:
         sq = sq * (w * (w.numel() / w.sum())).to(device=sq.device, dtype=sq.dtype)  # weights normalised to mean 1
+    if cfg.step_weight_power > 0:  # step j of the window weighs j^-power, normalised to mean 1
+        j = torch.arange(1, sq.shape[1] + 1, dtype=sq.dtype, device=sq.device)
+        wj = j ** (-cfg.step_weight_power)
+        sq = sq * (wj / wj.mean())[None, :, None]
     return torch.mean(sq)
 
 

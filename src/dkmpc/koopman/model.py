@@ -28,7 +28,7 @@ from dkmpc.errors import ConfigError
 from dkmpc.koopman.activations import ACTIVATIONS
 from dkmpc.koopman.config import ModelConfig
 from dkmpc.koopman.numpy_model import NumpyKoopman, heading_columns, thrust_terms
-from dkmpc.koopman.physics_rows import physics_entries
+from dkmpc.koopman.physics_rows import integrator_entries, physics_entries
 from dkmpc.koopman.spec import ModelSpec, VehicleFacts
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.state import EULER, POS, RATES, VEL, model_state_names
@@ -134,6 +134,8 @@ class DeepKoopman(nn.Module):
             fixed, values = physics_entries(
                 cfg, self.vehicle, hs, np.asarray(s_half, float), np.asarray(u_half, float), self.dt_s
             )
+            fixed_i, values_i = integrator_entries(cfg)  # rows apart from physics_entries' (the 12-state's
+            fixed, values = fixed | fixed_i, np.where(fixed_i, values_i, values)  # position and attitude)
             self.register_buffer("_fixed", torch.tensor(fixed), persistent=False)  # (n, n + 4) over [A B]
             self.register_buffer("_fixed_values", torch.tensor(values, dtype=torch.float32), persistent=False)
             self.B = nn.Linear(4, n, bias=False)
@@ -269,12 +271,13 @@ class DeepKoopman(nn.Module):
         a, b = self.A.weight, self.B.weight
         if self.cfg.heading_frame or self.cfg.rate_rows != "full":  # the masked couplings (see __init__)
             a = a * self._position_mask
-        if self.cfg.physics_rows:  # entries the vehicle's physics fixes (dkmpc.koopman.physics_rows)
+        if self.cfg.physics_rows or self.cfg.kinematics_fitted:  # fixed entries (dkmpc.koopman.physics_rows)
             fv = self._fixed_values.to(a.dtype)
             a = torch.where(self._fixed[:, :-4], fv[:, :-4], a)
             b = torch.where(self._fixed[:, -4:], fv[:, -4:], b)
-        pairs = ([(POS, VEL)] if self.cfg.kinematic_rows else []) + (
-            [(EULER, RATES)] if self.cfg.kinematic_attitude else []
+        integrate = not self.cfg.kinematics_fitted  # fitted: their fixed entries above, the rest learned
+        pairs = ([(POS, VEL)] if integrate and self.cfg.kinematic_rows else []) + (
+            [(EULER, RATES)] if integrate and self.cfg.kinematic_attitude else []
         )
         if not (pairs or self.cfg.motor_rows):
             return a, b

@@ -63,6 +63,25 @@ def moment_matrix(vehicle: VehicleFacts, hover_w: np.ndarray) -> np.ndarray:
     return dm / inertia[:, None]
 
 
+def integrator_entries(cfg: ModelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(fixed (n, n + 4) bool, values (n, n + 4))`` of ``cfg.kinematics_fitted``: the integrated rows'
+    coefficients on what they integrate (1 on itself; the position rows the identity on the whole
+    position), the rest of those rows left to the fit. Nothing is fixed without ``kinematics_fitted``."""
+    n = cfg.latent_dim
+    fixed = np.zeros((n, n + 4), dtype=bool)
+    values = np.zeros((n, n + 4))
+    if not cfg.kinematics_fitted:
+        return fixed, values
+    if cfg.kinematic_rows:  # p[k+1] = p[k] + (fitted): no position column but its own
+        fixed[0:3, 0:3] = True
+        values[0:3, 0:3] = np.eye(3)
+    if cfg.kinematic_attitude:  # angle[k+1] = angle[k] + (fitted)
+        for i in range(3, 6):
+            fixed[i, i] = True
+            values[i, i] = 1.0
+    return fixed, values
+
+
 def physics_entries(
     cfg: ModelConfig,
     vehicle: VehicleFacts,

@@ -130,6 +130,10 @@ class TrainConfig:
             training half-range: the weight of a physical error, whatever the
             arena's size (:func:`dkmpc.koopman.losses.channel_weights`).
         multistep_len: window length L (1 = the paper's one-step loss).
+        step_weight_power: the prediction loss weighs step ``j`` of a window by ``j^-power``
+            (normalised to mean 1). At 0 every step weighs alike, so the last steps, whose errors
+            grow fastest, decide the fit; at 1 the short horizons get their share (on the
+            Crazyflie payload logs the attitude error at 10 steps fell by a tenth, docs/MODEL.md).
         linear_loss_steps: steps of each window in the linear-dynamics loss
             (``None``: all L); the encoder then runs on only that many + 1 states per window.
         window_stride: stride between training window starts [samples].
@@ -175,6 +179,7 @@ class TrainConfig:
     position_error_m: float | None = None
     velocity_error_m_s: float | None = None
     multistep_len: int = 25
+    step_weight_power: float = 0.0
     linear_loss_steps: int | None = 1
     window_stride: int = 2
     init: str = "lstsq"
@@ -216,6 +221,12 @@ class TrainConfig:
             v = getattr(self, name)
             check_field(1 <= v <= hi, name, f"an int in [1, {hi}]", v)
         check_field(0 <= self.seed <= MAX_SEED, "seed", f"an int in [0, {MAX_SEED}]", self.seed)
+        check_field(
+            math.isfinite(self.step_weight_power) and 0 <= self.step_weight_power <= 4,
+            "step_weight_power",
+            "a value in [0, 4]",
+            self.step_weight_power,
+        )
         for name in ("recon_weight", "linear_weight", "stability_weight", "weight_decay", "prediction_weight", "ridge"):
             v = getattr(self, name)
             check_field(math.isfinite(v) and v >= 0, name, "a finite value >= 0", v)
