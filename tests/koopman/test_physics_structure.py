@@ -234,6 +234,19 @@ def test_fitted_kinematics_learn_how_the_log_integrates(lin_fs, hover_model):
         errors[fitted] = np.abs(pred[:, 1, POS] - w.s[:, 1, POS]).max()
     assert errors[True] < 1e-9
     assert errors[False] > 1e-5  # the negative control: the trapezoid of the logged velocity
+    # training holds the fitted rows (they read no learned feature) while the rest of A moves
+    from dkmpc.koopman.train import train
+
+    cfg = base.replace(kinematics_fitted=True, epochs=2, batch_size=64, lr=1e-2, init="lstsq", ridge=1e-12)
+    model = hover_model(cfg, fs).double()
+    init_dynamics_lstsq(model, ScaledWindows(model, w), ridge=1e-12)
+    model.sync_dynamics()
+    a0, b0 = (t.detach().clone() for t in model.dynamics())
+    train(model, w, None, cfg.train, progress=False)
+    a1, b1 = (t.detach() for t in model.dynamics())
+    assert torch.equal(a1[0:3], a0[0:3]) and torch.equal(b1[0:3], b0[0:3])
+    assert not torch.equal(a1[3:], a0[3:])
+    assert torch.count_nonzero(a1[0:3, 12:]) == 0  # the MLP features' columns
     with pytest.raises(ConfigError, match="kinematics_fitted"):
         base.replace(kinematic_rows=False, kinematics_fitted=True)
 

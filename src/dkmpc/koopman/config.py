@@ -109,13 +109,13 @@ class ModelConfig:
             by the small-angle kinematics ``angle[k+1] = angle[k] + dt (rate[k] +
             rate[k+1]) / 2`` with the body rates ``p, q, r`` (like ``kinematic_rows``
             for position). Needs ``state_inclusive`` and ``hover_origin``.
-        kinematics_fitted: the rows ``kinematic_rows`` and ``kinematic_attitude`` name are
-            fitted instead of fixed: each integrated state keeps the coefficient 1 on itself
-            (the position rows the identity on the whole position: translation invariance), and
-            the rest of its rows of ``A`` and ``B`` is fitted to the data (least squares first,
-            then trained), so a log whose velocity is not exactly the derivative of its position
-            (an estimator's velocity against motion capture; on the Crazyflie payload logs
-            ``dp/dt`` is 0.91-1.07 ``v`` per axis) is predicted as it was logged. Needs one of them.
+        kinematics_fitted: the position rows are fitted instead of ``kinematic_rows``' trapezoid:
+            ``p[k+1] = p[k] + `` a linear function of the state, the fixed observables and the
+            inputs (not the learned features), the least-squares start's (``init="lstsq"``), held
+            while the rest trains. For logs whose velocity is not the derivative of their position
+            (an estimator's velocity against motion capture: on the Crazyflie payload logs ``dp/dt``
+            is 0.93 / 0.91 / 1.07 of the logged ``v``); docs/REAL_FLIGHTS.md has where it helps
+            and where it does not. Needs ``kinematic_rows``.
         motor_rows: the rotor-state rows of ``A, B`` are not learned but the
             first-order motor lag of the vehicle (``motor_tau_s`` of the model's
             vehicle facts): ``w[k+1] - w_h = (1 - alpha) (w[k] - w_h) + alpha (u[k]
@@ -207,8 +207,8 @@ class ModelConfig:
                 "heading_frame needs state_inclusive (the horizontal position must be a latent "
                 "coordinate for the dynamics to leave it out)"
             )
-        if self.kinematics_fitted and not (self.kinematic_rows or self.kinematic_attitude):
-            raise ConfigError("kinematics_fitted needs kinematic_rows or kinematic_attitude (the rows it fits)")
+        if self.kinematics_fitted and not self.kinematic_rows:
+            raise ConfigError("kinematics_fitted needs kinematic_rows (the rows it fits)")
         if self.motor_rows and not self.rotor_states:
             raise ConfigError("motor_rows needs rotor_states (the rows it fixes are the rotor states')")
         if self.physics_rows and not self.thrust_features:
@@ -280,6 +280,8 @@ class KoopmanConfig:
             )
         if (self.train.frame_jitter_rad > 0 or self.train.frame_jitter_m > 0) and not self.model.heading_frame:
             raise ConfigError("frame_jitter_rad/frame_jitter_m need heading_frame (set them to 0)")
+        if self.model.kinematics_fitted and self.train.init != "lstsq":
+            raise ConfigError("kinematics_fitted needs init 'lstsq' (its rows are the least-squares fit, then held)")
 
     def replace(self, **changes: Any) -> KoopmanConfig:
         """A copy with ``changes`` applied, each routed to the model or training section by its name.

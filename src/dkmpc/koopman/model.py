@@ -275,9 +275,9 @@ class DeepKoopman(nn.Module):
             fv = self._fixed_values.to(a.dtype)
             a = torch.where(self._fixed[:, :-4], fv[:, :-4], a)
             b = torch.where(self._fixed[:, -4:], fv[:, -4:], b)
-        integrate = not self.cfg.kinematics_fitted  # fitted: their fixed entries above, the rest learned
-        pairs = ([(POS, VEL)] if integrate and self.cfg.kinematic_rows else []) + (
-            [(EULER, RATES)] if integrate and self.cfg.kinematic_attitude else []
+        fitted = self.cfg.kinematics_fitted  # the position rows: their fixed entries above, the rest fitted
+        pairs = ([(POS, VEL)] if self.cfg.kinematic_rows and not fitted else []) + (
+            [(EULER, RATES)] if self.cfg.kinematic_attitude else []
         )
         if not (pairs or self.cfg.motor_rows):
             return a, b

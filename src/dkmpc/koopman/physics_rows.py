@@ -63,22 +63,26 @@ def moment_matrix(vehicle: VehicleFacts, hover_w: np.ndarray) -> np.ndarray:
     return dm / inertia[:, None]
 
 
+def fitted_rows(cfg: ModelConfig) -> list[int]:
+    """The rows ``cfg.kinematics_fitted`` fits by least squares once and then holds: the position's."""
+    if not cfg.kinematics_fitted:
+        return []
+    return [0, 1, 2]
+
+
 def integrator_entries(cfg: ModelConfig) -> tuple[np.ndarray, np.ndarray]:
-    """``(fixed (n, n + 4) bool, values (n, n + 4))`` of ``cfg.kinematics_fitted``: the integrated rows'
-    coefficients on what they integrate (1 on itself; the position rows the identity on the whole
-    position), the rest of those rows left to the fit. Nothing is fixed without ``kinematics_fitted``."""
+    """``(fixed (n, n + 4) bool, values (n, n + 4))`` of ``cfg.kinematics_fitted``: the position rows'
+    identity on the position (translation invariance) and 0 on the learned features (the rows read
+    the state, the fixed observables and the inputs only, so their least-squares fit holds while the
+    features train). Nothing is fixed without ``kinematics_fitted``."""
     n = cfg.latent_dim
     fixed = np.zeros((n, n + 4), dtype=bool)
     values = np.zeros((n, n + 4))
-    if not cfg.kinematics_fitted:
-        return fixed, values
-    if cfg.kinematic_rows:  # p[k+1] = p[k] + (fitted): no position column but its own
+    rows = fitted_rows(cfg)
+    fixed[rows, cfg.state_dim + cfg.n_fixed_features : n] = True
+    if rows:  # p[k+1] = p[k] + (fitted): no position column but its own
         fixed[0:3, 0:3] = True
         values[0:3, 0:3] = np.eye(3)
-    if cfg.kinematic_attitude:  # angle[k+1] = angle[k] + (fitted)
-        for i in range(3, 6):
-            fixed[i, i] = True
-            values[i, i] = 1.0
     return fixed, values
 
 

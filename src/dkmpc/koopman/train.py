@@ -34,6 +34,7 @@ from dkmpc.koopman.batches import ScaledWindows, evaluate_terms, init_dynamics_l
 from dkmpc.koopman.config import TrainConfig
 from dkmpc.koopman.losses import TERMS, loss_terms
 from dkmpc.koopman.model import DeepKoopman
+from dkmpc.koopman.physics_rows import fitted_rows
 from dkmpc.koopman.polish import polish_dynamics
 from dkmpc.progress import progress_bar
 
@@ -179,14 +180,24 @@ def train(
         ConfigError: bad windows or settings, CUDA asked for where there is none, or a diverged run.
     """
     dev = resolve_device(device)
+    held = fitted_rows(model.cfg)  # kinematics_fitted: the least-squares start's rows, held while the rest trains
+    if held and cfg.init != "lstsq":
+        raise ConfigError("kinematics_fitted needs init 'lstsq' (its rows are the least-squares fit, then held)")
     prev_threads = torch.get_num_threads()
     torch.set_num_threads(threads or 1)
+    hooks = []
     try:
         model.to(dev)
+        if held:  # no gradient reaches them (Adam then leaves them as they are)
+            keep = torch.ones(model.latent_dim, 1, dtype=model.A.weight.dtype, device=dev)
+            keep[held] = 0.0
+            hooks = [w.register_hook(lambda g, k=keep: g * k) for w in (model.A.weight, model.B.weight)]
         result = _train(model, windows_train, windows_val, cfg, checkpoint, resume, progress)
         result.device = str(dev)
         return result
     finally:
+        for h in hooks:
+            h.remove()
         model.to("cpu")
         torch.set_num_threads(prev_threads)
 

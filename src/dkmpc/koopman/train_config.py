@@ -132,8 +132,7 @@ class TrainConfig:
         multistep_len: window length L (1 = the paper's one-step loss).
         step_weight_power: the prediction loss weighs step ``j`` of a window by ``j^-power``
             (normalised to mean 1). At 0 every step weighs alike, so the last steps, whose errors
-            grow fastest, decide the fit; at 1 the short horizons get their share (on the
-            Crazyflie payload logs the attitude error at 10 steps fell by a tenth, docs/MODEL.md).
+            grow fastest, decide the fit; at 1 the short horizons get their share (docs/REAL_FLIGHTS.md).
         linear_loss_steps: steps of each window in the linear-dynamics loss
             (``None``: all L); the encoder then runs on only that many + 1 states per window.
         window_stride: stride between training window starts [samples].
