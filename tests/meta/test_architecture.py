@@ -10,7 +10,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[2] / "src" / "dkmpc"
 #: The layers, lowest first: a module may import its own layer and the ones before it, never a later one.
 LAYERS = (
-    ("version", "state", "errors", "fileio", "progress", "workers", "machine"),
+    ("version", "state", "errors", "fileio", "tensor_files", "progress", "workers", "machine"),
     ("plant",),
     ("data",),
     ("koopman",),

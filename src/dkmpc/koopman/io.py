@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors import safe_open
 from safetensors.torch import save_file
 
 from dkmpc.errors import ConfigError, ModelFileError
@@ -42,6 +41,7 @@ from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.koopman.spec import ModelSpec, VehicleFacts
 from dkmpc.plant.profiles import PELICAN
+from dkmpc.tensor_files import read_safetensors
 from dkmpc.version import __version__
 
 FORMAT_NAME = "dkmpc-koopman-model"
@@ -154,21 +154,7 @@ def read_model_file(path: str | os.PathLike) -> ModelFile:
         ModelFileError: missing, truncated, foreign, a newer format version, or inconsistent metadata.
     """
     path = Path(path)
-    if not path.is_file():
-        what = (
-            "is a folder, not a model file"
-            if path.is_dir()
-            else "not a regular file (a FIFO, device or socket)"
-            if path.exists()
-            else "no such model file"
-        )
-        raise ModelFileError(f"{path}: {what}")
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            header = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
-    except Exception as exc:  # safetensors raises its own errors on garbage or truncation
-        raise ModelFileError(f"{path}: not a readable model file ({type(exc).__name__}: {exc})") from None
+    header, tensors = read_safetensors(path, "pt", "model file")
     if header.get("format") != FORMAT_NAME:
         raise ModelFileError(f"{path}: format {header.get('format')!r}; expected {FORMAT_NAME!r}")
     try:

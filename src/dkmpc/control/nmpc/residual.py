@@ -38,6 +38,7 @@ from dkmpc.errors import ConfigError, ModelFileError
 from dkmpc.fileio import atomic_output
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.state import NU, NX, euler_to_rotmat
+from dkmpc.tensor_files import read_safetensors
 from dkmpc.version import __version__
 
 FORMAT_NAME = "dkmpc-nmpc-residual"
@@ -340,17 +341,8 @@ def load_residual(path: str | os.PathLike) -> ResidualModel:
     Raises:
         ModelFileError: missing, not a residual file, a newer version, changed weights or broken metadata.
     """
-    from safetensors import safe_open
-
     path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"{path}: {'a folder, not' if path.is_dir() else 'no such'} residual model file")
-    try:
-        with safe_open(str(path), framework="numpy") as f:
-            header = f.metadata() or {}
-            arrays = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not iterable)
-    except Exception as exc:  # safetensors raises its own errors on garbage or truncation
-        raise ModelFileError(f"{path}: not a readable residual model file ({type(exc).__name__}: {exc})") from None
+    header, arrays = read_safetensors(path, "numpy", "residual model file")
     if header.get("format") != FORMAT_NAME:
         hint = " (a DK-MPC model: give it to --model)" if header.get("format") == "dkmpc-koopman-model" else ""
         raise ModelFileError(f"{path}: format {header.get('format')!r}; expected {FORMAT_NAME!r}{hint}")
