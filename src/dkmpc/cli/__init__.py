@@ -29,7 +29,7 @@ class Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser of ``dkmpc``."""
-    from dkmpc.cli import control, data, experiments, export, learning, model, realflight
+    from dkmpc.cli import ablation, control, data, experiments, export, learning, model, realflight
 
     parser = Parser(
         prog="dkmpc",
@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for module in (data, model, control, experiments, learning, realflight, export):
+    for module in (data, model, control, experiments, learning, ablation, realflight, export):
         module.add_commands(sub)
     return parser
 
