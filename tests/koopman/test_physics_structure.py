@@ -270,3 +270,51 @@ def test_step_weights_give_the_short_horizons_their_share(hover_model, lin_fs):
     assert steep == pytest.approx(flat * 4 / (1 + 1 / 2 + 1 / 3 + 1 / 4))
     with pytest.raises(ConfigError, match="step_weight_power"):
         cfg.replace(step_weight_power=-1.0)
+
+
+def test_select_kinematics_keeps_the_position_rows_the_validation_flights_prefer(tmp_path):
+    """``select_kinematics`` trains with the trapezoid and with fitted position rows and keeps the lower
+    validation loss: on logs whose position integrates ``0.9 / 1.1 / 1.0 x v`` (as in the test above) that
+    is the fitted rows, and the file says what was chosen between."""
+    from dkmpc.data.flight import Flight, FlightSet
+    from dkmpc.koopman.fit import fit_from_flights
+    from dkmpc.plant.profiles import PELICAN
+
+    from .conftest import linear_flights
+
+    c = np.array([0.9, 1.1, 1.0])
+    flights = []
+    for f in linear_flights(n_flights=8):
+        x = f.x.copy()
+        x[1:, POS] = x[0, POS] + np.cumsum(c * 0.01 * x[:-1, VEL], axis=0)
+        flights.append(Flight(f.t_s, x, f.u, f.rotor_speeds, dict(f.meta)))
+    fs = FlightSet(flights, {"source": "scaled velocity"})
+    cfg = preset("plain").replace(
+        latent_dim=14,
+        hidden=(4,),
+        rotor_states=False,
+        kinematic_rows=True,
+        trig_inputs=False,
+        multistep_len=5,
+        epochs=2,
+        batch_size=64,
+        val_fraction=0.25,
+        test_fraction=0.0,
+        select_kinematics=True,
+    )
+    ckpt = tmp_path / "run.ckpt"
+    fit = fit_from_flights(fs, cfg, vehicle=PELICAN, progress=False, checkpoint=ckpt)
+    sel = fit.model.meta["kinematics_selection"]
+    # each run its own checkpoint; a resumed selection resumes both and chooses alike
+    assert ckpt.is_file() and (tmp_path / "run.ckpt.fitted").is_file()
+    again = fit_from_flights(fs, cfg, vehicle=PELICAN, progress=False, checkpoint=ckpt, resume=True)
+    assert again.model.meta["kinematics_selection"]["best_val"] == sel["best_val"]
+    assert sel["chosen"] == "fitted" and fit.model.cfg.kinematics_fitted
+    assert sel["best_val"]["fitted"] < sel["best_val"]["trapezoid"]
+    assert fit.result.best_val == sel["best_val"]["fitted"]
+    plain = fit_from_flights(fs, cfg.replace(select_kinematics=False), vehicle=PELICAN, progress=False)
+    assert "kinematics_selection" not in plain.model.meta and not plain.model.cfg.kinematics_fitted
+    assert plain.result.best_val == pytest.approx(sel["best_val"]["trapezoid"], rel=1e-6)  # the same run
+    for bad in ({"val_fraction": 0.0}, {"kinematic_rows": False}, {"init": "random"}):
+        with pytest.raises(ConfigError, match="select_kinematics"):
+            cfg.replace(**bad)

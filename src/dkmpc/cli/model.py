@@ -176,6 +176,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"in {r.train_time_s:.1f} s ({r.samples_per_s:.0f} windows/s on {r.device}); best epoch {r.best_epoch}, "
         f"val loss {r.best_val:.4g}; wrote {path}"
     )
+    sel = fit.model.meta.get("kinematics_selection")
+    if sel:
+        vals = ", ".join(f"{n} {v:.4g}" for n, v in sel["best_val"].items())
+        print(f"position rows: {sel['chosen']} (validation loss {vals}; select_kinematics)")
     if r.polish:
         pol = r.polish
         print(
@@ -261,6 +265,9 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     for key in ("preset", "data_fingerprint", "data_file", "train_time_s", "best_epoch"):
         if key in meta:
             print(f"  {key}: {meta[key]}")
+    if "kinematics_selection" in meta:
+        sel = meta["kinematics_selection"]
+        print(f"  position rows: {sel['chosen']}, chosen on validation loss {sel['best_val']}")
     return 0
 
 

@@ -282,6 +282,13 @@ class KoopmanConfig:
             raise ConfigError("frame_jitter_rad/frame_jitter_m need heading_frame (set them to 0)")
         if self.model.kinematics_fitted and self.train.init != "lstsq":
             raise ConfigError("kinematics_fitted needs init 'lstsq' (its rows are the least-squares fit, then held)")
+        if self.train.select_kinematics:
+            m, t = self.model, self.train
+            if not m.kinematic_rows or m.kinematics_fitted or t.init != "lstsq" or t.val_fraction <= 0:
+                raise ConfigError(
+                    "select_kinematics needs kinematic_rows, init 'lstsq', kinematics_fitted false (it tries both) "
+                    "and val_fraction > 0 (the validation flights choose)"
+                )
 
     def replace(self, **changes: Any) -> KoopmanConfig:
         """A copy with ``changes`` applied, each routed to the model or training section by its name.

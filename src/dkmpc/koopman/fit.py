@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -185,16 +186,34 @@ def fit_from_flights(
         meta["split_blocks"] = {
             k: v.meta["split_blocks"] for k, v in (("train", train_fs), ("val", val_fs), ("test", test_fs))
         }
-    model = build_model(cfg, train_fs, vehicle, dt_s=fs.dt_s, meta=meta)
     w_tr = make_windows(train_fs, tc.multistep_len, rotor_states=mc.rotor_states, stride=tc.window_stride)
     w_val = (
         make_windows(val_fs, tc.multistep_len, rotor_states=mc.rotor_states, stride=tc.window_stride)
         if len(val_fs)
         else None
     )
-    result = train(
-        model, w_tr, w_val, tc, checkpoint=checkpoint, resume=resume, progress=progress, threads=threads, device=device
-    )
+    if tc.select_kinematics and w_val is None:
+        raise ConfigError("select_kinematics needs validation flights; this split holds none out (val_fraction)")
+    candidates = {"trapezoid": cfg}
+    if tc.select_kinematics:
+        candidates["fitted"] = cfg.replace(kinematics_fitted=True, select_kinematics=False)
+    fits = {}
+    for i, (name, c) in enumerate(candidates.items()):
+        ckpt = checkpoint if checkpoint is None or i == 0 else Path(f"{checkpoint}.{name}")
+        model = build_model(c, train_fs, vehicle, dt_s=fs.dt_s, meta=dict(meta))
+        again = resume and (i == 0 or (ckpt is not None and Path(ckpt).exists()))
+        result = train(
+            model, w_tr, w_val, tc, checkpoint=ckpt, resume=again, progress=progress, threads=threads, device=device
+        )
+        fits[name] = (model, result)
+    chosen = min(fits, key=lambda n: fits[n][1].best_val)
+    model, result = fits[chosen]
+    if tc.select_kinematics:  # what the validation flights chose between
+        model.meta["kinematics_selection"] = {
+            "chosen": chosen,
+            "best_val": {n: r.best_val for n, (_, r) in fits.items()},
+            "train_time_s": {n: r.train_time_s for n, (_, r) in fits.items()},
+        }
     model.meta["train_time_s"] = result.train_time_s
     model.meta["best_epoch"] = result.best_epoch
     if result.polish:

@@ -154,6 +154,10 @@ class TrainConfig:
             motor and its rotor states the median measured speed of each (real
             vehicles hover at unequal speeds: up to 6 % apart on the
             Crazyflie logs), else one speed for all four.
+        select_kinematics: with ``kinematic_rows`` (and ``init`` lstsq), train the model twice, with the
+            position rows the trapezoid of the velocity and with them fitted (``kinematics_fitted``), and
+            keep the one whose validation loss is lower (a log's velocity need not be its position's
+            derivative; the validation flights decide). Needs validation flights.
         seed: seeds weights and shuffling.
         val_fraction, test_fraction: share of whole logs (flights, where the
             flights name no source log) held out.
@@ -189,6 +193,7 @@ class TrainConfig:
     frame_jitter_m: float = 1.0
     hover_input_rad_s: float | None = None
     hover_per_motor: bool = False
+    select_kinematics: bool = False
     seed: int = 0
     val_fraction: float = 0.15
     test_fraction: float = 0.15
