@@ -20,6 +20,7 @@ their own file); :attr:`AblationPlan.overrides` sets fields on every step alike 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -306,7 +307,7 @@ def ablation(
     machine = machine_facts()
     started_s = time.time()
     out = prepare_out(out_dir)
-    plan_facts = jsonable({**plan.__dict__, "overrides": dict(plan.overrides)})
+    plan_facts = jsonable({**dataclasses.asdict(plan), "overrides": dict(plan.overrides)})
     write_text(out / "plan.json", json.dumps(plan_facts, indent=2) + "\n")
     run = {"backend": backend, "workers": workers, "address": address, "progress": progress}
     (out / "data").mkdir(exist_ok=True)
