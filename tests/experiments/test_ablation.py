@@ -81,5 +81,7 @@ def test_the_command_refuses_an_unknown_step_before_writing(tmp_path, capsys):
     from dkmpc.cli import main
 
     assert main(["ablation", "--steps", "paper,nope", "--out", str(tmp_path / "o")]) == 2
+    assert main(["ablation", "--set", "epochs=0", "--out", str(tmp_path / "o")]) == 2
+    assert "--set: epochs is 0" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
     assert STEP_KEYS[0] == "paper"

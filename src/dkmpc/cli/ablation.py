@@ -10,14 +10,20 @@ from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
 from dkmpc.cli.pilots import add_runner, ray_address
 from dkmpc.cli.world import add_horizons_flag
+from dkmpc.errors import ConfigError
 
 #: What the experiment writes into its output folder.
 ABLATION_PATTERNS = ("metrics.json", "plan.json", "report.md", "*.png", "data/*", "models/*")
 
 
 def _plan(args: argparse.Namespace):
-    from dkmpc.experiments.ablation import AblationPlan
+    from dkmpc.experiments.ablation import AblationPlan, ladder_configs
 
+    overrides = tuple(a.settings(args.set).items())
+    try:
+        ladder_configs(overrides)
+    except ConfigError as exc:
+        raise ConfigError(f"--set: {exc}") from None
     return AblationPlan(
         flights=args.flights,
         test_flights=args.test_flights,
@@ -28,7 +34,7 @@ def _plan(args: argparse.Namespace):
         path=args.path,
         speed_m_s=args.speed_m_s,
         run_s=args.duration_s,
-        overrides=tuple(a.settings(args.set).items()),
+        overrides=overrides,
     )
 
 
