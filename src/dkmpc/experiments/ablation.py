@@ -195,15 +195,6 @@ class TrainJob:
     out: str
 
 
-def _model_flights(model, fs):
-    """``fs`` with the rotor states ``model`` knows (its commands through the motor lag, where it learned those)."""
-    if model.cfg.rotor_states and model.cfg.rotor_source == "commands":
-        from dkmpc.koopman.rotors import with_command_rotor_states
-
-        return with_command_rotor_states(fs, model.vehicle.motor_tau_s)
-    return fs
-
-
 def autoencoder_floor_m(model, fs) -> float:
     """RMS 3-D position error [m] of ``decode(encode(s))`` over the states of ``fs`` (every 10th sample)."""
     import torch
@@ -227,10 +218,12 @@ def train_job(job: TrainJob) -> dict:
     from dkmpc.koopman.fit import fit_from_flights
     from dkmpc.koopman.io import save_model
     from dkmpc.koopman.prediction import evaluate
+    from dkmpc.koopman.rotors import model_rotor_flights
 
     fit = fit_from_flights(load_flights(job.data), job.cfg, progress=False, threads=1)
     save_model(job.out, fit.model, training=job.cfg.train, history=fit.result.history)
-    test = _model_flights(fit.model, load_flights(job.test))
+    m = fit.model
+    test = model_rotor_flights(load_flights(job.test), m.cfg.rotor_states, m.cfg.rotor_source, m.vehicle.motor_tau_s)
     ev = evaluate({"deep": fit.model.to_numpy()}, test, PREDICTION_HORIZONS, koopman_key="deep")
     return {
         "step": job.key,
@@ -301,8 +294,9 @@ def ablation(
         ``{"task", "plan", "steps", "baselines", "flights", "figures", ...}``; ``steps`` in ladder order,
         each with its change, settings, training and open-loop facts.
     """
-    from dkmpc.experiments.ablation_report import ablation_figure, ablation_markdown
+    from dkmpc.experiments.ablation_report import ablation_markdown
     from dkmpc.machine import machine_facts
+    from dkmpc.plots.ablation_plots import ablation_figure
 
     machine = machine_facts()
     started_s = time.time()

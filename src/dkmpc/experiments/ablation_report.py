@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from dkmpc.plots.ablation_plots import ablation_figure as ablation_figure
-
 
 def _mm(v: float | None) -> str:
     return "diverged" if v is None else f"{1e3 * v:.1f}"

@@ -139,11 +139,10 @@ def evaluate_model_file(
         train_fs, base_note = baseline_flights(model_path, model.meta, baseline_data)
         test = fs
         note = "every flight of the data file (not the model's training data)"
-    if model.cfg.rotor_states and model.cfg.rotor_source == "commands":  # the rotor states the model knows
-        from dkmpc.koopman.rotors import with_command_rotor_states
+    from dkmpc.koopman.rotors import model_rotor_flights
 
-        tau = model.vehicle.motor_tau_s
-        test, train_fs = with_command_rotor_states(test, tau), with_command_rotor_states(train_fs, tau)
+    known = (model.cfg.rotor_states, model.cfg.rotor_source, model.vehicle.motor_tau_s)  # the rotor states it knows
+    test, train_fs = model_rotor_flights(test, *known), model_rotor_flights(train_fs, *known)
     excess, warnings = range_check(model, test)
     horizons = [int(h) for h in horizons]
     models: dict[str, Any] = {"deep_koopman": model.to_numpy()}

@@ -18,7 +18,7 @@ from dkmpc.errors import ConfigError
 from dkmpc.koopman.config import KoopmanConfig
 from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.ranges import training_range
-from dkmpc.koopman.rotors import with_command_rotor_states
+from dkmpc.koopman.rotors import model_rotor_flights
 from dkmpc.koopman.spec import VehicleFacts
 from dkmpc.koopman.train import TrainResult, train
 from dkmpc.plant.vehicle import Vehicle
@@ -167,8 +167,7 @@ def fit_from_flights(
     tc, mc = cfg.train, cfg.model
     vehicle = data_vehicle(fs, vehicle)
     fingerprint = fs.fingerprint()
-    if mc.rotor_states and mc.rotor_source == "commands":
-        fs = with_command_rotor_states(fs, vehicle.motor_tau_s)
+    fs = model_rotor_flights(fs, mc.rotor_states, mc.rotor_source, vehicle.motor_tau_s)
     train_fs, val_fs, test_fs = split_flights(fs, tc.split_rule, tc.val_fraction, tc.test_fraction, tc.seed)
     for f in train_fs:
         model_states(f, mc.rotor_states)  # DataFormatError early if rotor speeds are missing

@@ -32,6 +32,14 @@ def lagged_commands(u: np.ndarray, dt_s: float, motor_tau_s: float) -> np.ndarra
     return w
 
 
+def model_rotor_flights(fs: FlightSet, rotor_states: bool, rotor_source: str, motor_tau_s: float) -> FlightSet:
+    """``fs`` with the rotor states a model of ``rotor_states`` and ``rotor_source`` knows: the commands through
+    the motor lag (:func:`with_command_rotor_states`) where it learned those, else ``fs`` as it is."""
+    if rotor_states and rotor_source == "commands":
+        return with_command_rotor_states(fs, motor_tau_s)
+    return fs
+
+
 def with_command_rotor_states(fs: FlightSet, motor_tau_s: float) -> FlightSet:
     """The flights with their rotor speeds replaced by :func:`lagged_commands` (meta says so)."""
     flights = []
