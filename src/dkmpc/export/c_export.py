@@ -140,6 +140,7 @@ def _array(name: str, a, ctype: str = "double") -> str:
         line += tok + ", "
     lines.append(line)
     align = "DKMPC_ALIGN " if ctype == "double" else ""
+    ctype = "dk_real" if ctype == "double" else ctype  # double, or float under DAQP_SINGLE_PRECISION
     return f"{align}const {ctype} {name}[{flat.size}] = {{\n  " + "\n  ".join(lines) + "\n};\n"
 
 
@@ -308,12 +309,20 @@ def _params_header(consts: dict, arrays: dict, what: str) -> str:
         "#define DKMPC_ALIGN",
         "#endif",
         "",
+        "/* the precision of the numbers and of the step: DAQP's c_float (float under DAQP_SINGLE_PRECISION) */",
+        "#ifdef DAQP_SINGLE_PRECISION",
+        "typedef float dk_real;",
+        "#else",
+        "typedef double dk_real;",
+        "#endif",
+        "",
     ]
     for k, v in consts.items():
         text = v if isinstance(v, str) else repr(float(v)) if isinstance(v, float) else int(v)
         out.append(f"#define {k} {text}")
     out.append("")
     for name, (a, ctype) in arrays.items():
+        ctype = "dk_real" if ctype == "double" else ctype
         out.append(f"extern const {ctype} {name}[{max(1, int(np.asarray(a).size))}];")
     out += ["", "#endif", ""]
     return "\n".join(out)

@@ -24,10 +24,27 @@
 #include "api.h"
 #include "utils.h"
 
+/* libm in the precision of dk_real (float under DAQP_SINGLE_PRECISION: no silent promotion to double) */
+#ifdef DAQP_SINGLE_PRECISION
+#define dk_sin sinf
+#define dk_cos cosf
+#define dk_sqrt sqrtf
+#define dk_fabs fabsf
+#define dk_tanh tanhf
+#define dk_expm1 expm1f
+#else
+#define dk_sin sin
+#define dk_cos cos
+#define dk_sqrt sqrt
+#define dk_fabs fabs
+#define dk_tanh tanh
+#define dk_expm1 expm1
+#endif
+
 #define NP (DKMPC_N + DKMPC_NU) /* columns of the prediction rows: [z0, U] */
 
 #if DKMPC_NLAYERS > 1
-#if DKMPC_ACT == 0
+#if DKMPC_ACT == 0 && !defined(DAQP_SINGLE_PRECISION)
 /*
  * tanh of n values in place, in a loop the compiler vectorises (no calls, no branches):
  * tanh a = sign(a) (1 - e) / (1 + e) with e = exp(-2 |a|), |a| clamped to 20 (tanh 20 = 1 in double).
@@ -71,19 +88,55 @@ static void activate(double *restrict g, int n) {
         g[i] = a < 0.0 ? -t : t;
     }
 }
+#elif DKMPC_ACT == 0
+/*
+ * The single-precision twin of the tanh above (dk_real is float: DAQP_SINGLE_PRECISION): the same steps in
+ * float, k from adding 1.5 2^23, 2^k from the float exponent bits, exp r by its Taylor series to r^7
+ * (truncation below 1e-8 relative at |r| <= ln 2 / 2). The absolute error of a value is a few 1e-7.
+ */
+static void activate(float *restrict g, int n) {
+    const float shifter = 12582912.0f; /* 1.5 2^23 */
+    const float log2e = 1.44269504f, ln2_hi = 0.693145752f, ln2_lo = 1.42860677e-6f;
+    uint32_t shifter_bits;
+    int i;
+    memcpy(&shifter_bits, &shifter, sizeof shifter_bits);
+    for (i = 0; i < n; i++) {
+        float a = g[i], m = a < 0.0f ? -a : a, y, kd, t, r, p, e, two_k;
+        uint32_t bits;
+        m = m < 20.0f ? m : 20.0f;
+        y = -2.0f * m;
+        t = y * log2e + shifter;
+        kd = t - shifter;
+        r = (y - kd * ln2_hi) - kd * ln2_lo;
+        p = 1.0f / 5040.0f;
+        p = p * r + 1.0f / 720.0f;
+        p = p * r + 1.0f / 120.0f;
+        p = p * r + 1.0f / 24.0f;
+        p = p * r + 1.0f / 6.0f;
+        p = p * r + 0.5f;
+        p = p * r + 1.0f;
+        p = p * r + 1.0f;
+        memcpy(&bits, &t, sizeof bits);
+        bits = (bits - shifter_bits + 127u) << 23;
+        memcpy(&two_k, &bits, sizeof two_k);
+        e = p * two_k;
+        t = (1.0f - e) / (1.0f + e);
+        g[i] = a < 0.0f ? -t : t;
+    }
+}
 #else
-static double activation(double a) {
+static dk_real activation(dk_real a) {
 #if DKMPC_ACT == 1
     return a > 0.0 ? a : 0.0;
 #elif DKMPC_ACT == 2
-    return a > 0.0 ? a : expm1(a);
+    return a > 0.0 ? a : dk_expm1(a);
 #else
-    return 0.5 * a * (1.0 + tanh(0.7978845608028654 * (a + 0.044715 * a * a * a)));
+    return 0.5 * a * (1.0 + dk_tanh(0.7978845608028654 * (a + 0.044715 * a * a * a)));
 #endif
 }
 
 /* the activation of n values in place */
-static void activate(double *g, int n) {
+static void activate(dk_real *g, int n) {
     int i;
     for (i = 0; i < n; i++) g[i] = activation(g[i]);
 }
@@ -97,17 +150,17 @@ static void activate(double *g, int n) {
  * there (the rows of a state-box prediction come stage by stage, and an input reaches only the stages
  * after its own). y accumulates x[j] times column j, in order of j, four columns per pass over y.
  */
-static void matvec_from_t(const double *restrict At, const double *restrict x, int rows, int cols,
-                          const int *restrict from, double *restrict y) {
+static void matvec_from_t(const dk_real *restrict At, const dk_real *restrict x, int rows, int cols,
+                          const int *restrict from, dk_real *restrict y) {
     int i, j, g = 0;
     for (i = 0; i < rows; i++) y[i] = 0.0;
     for (j = 0; j + 4 <= cols; j += 4, g++) {
-        const double a0 = x[j], a1 = x[j + 1], a2 = x[j + 2], a3 = x[j + 3];
-        const double *c0 = At + (long)j * rows, *c1 = c0 + rows, *c2 = c1 + rows, *c3 = c2 + rows;
+        const dk_real a0 = x[j], a1 = x[j + 1], a2 = x[j + 2], a3 = x[j + 3];
+        const dk_real *c0 = At + (long)j * rows, *c1 = c0 + rows, *c2 = c1 + rows, *c3 = c2 + rows;
         for (i = from[g]; i < rows; i++) y[i] = y[i] + a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
     }
     for (; j < cols; j++) {
-        const double a = x[j], *c0 = At + (long)j * rows;
+        const dk_real a = x[j], *c0 = At + (long)j * rows;
         for (i = from[g]; i < rows; i++) y[i] += a * c0[i];
     }
 }
@@ -125,13 +178,14 @@ static void matvec_from_t(const double *restrict At, const double *restrict x, i
  * loops); elsewhere, or with -DDKMPC_PORTABLE, plain loops that the compiler vectorises itself.
  */
 #define DK_PB 4 /* blocks per panel (matvec_p and matvec2_p name the counts 1 to 4) */
-#if (defined(__GNUC__) || defined(__clang__)) && defined(__AVX512F__) && !defined(DKMPC_PORTABLE)
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__AVX512F__) && !defined(DKMPC_PORTABLE) && \
+    !defined(DAQP_SINGLE_PRECISION)
 typedef double dk_v8 __attribute__((vector_size(64), aligned(8)));
 #define DK_INLINE static inline __attribute__((always_inline))
 #define DK_SPLAT(s) {(s), (s), (s), (s), (s), (s), (s), (s)} /* explicit: no scalar-vector mixing */
 
 /* y (nb * 8) = the panel P (cols columns of nb blocks) times x */
-DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
+DK_INLINE void panel1(const dk_real *restrict P, const dk_real *restrict x, int cols, int nb, dk_real *restrict y) {
     const dk_v8 zero = DK_SPLAT(0.0), *c = (const dk_v8 *)P;
     dk_v8 a[DK_PB], b[DK_PB];
     int j, k;
@@ -154,8 +208,8 @@ DK_INLINE void panel1(const double *restrict P, const double *restrict x, int co
 }
 
 /* y0 = P x0 and y1 = P x1 (nb * 8 each), in one pass over the panel */
-DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
-                      int nb, double *restrict y0, double *restrict y1) {
+DK_INLINE void panel2(const dk_real *restrict P, const dk_real *restrict x0, const dk_real *restrict x1, int cols,
+                      int nb, dk_real *restrict y0, dk_real *restrict y1) {
     const dk_v8 zero = DK_SPLAT(0.0), *c = (const dk_v8 *)P;
     dk_v8 a[DK_PB], b[DK_PB];
     int j, k;
@@ -172,13 +226,14 @@ DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const
         memcpy(y1 + 8 * k, &b[k], sizeof b[k]);
     }
 }
-#elif (defined(__GNUC__) || defined(__clang__)) && defined(__AVX2__) && !defined(DKMPC_PORTABLE)
+#elif (defined(__GNUC__) || defined(__clang__)) && defined(__AVX2__) && !defined(DKMPC_PORTABLE) && \
+    !defined(DAQP_SINGLE_PRECISION)
 typedef double dk_v4 __attribute__((vector_size(32), aligned(8)));
 #define DK_INLINE static inline __attribute__((always_inline))
 #define DK_SPLAT4(s) {(s), (s), (s), (s)}
 
 /* y (nb * 8) = the panel P (cols columns of nb blocks) times x: 2 nb accumulators of 4 rows */
-DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
+DK_INLINE void panel1(const dk_real *restrict P, const dk_real *restrict x, int cols, int nb, dk_real *restrict y) {
     const dk_v4 zero = DK_SPLAT4(0.0), *c = (const dk_v4 *)P;
     dk_v4 a[2 * DK_PB];
     int j, k, n = 2 * nb;
@@ -191,19 +246,19 @@ DK_INLINE void panel1(const double *restrict P, const double *restrict x, int co
 }
 
 /* y0 = P x0 and y1 = P x1: two passes (both in one would need 4 nb accumulators) */
-DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
-                      int nb, double *restrict y0, double *restrict y1) {
+DK_INLINE void panel2(const dk_real *restrict P, const dk_real *restrict x0, const dk_real *restrict x1, int cols,
+                      int nb, dk_real *restrict y0, dk_real *restrict y1) {
     panel1(P, x0, cols, nb, y0);
     panel1(P, x1, cols, nb, y1);
 }
 #else
 #define DK_INLINE static
-DK_INLINE void panel1(const double *restrict P, const double *restrict x, int cols, int nb, double *restrict y) {
-    double a[8 * DK_PB], b[8 * DK_PB];
+DK_INLINE void panel1(const dk_real *restrict P, const dk_real *restrict x, int cols, int nb, dk_real *restrict y) {
+    dk_real a[8 * DK_PB], b[8 * DK_PB];
     int i, j, n = 8 * nb;
     for (i = 0; i < n; i++) a[i] = b[i] = 0.0;
     for (j = 0; j + 2 <= cols; j += 2, P += 2 * n) {
-        const double u = x[j], w = x[j + 1];
+        const dk_real u = x[j], w = x[j + 1];
         for (i = 0; i < n; i++) {
             a[i] += u * P[i];
             b[i] += w * P[n + i];
@@ -214,12 +269,12 @@ DK_INLINE void panel1(const double *restrict P, const double *restrict x, int co
     for (i = 0; i < n; i++) y[i] = a[i] + b[i];
 }
 
-DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const double *restrict x1, int cols,
-                      int nb, double *restrict y0, double *restrict y1) {
+DK_INLINE void panel2(const dk_real *restrict P, const dk_real *restrict x0, const dk_real *restrict x1, int cols,
+                      int nb, dk_real *restrict y0, dk_real *restrict y1) {
     int i, j, n = 8 * nb;
     for (i = 0; i < n; i++) y0[i] = y1[i] = 0.0;
     for (j = 0; j < cols; j++, P += n) {
-        const double u = x0[j], w = x1[j];
+        const dk_real u = x0[j], w = x1[j];
         for (i = 0; i < n; i++) {
             y0[i] += u * P[i];
             y1[i] += w * P[i];
@@ -232,8 +287,8 @@ DK_INLINE void panel2(const double *restrict P, const double *restrict x0, const
 static int panel_rows(int rows, int p, int nb) { return rows - 8 * p < 8 * nb ? rows - 8 * p : 8 * nb; }
 
 /* y (rows) = A x, A (rows x cols) as panels; the block counts as constants, so each sum stays in registers */
-static void matvec_p(const double *restrict P, const double *restrict x, int rows, int cols, double *restrict y) {
-    double t[8 * DK_PB];
+static void matvec_p(const dk_real *restrict P, const dk_real *restrict x, int rows, int cols, dk_real *restrict y) {
+    dk_real t[8 * DK_PB];
     int p, nb, nvec = (rows + 7) / 8;
     for (p = 0; p < nvec; p += nb, P += (long)cols * nb * 8) {
         nb = nvec - p < DK_PB ? nvec - p : DK_PB;
@@ -243,14 +298,14 @@ static void matvec_p(const double *restrict P, const double *restrict x, int row
         case 2: panel1(P, x, cols, 2, t); break;
         default: panel1(P, x, cols, 1, t);
         }
-        memcpy(y + 8 * p, t, sizeof(double) * (size_t)panel_rows(rows, p, nb));
+        memcpy(y + 8 * p, t, sizeof(dk_real) * (size_t)panel_rows(rows, p, nb));
     }
 }
 
 /* y0 = A x0 and y1 = A x1, A as panels, in one pass over A */
-static void matvec2_p(const double *restrict P, const double *restrict x0, const double *restrict x1, int rows,
-                      int cols, double *restrict y0, double *restrict y1) {
-    double t0[8 * DK_PB], t1[8 * DK_PB];
+static void matvec2_p(const dk_real *restrict P, const dk_real *restrict x0, const dk_real *restrict x1, int rows,
+                      int cols, dk_real *restrict y0, dk_real *restrict y1) {
+    dk_real t0[8 * DK_PB], t1[8 * DK_PB];
     int p, nb, n, nvec = (rows + 7) / 8;
     for (p = 0; p < nvec; p += nb, P += (long)cols * nb * 8) {
         nb = nvec - p < DK_PB ? nvec - p : DK_PB;
@@ -261,19 +316,19 @@ static void matvec2_p(const double *restrict P, const double *restrict x0, const
         default: panel2(P, x0, x1, cols, 1, t0, t1);
         }
         n = panel_rows(rows, p, nb);
-        memcpy(y0 + 8 * p, t0, sizeof(double) * (size_t)n);
-        memcpy(y1 + 8 * p, t1, sizeof(double) * (size_t)n);
+        memcpy(y0 + 8 * p, t0, sizeof(dk_real) * (size_t)n);
+        memcpy(y1 + 8 * p, t1, sizeof(dk_real) * (size_t)n);
     }
 }
 
 #if DKMPC_THRUST
 /* The 12 thrust observables of a 16-state s (dkmpc.koopman.numpy_model.thrust_terms); sn, cs: attitude_trig */
-static void thrust_observables(const double *s, const double *sn, const double *cs, double *out) {
-    double sr = sn[0], sp = sn[1], sy = sn[2];
-    double cr = cs[0], cp = cs[1], cy = cs[2];
-    double p = s[9], q = s[10], r = s[11];
-    double t = 0.25 * (s[12] * s[12] + s[13] * s[13] + s[14] * s[14] + s[15] * s[15]) / DKMPC_THRUST_W2;
-    double e3[3], e1[3], e2[3], kt = DKMPC_ROT2 * t, pq2 = p * p + q * q;
+static void thrust_observables(const dk_real *s, const dk_real *sn, const dk_real *cs, dk_real *out) {
+    dk_real sr = sn[0], sp = sn[1], sy = sn[2];
+    dk_real cr = cs[0], cp = cs[1], cy = cs[2];
+    dk_real p = s[9], q = s[10], r = s[11];
+    dk_real t = 0.25 * (s[12] * s[12] + s[13] * s[13] + s[14] * s[14] + s[15] * s[15]) / DKMPC_THRUST_W2;
+    dk_real e3[3], e1[3], e2[3], kt = DKMPC_ROT2 * t, pq2 = p * p + q * q;
     int i;
     e3[0] = cy * sp * cr + sy * sr;
     e3[1] = sy * sp * cr - cy * sr;
@@ -295,24 +350,24 @@ static void thrust_observables(const double *s, const double *sn, const double *
 
 #if DKMPC_THRUST || DKMPC_NTRIG > 0
 /* sin and cos of the attitude s[3..5] (roll, pitch, yaw), computed once for the encoder input and the thrust */
-static void attitude_trig(const double *s, double *sn, double *cs) {
+static void attitude_trig(const dk_real *s, dk_real *sn, dk_real *cs) {
     int i;
     for (i = 0; i < 3; i++) {
-        sn[i] = sin(s[3 + i]);
-        cs[i] = cos(s[3 + i]);
+        sn[i] = dk_sin(s[3 + i]);
+        cs[i] = dk_cos(s[3 + i]);
     }
 }
 #endif
 
 /* the encoder input [s_sc, sin(s[trig]), cos(s[trig])] of the model state s (sn, cs: attitude_trig) */
-static void encoder_input(const double *s, const double *sn, const double *cs, double *h) {
+static void encoder_input(const dk_real *s, const dk_real *sn, const dk_real *cs, dk_real *h) {
     int i;
     for (i = 0; i < DKMPC_DS; i++) h[i] = (s[i] - dk_s_center[i]) / dk_s_half[i];
 #if DKMPC_NTRIG > 0
     for (i = 0; i < DKMPC_NTRIG; i++) {
         int k = dk_trig[i], att = k >= 3 && k <= 5;
-        h[DKMPC_DS + i] = att ? sn[k - 3] : sin(s[k]);
-        h[DKMPC_DS + DKMPC_NTRIG + i] = att ? cs[k - 3] : cos(s[k]);
+        h[DKMPC_DS + i] = att ? sn[k - 3] : dk_sin(s[k]);
+        h[DKMPC_DS + DKMPC_NTRIG + i] = att ? cs[k - 3] : dk_cos(s[k]);
     }
 #else
     (void)sn;
@@ -321,7 +376,7 @@ static void encoder_input(const double *s, const double *sn, const double *cs, d
 }
 
 /* z = [s_sc, thrust observables, mlp] - z_offset (or mlp - z_offset) from the MLP's output h */
-static void latent(const double *s, const double *sn, const double *cs, const double *h, double *z) {
+static void latent(const dk_real *s, const dk_real *sn, const dk_real *cs, const dk_real *h, dk_real *z) {
     int i;
 #if DKMPC_STATE_INCLUSIVE
     int k = 0;
@@ -347,8 +402,8 @@ static void latent(const double *s, const double *sn, const double *cs, const do
  * b from b_off in dk_enc_b), then the activation where act is 1. DKMPC_ENC_LAYERS (dkmpc_params.h) calls it
  * once per layer with the layer's sizes as constants, so the compiler specialises each call to its sizes.
  */
-static inline void enc_layer(const double *x0, const double *x1, int in, int out, int w_off, int b_off, int act,
-                             double *y0, double *y1) {
+static inline void enc_layer(const dk_real *x0, const dk_real *x1, int in, int out, int w_off, int b_off, int act,
+                             dk_real *y0, dk_real *y1) {
     int i;
     matvec2_p(dk_enc_w + w_off, x0, x1, out, in, y0, y1);
     for (i = 0; i < out; i++) {
@@ -372,8 +427,8 @@ static inline void enc_layer(const double *x0, const double *x1, int in, int out
     enc_layer(DK_BUF_IN(l)[0], DK_BUF_IN(l)[1], in, out, w_off, b_off, act, DK_BUF_OUT(l)[0], DK_BUF_OUT(l)[1]);
 
 /* z0, z1 (N) of the model states s0, s1 (DS, in the model's frame): both rows in one pass over the weights */
-static void encode2(dkmpc_t *c, const double *s0, const double *s1, double *z0, double *z1) {
-    double sn[2][3] = {{0.0}}, cs[2][3] = {{0.0}};
+static void encode2(dkmpc_t *c, const dk_real *s0, const dk_real *s1, dk_real *z0, dk_real *z1) {
+    dk_real sn[2][3] = {{0.0}}, cs[2][3] = {{0.0}};
 #if DKMPC_THRUST || DKMPC_NTRIG > 0
     attitude_trig(s0, sn[0], cs[0]);
     attitude_trig(s1, sn[1], cs[1]);
@@ -385,23 +440,23 @@ static void encode2(dkmpc_t *c, const double *s0, const double *s1, double *z0, 
     latent(s1, sn[1], cs[1], DK_BUF_IN(DKMPC_NLAYERS)[1], z1);
 }
 
-static void governor(dkmpc_t *c, const double *s, const double *ref) {
+static void governor(dkmpc_t *c, const dk_real *s, const dk_real *ref) {
     int k, i;
-    memcpy(c->gref, ref, sizeof(double) * (DKMPC_H + 1) * 12);
+    memcpy(c->gref, ref, sizeof(dk_real) * (DKMPC_H + 1) * 12);
 #if DKMPC_GOVERNOR
     for (k = 0; k <= DKMPC_H; k++) {
-        double *r = c->gref + 12 * k, d[3], n2 = 0.0, n, dy;
+        dk_real *r = c->gref + 12 * k, d[3], n2 = 0.0, n, dy;
         for (i = 0; i < 3; i++) {
             d[i] = r[i] - s[i];
             n2 += d[i] * d[i];
         }
-        n = sqrt(n2);
+        n = dk_sqrt(n2);
         if (n > dk_gov_p[k]) {
-            double a = dk_gov_p[k] / n;
+            dk_real a = dk_gov_p[k] / n;
             for (i = 0; i < 3; i++) r[i] = s[i] + d[i] * a;
         }
         dy = r[5] - s[5];
-        if (fabs(dy) > dk_gov_y[k]) r[5] = s[5] + (dy > dk_gov_y[k] ? dk_gov_y[k] : -dk_gov_y[k]);
+        if (dk_fabs(dy) > dk_gov_y[k]) r[5] = s[5] + (dy > dk_gov_y[k] ? dk_gov_y[k] : -dk_gov_y[k]);
     }
 #else
     (void)k;
@@ -412,7 +467,7 @@ static void governor(dkmpc_t *c, const double *s, const double *ref) {
 
 int dkmpc_init(dkmpc_t *c) {
     int i, flag;
-    double t = 0.0;
+    dk_real t = 0.0;
     memset(c, 0, sizeof(*c));
     for (i = 0; i < DKMPC_NV; i++) {
         c->bu[i] = dk_qp_ub[i];
@@ -425,9 +480,9 @@ int dkmpc_init(dkmpc_t *c) {
     c->qp.n = DKMPC_NV;
     c->qp.m = DKMPC_NV + DKMPC_M;
     c->qp.ms = DKMPC_NV;
-    c->qp.H = (double *)dk_hess;
+    c->qp.H = (dk_real *)dk_hess;
     c->qp.f = c->f;
-    c->qp.A = DKMPC_M > 0 ? (double *)dk_G : NULL;
+    c->qp.A = DKMPC_M > 0 ? (dk_real *)dk_G : NULL;
     c->qp.bupper = c->bu;
     c->qp.blower = c->bl;
     c->qp.sense = c->sense;
@@ -463,9 +518,9 @@ unsigned long dkmpc_sizeof(void) { return (unsigned long)sizeof(dkmpc_t); }
 int dkmpc_horizon(void) { return DKMPC_H; }
 
 /* DAQP on f = M v with the limit rows at z0; 1 with the solution in U (clipped to the bounds), else 0. */
-static int solve_qp(dkmpc_t *c, const double *z0, double *U) {
+static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
     int i;
-    double ff = 0.0;
+    dk_real ff = 0.0;
     DAQPResult res;
     matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
     for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
@@ -486,34 +541,34 @@ static int solve_qp(dkmpc_t *c, const double *z0, double *U) {
     for (i = 0; i < DKMPC_NV; i++)
         if (!isfinite(c->x_qp[i])) return 0;
     for (i = 0; i < DKMPC_NU; i++) {
-        double lo = dk_lb_sc[i % 4], hi = dk_ub_sc[i % 4], x = c->x_qp[i];
+        dk_real lo = dk_lb_sc[i % 4], hi = dk_ub_sc[i % 4], x = c->x_qp[i];
         U[i] = x > lo ? (x < hi ? x : hi) : lo;
     }
     return 1;
 }
 
-int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
-    double *v = c->v, *z0 = c->zu, *U = c->zu + DKMPC_N;
-    double rows[2][DKMPC_DS], tx = 0.0, ty = 0.0, tyaw = 0.0, cs = 1.0, sn = 0.0;
-    const double *last;
+int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
+    dk_real *v = c->v, *z0 = c->zu, *U = c->zu + DKMPC_N;
+    dk_real rows[2][DKMPC_DS], tx = 0.0, ty = 0.0, tyaw = 0.0, cs = 1.0, sn = 0.0;
+    const dk_real *last;
     int i, k, feasible, status, have;
-    memcpy(c->s, x, sizeof(double) * 12);
+    memcpy(c->s, x, sizeof(dk_real) * 12);
 #if DKMPC_OBSERVER
     for (i = 0; i < 4; i++) c->s[12 + i] = c->w[i];
 #endif
     governor(c, c->s, ref);
     last = c->gref + 12 * DKMPC_H;
-    memcpy(rows[0], c->s, sizeof(double) * DKMPC_DS);
-    memcpy(rows[1], last, sizeof(double) * 12);
+    memcpy(rows[0], c->s, sizeof(dk_real) * DKMPC_DS);
+    memcpy(rows[1], last, sizeof(dk_real) * 12);
     for (i = 12; i < DKMPC_DS; i++) rows[1][i] = dk_u_hover[i - 12];
 #if DKMPC_HEADING_FRAME
-    cs = cos(c->s[5]);
-    sn = sin(c->s[5]);
+    cs = dk_cos(c->s[5]);
+    sn = dk_sin(c->s[5]);
     tx = -(cs * c->s[0] + sn * c->s[1]);
     ty = sn * c->s[0] - cs * c->s[1];
     tyaw = -c->s[5];
     for (k = 0; k < 2; k++) {
-        double *r = rows[k], px = r[0], py = r[1], vx = r[6], vy = r[7];
+        dk_real *r = rows[k], px = r[0], py = r[1], vx = r[6], vy = r[7];
         r[0] = cs * px + sn * py + tx;
         r[1] = -sn * px + cs * py + ty;
         r[5] = r[5] + tyaw;
@@ -526,8 +581,8 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
     c->origin[2] = c->s[5];
     encode2(c, rows[0], rows[1], v, v + DKMPC_N);
     for (k = 1; k < DKMPC_H; k++) {
-        const double *r = c->gref + 12 * k;
-        double *o = v + 2 * DKMPC_N + 12 * (k - 1);
+        const dk_real *r = c->gref + 12 * k;
+        dk_real *o = v + 2 * DKMPC_N + 12 * (k - 1);
         for (i = 0; i < 12; i++) o[i] = r[i];
 #if DKMPC_HEADING_FRAME
         o[0] = cs * r[0] + sn * r[1];
@@ -537,7 +592,7 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
 #endif
     }
     i = 2 * DKMPC_N + 12 * (DKMPC_H - 1);
-    memcpy(v + i, c->u_prev, sizeof(double) * 4);
+    memcpy(v + i, c->u_prev, sizeof(dk_real) * 4);
     v[i + 4] = 1.0;
 #if DKMPC_HEADING_FRAME
     v[i + 5] = tx;
@@ -548,16 +603,16 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
     (void)tx;
     (void)ty;
     (void)tyaw;
-    memcpy(z0, v, sizeof(double) * DKMPC_N);
-    memcpy(c->z0, v, sizeof(double) * DKMPC_N);
+    memcpy(z0, v, sizeof(dk_real) * DKMPC_N);
+    memcpy(c->z0, v, sizeof(dk_real) * DKMPC_N);
     c->z0_ok = 1;
     for (i = 0; i < DKMPC_NVC; i++) c->vc[i] = v[dk_vcols[i]];
     matvec_p(dk_K, c->vc, DKMPC_NU, DKMPC_NVC, U);
     feasible = 1;
-    for (i = 0; i < DKMPC_NU && feasible; i++) feasible = fabs(U[i] - dk_u_mid[i % 4]) <= dk_u_rad[i % 4];
+    for (i = 0; i < DKMPC_NU && feasible; i++) feasible = dk_fabs(U[i] - dk_u_mid[i % 4]) <= dk_u_rad[i % 4];
     if (feasible && DKMPC_NBOX > 0) matvec_from_t(dk_pboxt, c->zu, DKMPC_NBOX, NP, dk_pbox_from, c->rowval);
     for (i = 0; i < DKMPC_NBOX && feasible; i++) {
-        double acc = c->rowval[i] + dk_pbox_off[i];
+        dk_real acc = c->rowval[i] + dk_pbox_off[i];
         feasible = acc <= dk_box_hi[i] && acc >= dk_box_lo[i];
     }
     c->qp_iterations = 0;
@@ -568,12 +623,12 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
         have = solve_qp(c, z0, U);
     }
     if (have) {
-        memcpy(c->plan, U, sizeof(double) * DKMPC_NU);
+        memcpy(c->plan, U, sizeof(dk_real) * DKMPC_NU);
         c->has_plan = 1;
         c->plan_age = 0;
         status = DKMPC_OK;
     } else if (c->has_plan && c->plan_age < DKMPC_H - 1) {
-        memmove(c->plan, c->plan + 4, sizeof(double) * (DKMPC_NU - 4));
+        memmove(c->plan, c->plan + 4, sizeof(dk_real) * (DKMPC_NU - 4));
         c->plan_age++;
         status = DKMPC_FALLBACK_PLAN;
     } else {
@@ -581,7 +636,7 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
         status = DKMPC_FALLBACK_HOVER;
     }
     for (i = 0; i < 4; i++) {
-        double us;
+        dk_real us;
         if (c->has_plan) {
             us = c->plan[i];
         } else {
@@ -598,19 +653,19 @@ int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u) {
     return status;
 }
 
-void dkmpc_predict(const dkmpc_t *c, double *pred) {
-    double zu[NP], cs, sn;
+void dkmpc_predict(const dkmpc_t *c, dk_real *pred) {
+    dk_real zu[NP], cs, sn;
     int i, k;
-    memcpy(zu, c->z0, sizeof(double) * DKMPC_N);
+    memcpy(zu, c->z0, sizeof(dk_real) * DKMPC_N);
     for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = c->has_plan ? c->plan[i] : 0.0;
     if (!c->has_plan)
         for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = (dk_u_hover[i % 4] - dk_u_center[i % 4]) / dk_u_half[i % 4];
     matvec_from_t(dk_predt, zu, (DKMPC_H + 1) * 12, NP, dk_pred_from, pred);
     for (i = 0; i < (DKMPC_H + 1) * 12; i++) pred[i] += dk_pred_off[i];
-    cs = cos(c->origin[2]);
-    sn = sin(c->origin[2]);
+    cs = dk_cos(c->origin[2]);
+    sn = dk_sin(c->origin[2]);
     for (k = 0; k <= DKMPC_H; k++) {
-        double *r = pred + 12 * k, px = r[0], py = r[1], vx = r[6], vy = r[7];
+        dk_real *r = pred + 12 * k, px = r[0], py = r[1], vx = r[6], vy = r[7];
 #if DKMPC_HEADING_FRAME
         r[0] = cs * px - sn * py + c->origin[0];
         r[1] = sn * px + cs * py + c->origin[1];

@@ -11,6 +11,9 @@
  * Memory: everything lives in a dkmpc_t the caller owns (static or on the stack, about
  * sizeof(dkmpc_t) bytes); dkmpc_init asks DAQP for its workspace once (malloc), dkmpc_step
  * allocates nothing. Needs a C99 compiler and libm.
+ *
+ * Precision: dk_real (dkmpc_params.h) is double, or float where the build defines DAQP_SINGLE_PRECISION
+ * (DAQP's c_float; the numbers, the state, the reference and the commands are then all float).
  */
 #ifndef DKMPC_CONTROLLER_H
 #define DKMPC_CONTROLLER_H
@@ -28,28 +31,28 @@ extern "C" {
 #define DKMPC_FALLBACK_HOVER 2
 
 typedef struct {
-    double w[4];                 /* rotor observer: estimated rotor speeds [rad/s] */
-    double u_prev[4];            /* the command sent last, scaled */
-    double plan[DKMPC_NU];       /* the plan, scaled inputs, step-major */
+    dk_real w[4];                 /* rotor observer: estimated rotor speeds [rad/s] */
+    dk_real u_prev[4];            /* the command sent last, scaled */
+    dk_real plan[DKMPC_NU];       /* the plan, scaled inputs, step-major */
     int has_plan;
     int plan_age;
     /* scratch */
-    double s[DKMPC_DS];
-    double gref[(DKMPC_H + 1) * 12];
-    double v[DKMPC_NVEC];
-    double vc[DKMPC_NVC];        /* the entries of v that K and M read (dk_vcols) */
-    double zu[DKMPC_N + DKMPC_NU];
-    double f[DKMPC_NV];
-    double bu[DKMPC_NV + DKMPC_M];
-    double bl[DKMPC_NV + DKMPC_M];
-    double x_qp[DKMPC_NV];
-    double lam[DKMPC_NV + DKMPC_M];
+    dk_real s[DKMPC_DS];
+    dk_real gref[(DKMPC_H + 1) * 12];
+    dk_real v[DKMPC_NVEC];
+    dk_real vc[DKMPC_NVC];        /* the entries of v that K and M read (dk_vcols) */
+    dk_real zu[DKMPC_N + DKMPC_NU];
+    dk_real f[DKMPC_NV];
+    dk_real bu[DKMPC_NV + DKMPC_M];
+    dk_real bl[DKMPC_NV + DKMPC_M];
+    dk_real x_qp[DKMPC_NV];
+    dk_real lam[DKMPC_NV + DKMPC_M];
     int sense[DKMPC_NV + DKMPC_M];
-    double rowval[DKMPC_M + DKMPC_NBOX + 1]; /* E z0 or the box rows' predictions */
-    double h0[2][DKMPC_WMAX];
-    double h1[2][DKMPC_WMAX];
-    double z0[DKMPC_N];          /* the last step's latent */
-    double origin[3];            /* its frame: x0, y0, yaw0 */
+    dk_real rowval[DKMPC_M + DKMPC_NBOX + 1]; /* E z0 or the box rows' predictions */
+    dk_real h0[2][DKMPC_WMAX];
+    dk_real h1[2][DKMPC_WMAX];
+    dk_real z0[DKMPC_N];          /* the last step's latent */
+    dk_real origin[3];            /* its frame: x0, y0, yaw0 */
     int z0_ok;
     int qp_iterations;           /* DAQP iterations of the last solve (0: no solve) */
     long solves_unconstrained;
@@ -65,9 +68,9 @@ int dkmpc_init(dkmpc_t *c);
 /* Forget the plan and the previous command; the observer back at hover. */
 void dkmpc_reset(dkmpc_t *c);
 /* One step: x (12), ref ((H+1) x 12, row-major) -> u (4) [rad/s], inside the bounds. Returns a status. */
-int dkmpc_step(dkmpc_t *c, const double *x, const double *ref, double *u);
+int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u);
 /* The predicted states ((H+1) x 12, world frame) along the current plan from the last step's state. */
-void dkmpc_predict(const dkmpc_t *c, double *pred);
+void dkmpc_predict(const dkmpc_t *c, dk_real *pred);
 /* Give DAQP's workspace back. */
 void dkmpc_free(dkmpc_t *c);
 /* sizeof(dkmpc_t), for bindings that allocate it themselves. */
