@@ -175,7 +175,9 @@ static void matvec_from_t(const dk_real *restrict At, const dk_real *restrict x,
  * with AVX-512 a block is one vector of GCC's or Clang's vector extension (8 doubles, one register); with
  * AVX2 (and no AVX-512) two vectors of 4, each row summed over all the columns in one chain (the even/odd
  * split would need 16 registers at 4 blocks, all AVX2 has: spilled, the step ran 9x slower than the plain
- * loops); elsewhere, or with -DDKMPC_PORTABLE, plain loops that the compiler vectorises itself.
+ * loops); on 32-bit ARM with a single-precision FPU in a float build (DAQP_SINGLE_PRECISION: the Cortex-M4F
+ * target), each block of 8 rows in registers with one load instruction per column; elsewhere, or with
+ * -DDKMPC_PORTABLE, plain loops that the compiler vectorises itself.
  */
 #define DK_PB 4 /* blocks per panel (matvec_p and matvec2_p name the counts 1 to 4) */
 #if (defined(__GNUC__) || defined(__clang__)) && defined(__AVX512F__) && !defined(DKMPC_PORTABLE) && \
@@ -250,6 +252,83 @@ DK_INLINE void panel2(const dk_real *restrict P, const dk_real *restrict x0, con
                       int nb, dk_real *restrict y0, dk_real *restrict y1) {
     panel1(P, x0, cols, nb, y0);
     panel1(P, x1, cols, nb, y1);
+}
+#elif defined(DAQP_SINGLE_PRECISION) && defined(__arm__) && defined(__ARM_FP) && (__ARM_FP & 4) && \
+    defined(__GNUC__) && !defined(DKMPC_PORTABLE)
+/*
+ * 32-bit ARM with a single-precision FPU (the Cortex-M4F of `dkmpc export --target cortex-m4f`: 32 float
+ * registers, one instruction at a time, no vectors). Each block of 8 rows is summed over all the columns in
+ * 8 registers (16 for two inputs), and a column's 8 weights come in one VLDMIA into s24-s31 (GCC would load
+ * them one by one): a weight costs an eighth of a load and its multiply-add.
+ */
+#define DK_INLINE static inline __attribute__((always_inline))
+#define DK_W8                                                                                              \
+    register float w0 __asm("s24"), w1 __asm("s25"), w2 __asm("s26"), w3 __asm("s27"), w4 __asm("s28"), \
+        w5 __asm("s29"), w6 __asm("s30"), w7 __asm("s31")
+/* w0 .. w7 = the 8 floats at c; c moves on by 8 */
+#define DK_LOAD8(c)                                                                                          \
+    __asm volatile("vldmia %8!, {s24-s31}"                                                                \
+                   : "=t"(w0), "=t"(w1), "=t"(w2), "=t"(w3), "=t"(w4), "=t"(w5), "=t"(w6), "=t"(w7), "+r"(c) \
+                   :                                                                                      \
+                   : "memory")
+#define DK_ACC8(a) float a##0 = 0.0f, a##1 = 0.0f, a##2 = 0.0f, a##3 = 0.0f, a##4 = 0.0f, a##5 = 0.0f, a##6 = 0.0f, a##7 = 0.0f
+#define DK_FMA8(a, s) \
+    do {              \
+        a##0 += s * w0; \
+        a##1 += s * w1; \
+        a##2 += s * w2; \
+        a##3 += s * w3; \
+        a##4 += s * w4; \
+        a##5 += s * w5; \
+        a##6 += s * w6; \
+        a##7 += s * w7; \
+    } while (0)
+#define DK_STORE8(y, a) \
+    do {                \
+        (y)[0] = a##0;  \
+        (y)[1] = a##1;  \
+        (y)[2] = a##2;  \
+        (y)[3] = a##3;  \
+        (y)[4] = a##4;  \
+        (y)[5] = a##5;  \
+        (y)[6] = a##6;  \
+        (y)[7] = a##7;  \
+    } while (0)
+
+/* y (nb * 8) = the panel P (cols columns of nb blocks) times x, block by block */
+DK_INLINE void panel1(const float *restrict P, const float *restrict x, int cols, int nb, float *restrict y) {
+    int j, k;
+    for (k = 0; k < nb; k++) {
+        const float *c = P + 8 * k;
+        DK_ACC8(a);
+        DK_W8;
+        for (j = 0; j < cols; j++, c += 8 * (nb - 1)) {
+            const float u = x[j];
+            DK_LOAD8(c);
+            DK_FMA8(a, u);
+        }
+        DK_STORE8(y + 8 * k, a);
+    }
+}
+
+/* y0 = P x0 and y1 = P x1 (nb * 8 each), each weight loaded once for both */
+DK_INLINE void panel2(const float *restrict P, const float *restrict x0, const float *restrict x1, int cols,
+                      int nb, float *restrict y0, float *restrict y1) {
+    int j, k;
+    for (k = 0; k < nb; k++) {
+        const float *c = P + 8 * k;
+        DK_ACC8(a);
+        DK_ACC8(b);
+        DK_W8;
+        for (j = 0; j < cols; j++, c += 8 * (nb - 1)) {
+            const float u = x0[j], v = x1[j];
+            DK_LOAD8(c);
+            DK_FMA8(a, u);
+            DK_FMA8(b, v);
+        }
+        DK_STORE8(y0 + 8 * k, a);
+        DK_STORE8(y1 + 8 * k, b);
+    }
 }
 #else
 #define DK_INLINE static
