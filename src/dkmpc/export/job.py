@@ -13,6 +13,8 @@ from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
 from dkmpc.export.c_export import COVERS, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, daqp_sources
+from dkmpc.export.mcu import MCU_TARGET
+from dkmpc.export.mcu_job import mcu_export
 from dkmpc.export.replay import record_flight
 from dkmpc.export.verify import (
     VERIFY_ROUNDS,
@@ -40,9 +42,11 @@ def run_export(
     preset: str = "default",
     verify: bool = False,
     daqp_src: str | os.PathLike | None = None,
+    target: str = "host",
 ) -> dict:
     """Export DK-MPC (``preset`` at ``horizon`` on the model file) as C into ``out_dir``; with ``verify``
-    build it and replay the verify flights through C and Python.
+    build it and replay the verify flights through C and Python. ``target`` ``"cortex-m4f"``: the export gets the
+    STM32F405 build too, and ``verify`` replays that in QEMU instead (:func:`dkmpc.export.mcu_job.mcu_export`).
 
     Returns:
         ``{"out", "files", "horizon", "preset", "daqp_version", "covers", "sizes"}`` and, with ``verify``,
@@ -67,6 +71,8 @@ def run_export(
         "covers": COVERS,
         "sizes": exported.sizes,
     }
+    if target == MCU_TARGET:
+        return {**report, **mcu_export(out_dir, model, cfg, tau, vehicle, verify=verify)}
     if not verify:
         return report
     report["machine"] = machine_facts()  # what the timings ran on (docs/RESULTS.md heads its table with it)
