@@ -1,12 +1,12 @@
 # Two commands set up everything on a fresh machine with only Python 3:
 #   make demo   creates .venv, installs, runs the main job on the embedded default
-#   make test   creates .venv, installs, runs the tests
+#   make test   creates .venv, installs, runs the tests (and installs the cortex-m4f toolchain where it can)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/demo
 
-.PHONY: demo test lint install bench results results-measure default-model reproduce clean
+.PHONY: demo test lint install bench results results-measure default-model reproduce clean mcu-tools
 
 $(BIN)/dkmpc: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,16 @@ demo: install
 	# --force: a second `make demo` replaces the previous report instead of refusing to overwrite it
 	$(BIN)/dkmpc demo --out $(OUT) --force
 
+# The toolchain of `dkmpc export --target cortex-m4f`: arm-none-eabi-gcc, newlib, qemu-system-arm (Debian
+# packages, apt-get as root); nothing to do where they are installed
+mcu-tools:
+	bash .ci/mcu-tools
+
+# MCU_TOOLS=0: leave the cross toolchain alone (its tests skip without it)
+MCU_TOOLS ?= 1
 test: install
+	# best effort: never fails (no apt, root or network: the cortex-m4f tests skip, saying why)
+	@if [ "$(MCU_TOOLS)" = 1 ]; then bash .ci/mcu-tools --best-effort || true; fi
 	# pytest exits 5 when it collects no test: report it instead of failing obscurely
 	$(BIN)/python -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then echo 'no tests collected'; exit 0; fi; exit $$rc
 

@@ -61,12 +61,16 @@ MAX_REL_DIFF_MCU = 1e-3
 #: The goals of the target (issue 25): flash, RAM, median instructions per step.
 FLASH_GOAL_BYTES, RAM_GOAL_BYTES, STEP_GOAL_INSTRUCTIONS = 256 * 1024, 96 * 1024, 150_000
 
+#: The compiler's flags for the Cortex-M4F (``ARCH`` in ``Makefile.mcu``).
+ARCH_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
+
+
 MCU_MAKEFILE = f"""\
 # The STM32F405 (Crazyflie 2.x flight MCU: Cortex-M4F) build of the exported controller, in single precision.
 # Needs arm-none-eabi-gcc and newlib (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi). make -f Makefile.mcu
 CC = arm-none-eabi-gcc
 SIZE = arm-none-eabi-size
-ARCH = -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
+ARCH = {" ".join(ARCH_FLAGS)}
 # float throughout (dk_real and DAQP's c_float); unsuffixed constants are float too
 PREC = -DDAQP_SINGLE_PRECISION -fsingle-precision-constant
 SECTIONS = -ffunction-sections -fdata-sections
@@ -117,8 +121,15 @@ clean:
 
 
 def missing_tools() -> list[str]:
-    """The programs of :data:`MCU_TOOLS` (and ``make``) not on the path."""
-    return [t for t in (*MCU_TOOLS, "make") if shutil.which(t) is None]
+    """What the MCU target needs and this machine lacks: the programs of :data:`MCU_TOOLS` and ``make`` not on
+    the path, and ``newlib`` where the compiler finds no C library for the Cortex-M4F."""
+    missing = [t for t in (*MCU_TOOLS, "make") if shutil.which(t) is None]
+    if "arm-none-eabi-gcc" not in missing:
+        cmd = ["arm-none-eabi-gcc", *ARCH_FLAGS, "-print-file-name=libc_nano.a"]
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        if run.returncode != 0 or not Path(run.stdout.strip()).is_absolute():
+            missing.append("newlib")
+    return missing
 
 
 def _need_tools(what: str, tools: tuple[str, ...]) -> None:
@@ -151,6 +162,11 @@ def build_mcu(out_dir: str | Path, timeout_s: float = 600.0) -> Path:
         ExportError: no cross compiler or make, or the build failed (its last lines in the message).
     """
     _need_tools("the cortex-m4f build", ("arm-none-eabi-gcc", "make"))
+    if "newlib" in missing_tools():
+        raise ExportError(
+            "the cortex-m4f build needs newlib for the Cortex-M4F; install the Debian package "
+            "libnewlib-arm-none-eabi (make mcu-tools in the dkmpc repository)"
+        )
     out = Path(out_dir)
     run = subprocess.run(
         ["make", "-C", str(out), "-f", "Makefile.mcu", "-j", "2", ELF],
