@@ -119,6 +119,42 @@ def test_missing_cross_tools_are_one_line_naming_the_packages(tmp_path, monkeypa
         replay_mcu(tmp_path / "x.elf", np.zeros((1, 12)), np.zeros((1, H + 1, 12)))
 
 
+def test_cli_target_cortex_m4f_checks_the_float_tolerance_and_exits_3(monkeypatch, tmp_path, capsys):
+    import json
+
+    from dkmpc.cli import main
+    from dkmpc.export import job
+
+    report = {"states": 600, "max_rel_diff": 5e-3, "status_mismatches": 0, "daqp_trimmed_calls": 0}
+    seen = {}
+
+    def fake_export(model, horizon, out, *, preset, verify, daqp_src, target):
+        seen["target"] = target
+        return {"horizon": horizon, "preset": preset, "out": str(out), "built": True, "verify": report}
+
+    monkeypatch.setattr(job, "run_export", fake_export)
+    model = tmp_path / "m.safetensors"
+    model.write_bytes(b"")
+    argv = ["export", "--model", str(model), "--horizon", "10", "--out", str(tmp_path / "c"), "--verify", "--json"]
+    assert main([*argv, "--target", "cortex-m4f"]) == 3
+    captured = capsys.readouterr()
+    assert seen["target"] == "cortex-m4f" and json.loads(captured.out)["agrees"] is False
+    assert captured.err.count("error: ") == 1 and "0.005 of the command range" in captured.err
+    report["max_rel_diff"] = 5e-4  # within the float build's 1e-3: agrees (the host's 1e-6 rad/s is not asked)
+    assert main([*argv, "--target", "cortex-m4f", "--force"]) == 0
+    assert json.loads(capsys.readouterr().out)["agrees"] is True
+
+
+def test_without_a_cross_compiler_the_export_writes_the_mcu_files_unbuilt(tmp_path, monkeypatch):
+    from dkmpc.export import mcu_job
+
+    monkeypatch.setattr(mcu_job.shutil, "which", lambda name: None)  # shutil's own: no program is found
+    rep = mcu_job.mcu_export(tmp_path, None, None, 0.05, PELICAN)  # type: ignore[arg-type]
+    assert rep["built"] is False and (tmp_path / "Makefile.mcu").is_file() and (tmp_path / "mcu/mcu_main.c").is_file()
+    with pytest.raises(ExportError, match="gcc-arm-none-eabi"):  # --verify needs the build
+        mcu_job.mcu_export(tmp_path, None, None, 0.05, PELICAN, verify=True)  # type: ignore[arg-type]
+
+
 # --- the build and the replay in QEMU (need the toolchain) ---
 
 

@@ -25,14 +25,9 @@ def _export(args: argparse.Namespace) -> int:
     mcu = args.target == MCU_TARGET
     patterns = (*EXPORT_PATTERNS, *MCU_PATTERNS) if mcu else EXPORT_PATTERNS
     out = claim_output(args.out, inputs=[args.model, args.daqp_src], force=args.force, folder_patterns=patterns)
+    more = {"target": args.target} if mcu else {}  # the host export's call as before
     report = run_export(
-        args.model,
-        args.horizon,
-        out,
-        preset=args.preset,
-        verify=args.verify,
-        daqp_src=args.daqp_src,
-        target=args.target,
+        args.model, args.horizon, out, preset=args.preset, verify=args.verify, daqp_src=args.daqp_src, **more
     )
     check = mcu_disagreements if mcu else disagreements
     wrong = check(report["verify"]) if report.get("verify") else []
