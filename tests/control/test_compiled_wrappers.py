@@ -43,7 +43,7 @@ def test_compiled_wrappers_replay_a_flight_as_their_python_reference(model, scen
     ia_r, dr_r, ff_r = _layers(ref)
     assert isinstance(ia, IntegralAction) and isinstance(dr, DisturbanceRejection)
     assert isinstance(ff, ReferenceFeedForward)
-    assert all(w._kernel is not None for w in (ia, dr, ff)) and all(w._kernel is None for w in (ia_r, dr_r, ff_r))
+    assert all(w.compiled for w in (ia, dr, ff)) and not any(w.compiled for w in (ia_r, dr_r, ff_r))
     moved = 0
     for k in range(flight.steps):
         outs = []

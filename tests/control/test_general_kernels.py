@@ -78,7 +78,7 @@ def test_keep_out_normals_equal_the_numpy_ones(pilots, with_path):
     pos = np.array([0.1, -0.2, 1.0])
     path_on = None if path is None else path.copy()
     if path_on is not None:
-        path_on[ko._lin_steps[0]] = centers[ko._steps[0], 0]  # a linearisation point on a centre
+        path_on[ko.linearisation_steps[0]] = centers[ko.keep_out_steps[0], 0]  # a linearisation point on a centre
     shift = rng.normal(scale=0.01, size=ctrl._keep_out_free[1].shape[0])
     for sh in (None, shift):
         args = (ctrl.problem, ctrl._vel, z0, obs, path_on, pos, ctrl._keep_out_free, sh)

@@ -48,7 +48,7 @@ def test_folded_rotor_references_match_full_references_on_a_flight():
 def test_encoder_trig_slice_matches_model_encode():
     model = load_numpy_model(shipped_model_path())
     enc = FastEncoder(model, max_rows=2)
-    assert isinstance(enc._trig_idx, slice)  # (3, 4, 5) is contiguous
+    assert isinstance(enc.trig_columns, slice)  # (3, 4, 5) is contiguous
     s = np.random.default_rng(0).normal(size=(2, model.state_dim)) * 0.3 + np.asarray(model.s_center)
     out = np.empty((2, model.latent_dim))
     np.testing.assert_allclose(enc.encode(s, out), model.encode(s), rtol=1e-10, atol=1e-10)

@@ -141,9 +141,9 @@ def test_k_and_m_keep_only_the_entries_of_v_they_read(model):
     them are zero, and the export leaves them (and the disturbance's) out of the products."""
     ctrl = dkmpc_pilot(model, dkmpc_config(model, H, "default"), PELICAN.motor_tau_s).controller
     consts, arrays = controller_arrays(ctrl, PELICAN.motor_tau_s)  # type: ignore[arg-type]
-    lean = ctrl._lean  # type: ignore[attr-defined]
+    lean = ctrl.step_data  # type: ignore[attr-defined]
     vcols = arrays["dk_vcols"][0]
-    dist = np.arange(lean.K.shape[1])[lean._dist]
+    dist = np.arange(lean.K.shape[1])[lean.dist]
     assert dist.size > 0 and not np.intersect1d(dist, vcols).size  # the disturbance's: the C step has none
     dropped = np.setdiff1d(np.setdiff1d(np.arange(lean.K.shape[1]), vcols), dist)
     assert consts["DKMPC_NVC"] == vcols.size and dropped.size >= 2 * (H - 1)  # roll and pitch at every stage

@@ -75,7 +75,7 @@ def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path, random_model, 
     z_n = nk.encode(s)
     np.testing.assert_allclose(z_t, z_n, atol=1e-12)
     fe = FastEncoder(nk, max_rows=2)
-    assert fe._thrust_fast  # the monomial path (sin/cos of the angles are encoder inputs)
+    assert fe.thrust_fast  # the monomial path (sin/cos of the angles are encoder inputs)
     np.testing.assert_allclose(fe.encode(s[:2].copy(), np.empty((2, nk.latent_dim))), z_n[:2], atol=1e-12)
     np.testing.assert_allclose(fe.encode(s[2:3].copy(), np.empty((1, nk.latent_dim))), z_n[2:3], atol=1e-12)
     # a non-default weight of the second-order terms reaches every path, and the model file keeps it
@@ -96,7 +96,7 @@ def test_thrust_features_torch_numpy_fast_encoder_agree(tmp_path, random_model, 
     assert load_numpy_model(path).rotation2_scale == 0.5
     plain = random_model(CFG.replace(trig_inputs=False), HOVER_W).to_numpy()  # the generic path
     fe2 = FastEncoder(plain, max_rows=2)
-    assert not fe2._thrust_fast
+    assert not fe2.thrust_fast
     np.testing.assert_allclose(
         fe2.encode(s[:2].copy(), np.empty((2, plain.latent_dim))), plain.encode(s[:2]), atol=1e-12
     )

@@ -79,3 +79,37 @@ def test_argparse_only_in_the_cli():
 def test_no_source_file_is_too_long(path):
     n = len(path.read_text().splitlines())
     assert n <= MAX_LINES, f"{path.relative_to(SRC)} has {n} lines; keep files under {MAX_LINES}"
+
+
+#: Reads of another object's private attributes that stay, with the reason (issue 25 asks for none between
+#: the project's own objects): RotorPy's derivative and state packing have no public form; ``fileio``'s
+#: module functions keep its own run folders; ``os._exit`` is the standard library's way out of a child.
+PRIVATE_READS_ALLOWED = {
+    "plant/rotorpy_plant.py": {"veh._s_dot_fn", "Multirotor._pack_state", "Multirotor._unpack_state"},
+    "fileio.py": {"folder._lock", "folder._read_manifest", "run._cleared", "run._save", "run._mine", "run._clear"}
+    | {"f._rel"},
+    "workers.py": {"os._exit"},
+}
+
+
+def _private_reads(source: str) -> set[str]:
+    """``obj._name`` attribute reads in ``source`` whose object is not ``self`` or ``cls`` (dunders aside)."""
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        private = isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+        if private and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+            found.add(ast.unparse(node))
+    return found
+
+
+def test_no_object_reads_another_objects_private_attributes():
+    bad = []
+    for path, _ in _modules():
+        rel = str(path.relative_to(SRC))
+        extra = _private_reads(path.read_text()) - PRIVATE_READS_ALLOWED.get(rel, set())
+        bad += [f"{rel}: {r}" for r in sorted(extra)]
+    assert not bad, "reads of another object's private attributes:\n" + "\n".join(bad)
+
+
+def test_private_read_check_catches_one():
+    assert _private_reads("def f(mpc):\n    return mpc._lean.K, self._ok, obj.__class__\n") == {"mpc._lean"}

@@ -151,6 +151,11 @@ class IntegralAction(ControllerWrapper):
             self._integrate(np.zeros(NX), np.zeros((2, NX)), True)
 
     @property
+    def compiled(self) -> bool:
+        """Whether a step's bookkeeping runs as one compiled call (else the Python reference)."""
+        return self._kernel is not None
+
+    @property
     def shift_m(self) -> np.ndarray:
         """``(3,)`` the reference shift applied now [m] (``-k_i I``)."""
         return -self.gains.k_i_per_s * self._integral

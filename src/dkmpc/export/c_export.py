@@ -179,8 +179,8 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
     Raises:
         ExportError: a controller the C export does not cover (see :data:`COVERS`).
     """
-    lean, cfg, model = ctrl._lean, ctrl.config, ctrl.model
-    if lean is None:
+    sd, cfg, model = ctrl.step_data, ctrl.config, ctrl.model
+    if sd is None:
         raise ExportError(
             "the C export covers DK-MPC on a state-inclusive model of the 12-state (or it and the rotor speeds) "
             "with the stage cost on the states and the unconstrained shortcut on; this controller is not one"
@@ -206,21 +206,20 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         calls.append(f"X({lay_i}, {dims[lay_i]}, {dims[lay_i + 1]}, {w_off}, {b_off}, {act})")
         enc_w.append(panels(w))
         w_off, b_off = w_off + enc_w[-1].size, b_off + w.shape[0]
-    box = ctrl.box
-    if box is not None:
-        idx = lean._box_idx
-        assert idx is not None  # lean.usable
-        pbox, pbox_off, hi, lo = pb.pred_matrix[idx], pb.pred_offset[idx], lean._box_hi, lean._box_lo
+    box, limits = ctrl.box, sd.box
+    if box is not None and limits is not None:
+        idx = limits.index
+        pbox, pbox_off, hi, lo = pb.pred_matrix[idx], limits.offset, limits.upper, limits.lower
         E, b0 = box.E, box.b0
     else:
         pbox = pbox_off = hi = lo = np.zeros(0)
         E, b0 = np.zeros((0, n)), np.zeros(0)
-    gov = ctrl._gov_limits or (np.zeros(H + 1), np.zeros(H + 1))
+    gov = sd.governor or (np.zeros(H + 1), np.zeros(H + 1))
     # the entries of v that K and M read: not the columns that are zero in both, nor the disturbance's (the C
     # step runs no disturbance observer: they stay zero)
-    live = np.any(lean.K != 0.0, axis=0) | np.any(lean.M != 0.0, axis=0)
-    if lean._dist is not None:
-        live[lean._dist] = False
+    live = np.any(sd.K != 0.0, axis=0) | np.any(sd.M != 0.0, axis=0)
+    if sd.dist is not None:
+        live[sd.dist] = False
     vcols = np.flatnonzero(live) if live.any() else np.zeros(1, int)  # C99 has no empty arrays
     consts: dict[str, float | int | str] = {
         "DKMPC_H": H,
@@ -231,7 +230,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "DKMPC_M": lay.m,
         "DKMPC_NSLACK": lay.n_slack,
         "DKMPC_NBOX": int(pbox_off.size),
-        "DKMPC_NVEC": lean.M.shape[1],
+        "DKMPC_NVEC": sd.M.shape[1],
         "DKMPC_NVC": int(vcols.size),
         "DKMPC_DI": di,
         "DKMPC_NLAYERS": len(layers),
@@ -240,7 +239,7 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "DKMPC_ACT": _ACTIVATIONS[model.activation],
         "DKMPC_HEADING_FRAME": int(ctrl.frame is not None),
         "DKMPC_OBSERVER": int(ds == NX + NU),
-        "DKMPC_GOVERNOR": int(ctrl._gov_limits is not None),
+        "DKMPC_GOVERNOR": int(sd.governor is not None),
         "DKMPC_STATE_INCLUSIVE": int(inclusive),
         "DKMPC_THRUST": int(thrust),
         "DKMPC_ITER_LIMIT": int(cfg.qp_iter_limit),
@@ -265,11 +264,11 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "dk_u_max": (ctrl.u_max, "double"),
         "dk_lb_sc": (ctrl.lb_u, "double"),
         "dk_ub_sc": (ctrl.ub_u, "double"),
-        "dk_u_mid": (ctrl._u_mid[:NU], "double"),
-        "dk_u_rad": (ctrl._u_rad[:NU], "double"),
+        "dk_u_mid": (sd.u_mid[:NU], "double"),
+        "dk_u_rad": (sd.u_rad[:NU], "double"),
         "dk_vcols": (vcols, "int"),
-        "dk_K": (panels(lean.K[:, vcols]), "double"),
-        "dk_M": (panels(lean.M[:, vcols]), "double"),
+        "dk_K": (panels(sd.K[:, vcols]), "double"),
+        "dk_M": (panels(sd.M[:, vcols]), "double"),
         "dk_pboxt": (pbox.T, "double"),
         "dk_pbox_from": (row_starts(pbox), "int"),
         "dk_pbox_off": (pbox_off, "double"),

@@ -96,8 +96,8 @@ def init_dynamics_lstsq(model: DeepKoopman, data: ScaledWindows, ridge: float = 
     if model.cfg.rate_rows != "full":  # each rate row on the columns it may use (DeepKoopman.dynamics)
         allowed[9:12, :n] = rate_row_mask(model.cfg, n).bool()
         constrained[9:12] = True
-    fixed = model._fixed.cpu().clone()  # (n, n + 4) entries of [A B] physics fixes (physics_rows)
-    values = model._fixed_values.cpu().double()
+    mask, fixed_values = model.fixed_entries  # (n, n + 4) entries of [A B] physics fixes (physics_rows)
+    fixed, values = mask.cpu().clone(), fixed_values.cpu().double()
     constrained |= fixed.any(dim=1)
     if model.cfg.heading_frame:
         allowed[:, :2] = False

@@ -155,6 +155,11 @@ class DeepKoopman(nn.Module):
 
     # --- scaled coordinates -------------------------------------------------
     @property
+    def fixed_entries(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mask, values)``, both ``(n, n + 4)`` over ``[A B]``: the entries the physics and integrator rows fix."""
+        return self._fixed, self._fixed_values
+
+    @property
     def state_dim(self) -> int:
         return self.cfg.state_dim
 

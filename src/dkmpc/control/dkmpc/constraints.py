@@ -196,11 +196,13 @@ class ObstacleKeepOut:
         return (len(self.step_index) + int(self.tau_s > 0)) * n_obstacles
 
     @cached_property
-    def _steps(self) -> np.ndarray:
+    def keep_out_steps(self) -> np.ndarray:
+        """``(K,)`` :attr:`step_index`, computed once."""
         return self.step_index
 
     @cached_property
-    def _lin_steps(self) -> np.ndarray:  # the shifted path's rows at the keep-out steps
+    def linearisation_steps(self) -> np.ndarray:
+        """``(K,)`` the shifted path's rows the keep-out rows are linearised at (one step on, at most H)."""
         return np.minimum(self.step_index + 1, self.horizon)
 
     @property
@@ -291,7 +293,7 @@ class ObstacleKeepOut:
         Row ``(k, m)`` reads ``-n_km' (position_rows_k U) - s <= rhs_km``.
         """
         c, r = obstacles.centers_m, obstacles.radii_m
-        tau, ks, lin_at = self.tau_s, self._steps, self._lin_steps
+        tau, ks, lin_at = self.tau_s, self.keep_out_steps, self.linearisation_steps
         K, look = ks.size, int(self.tau_s > 0)
         P, off = self.free_rows(problem, velocity_index) if free is None else free
         fr = P @ z0

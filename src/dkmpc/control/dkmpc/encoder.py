@@ -36,6 +36,15 @@ class FastEncoder:
     Args:
         model: the latent model.
         max_rows: largest batch :meth:`encode` is called with.
+
+    Attributes (read by the compiled two-row encoder, :mod:`dkmpc.control.dkmpc.lean_kernel`; not to be written):
+        trig: the state columns whose sin and cos the encoder input appends; trig_columns: the same as a slice
+            where they are contiguous.
+        hidden: the hidden layers as ``[W'; b']`` (bias row last; the input scaling folded into the first).
+        final: the final block matrix on ``[s, trig, 1, h_last, 1]``.
+        thrust_w2: the thrust observables' hover ``w^2`` (0: none); thrust_fast: they are computed as
+            monomials (``monomial_index``, ``monomial_coef``, ``quarter_w2``; :meth:`_setup_thrust`).
+        rows_buffer: ``{k: (k, di + 1 + h + 1)}`` the ``[s, trig, 1, h_last, 1]`` buffer of a ``k``-row call.
     """
 
     def __init__(self, model: NumpyKoopman, max_rows: int = 2) -> None:
@@ -43,13 +52,13 @@ class FastEncoder:
         self._max_rows = max_rows
         ds, n = model.state_dim, model.latent_dim
         self.ds, self.n = ds, n
-        self._trig = list(model.trig_inputs)
-        t = len(self._trig)
+        self.trig = list(model.trig_inputs)
+        t = len(self.trig)
         # a contiguous run of trig columns is read as a slice (a view), not by fancy indexing (a copy)
-        if t and self._trig == list(range(self._trig[0], self._trig[0] + t)):
-            self._trig_idx = slice(self._trig[0], self._trig[0] + t)
+        if t and self.trig == list(range(self.trig[0], self.trig[0] + t)):
+            self.trig_columns = slice(self.trig[0], self.trig[0] + t)
         else:
-            self._trig_idx = self._trig
+            self.trig_columns = self.trig
         self.di = di = ds + 2 * t  # encoder input [s, sin(s[trig]), cos(s[trig])]
         inv_half = np.ones(di)
         inv_half[:ds] = 1.0 / np.asarray(model.s_half, float)
@@ -58,14 +67,14 @@ class FastEncoder:
         off = np.asarray(model.z_offset, float)
         layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in model.encoder_layers]
         inc = bool(model.state_inclusive)
-        self._thrust_w2 = float(model.thrust_w2) if inc else 0.0
-        nf = N_THRUST_FEATURES if self._thrust_w2 > 0 else 0  # fixed thrust observables after the state
+        self.thrust_w2 = float(model.thrust_w2) if inc else 0.0
+        nf = N_THRUST_FEATURES if self.thrust_w2 > 0 else 0  # fixed thrust observables after the state
         # the hidden layers: h_{i+1} = act([h_i, 1] @ [W_i'; b_i'])
-        self._hidden = []
+        self.hidden = []
         for i, (w, b) in enumerate(layers[:-1]):
             if i == 0:  # on raw s: fold the scaling in
                 w, b = w * inv_half[None, :], b - w @ shift
-            self._hidden.append(np.ascontiguousarray(np.vstack([w.T, b[None, :]])))
+            self.hidden.append(np.ascontiguousarray(np.vstack([w.T, b[None, :]])))
         # the final block product on [s, trig, 1, h_last, 1] -> z
         if layers:
             w_l, b_l = layers[-1]
@@ -90,63 +99,63 @@ class FastEncoder:
             final[:ds, feat] += np.diag(inv_half[:ds])[:, : n - ds] if inc else np.diag(inv_half[:ds])
             final[di, feat] -= shift[: n - ds] if inc else shift[:ds]
         final[di, :] -= off
-        self._final = np.ascontiguousarray(final)
+        self.final = np.ascontiguousarray(final)
         act = model.activation
         if act in _INPLACE:
             self._act = _INPLACE[act]
         else:
             f = ACTIVATIONS[act].numpy
             self._act = lambda h, out: np.copyto(out, f(h))
-        widths = [m.shape[1] for m in self._hidden]
-        self._thrust_fast = bool(nf) and self._trig == [3, 4, 5]
-        if self._thrust_fast:
+        widths = [m.shape[1] for m in self.hidden]
+        self.thrust_fast = bool(nf) and self.trig == [3, 4, 5]
+        if self.thrust_fast:
             self._setup_thrust(ds, di)
-        self._cat, self._aug, self._tmp = {}, {}, {}
+        self.rows_buffer, self._aug, self._tmp = {}, {}, {}
         for k in range(1, max_rows + 1):
             cat = np.ones((k, di + 1 + h_dim + 1))  # [s, trig, 1, h_last, 1]
-            self._cat[k] = cat
+            self.rows_buffer[k] = cat
             self._aug[k] = [np.ones((k, wd + 1)) for wd in widths[:-1]]  # [h_i, 1] for inner layers
             self._tmp[k] = [np.empty((k, wd)) for wd in widths]
 
     def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Encode ``s (k, state_dim)`` into ``out (k, n)`` (C-contiguous float64); returns ``out``."""
-        self._cat[s.shape[0]][:, : self.ds] = s
+        self.rows_buffer[s.shape[0]][:, : self.ds] = s
         return self.encode_inputs(s.shape[0], out)
 
     def inputs(self, k: int) -> np.ndarray:
         """``(k, state_dim)`` the input buffer of a ``k``-row call: fill it, then :meth:`encode_inputs`."""
-        return self._cat[k][:, : self.ds]
+        return self.rows_buffer[k][:, : self.ds]
 
     def encode_inputs(self, k: int, out: np.ndarray) -> np.ndarray:
         """Encode the ``k`` states in :meth:`inputs`'s buffer into ``out (k, n)``; returns ``out``."""
         ds, di = self.ds, self.di
-        cat = self._cat[k]
+        cat = self.rows_buffer[k]
         s = cat[:, :ds]
-        if self._trig:
-            t = len(self._trig)
-            ang = s[:, self._trig_idx]
+        if self.trig:
+            t = len(self.trig)
+            ang = s[:, self.trig_columns]
             np.sin(ang, out=cat[:, ds : ds + t])
             np.cos(ang, out=cat[:, ds + t : di])
-        if self._hidden:
+        if self.hidden:
             h = cat[:, : di + 1]
-            last = len(self._hidden) - 1
+            last = len(self.hidden) - 1
             aug, tmp = self._aug[k], self._tmp[k]
-            for i, w in enumerate(self._hidden):
+            for i, w in enumerate(self.hidden):
                 np.dot(h, w, out=tmp[i])
                 dst = cat[:, di + 1 : -1] if i == last else aug[i][:, :-1]
                 self._act(tmp[i], dst)
                 h = cat[:, di + 1 :] if i == last else aug[i]
-        np.dot(cat, self._final, out=out)
-        if self._thrust_fast:
+        np.dot(cat, self.final, out=out)
+        if self.thrust_fast:
             g = self._g[k]
-            np.take(cat, self._mono_idx, axis=1, out=g)
+            np.take(cat, self.monomial_index, axis=1, out=g)
             m = np.multiply.reduce(g, axis=2)  # (k, monomials) of sin, cos, p, q, r
-            f = m @ self._mono_coef  # (k, 12) observables divided by T
+            f = m @ self.monomial_coef  # (k, 12) observables divided by T
             w = cat[:, 12:16]
-            f *= ((w * w) @ self._quarter_w2)[:, None]  # times T = mean(w_i^2) / w_hover^2
+            f *= ((w * w) @ self.quarter_w2)[:, None]  # times T = mean(w_i^2) / w_hover^2
             out[:, ds : ds + N_THRUST_FEATURES] += f
-        elif self._thrust_w2:
-            out[:, ds : ds + N_THRUST_FEATURES] += thrust_observables(s, self._thrust_w2, self.model.rotation2_scale)
+        elif self.thrust_w2:
+            out[:, ds : ds + N_THRUST_FEATURES] += thrust_observables(s, self.thrust_w2, self.model.rotation2_scale)
         return out
 
     def _setup_thrust(self, ds: int, di: int) -> None:
@@ -179,12 +188,12 @@ class FastEncoder:
         assert len(features) == N_THRUST_FEATURES
         monomials = [(j, c, f) for j, terms in enumerate(features) for c, f in terms]
         width = max(len(f) for _, _, f in monomials)
-        self._mono_idx = np.array([f + (di,) * (width - len(f)) for _, _, f in monomials], dtype=np.intp)
-        self._mono_coef = np.zeros((len(monomials), N_THRUST_FEATURES))
+        self.monomial_index = np.array([f + (di,) * (width - len(f)) for _, _, f in monomials], dtype=np.intp)
+        self.monomial_coef = np.zeros((len(monomials), N_THRUST_FEATURES))
         for i, (j, c, _) in enumerate(monomials):
-            self._mono_coef[i, j] = c
-        self._quarter_w2 = np.full(4, 0.25 / self._thrust_w2)
-        self._g = {n: np.empty((n,) + self._mono_idx.shape) for n in range(1, self._max_rows + 1)}
+            self.monomial_coef[i, j] = c
+        self.quarter_w2 = np.full(4, 0.25 / self.thrust_w2)
+        self._g = {n: np.empty((n,) + self.monomial_index.shape) for n in range(1, self._max_rows + 1)}
 
 
 class WindowEncodings:

@@ -107,6 +107,11 @@ class ReferenceFeedForward(ControllerWrapper):
             self.window(np.zeros(inner.state_dim), np.zeros((inner.horizon + 1, NX)))
 
     @property
+    def compiled(self) -> bool:
+        """Whether a step's bookkeeping runs as one compiled call (else the Python reference)."""
+        return self._kernel is not None
+
+    @property
     def u_min(self) -> np.ndarray:
         """``(4,)`` the inner controller's rotor-speed bounds [rad/s]."""
         return self.inner.u_min

@@ -194,5 +194,6 @@ class StepKernels:
         return _normals_c(  # pyright: ignore[reportOptionalCall]
             P, off, shift, c64(z0, dtype=float), c64(obstacles.centers_m, dtype=float),
             c64(obstacles.radii_m, dtype=float), float(keep_out.margin_m), float(keep_out.tau_s),
-            float(keep_out.dt_s), keep_out._steps, keep_out._lin_steps, path, has_path, c64(position_m, dtype=float),
+            float(keep_out.dt_s), keep_out.keep_out_steps, keep_out.linearisation_steps, path, has_path,
+            c64(position_m, dtype=float),
         )  # fmt: skip

@@ -15,20 +15,20 @@ or 0 (``"absolute"``, the paper's u'Ru); ``u_{-1}`` the previous command.
 
 A step is composed of small parts, each testable on its own:
 
-1. reference shaping (:mod:`dkmpc.control.dkmpc.shaping`): the reference governor,
-   then, with obstacles, their deflection of the reference;
-2. the heading frame (:class:`~dkmpc.control.dkmpc.frame.HeadingFrame`) of a heading-frame model: the state,
-   the references, the obstacles and the path the keep-out is linearised about go into the current state's frame;
-3. the condensed problem (:class:`~dkmpc.control.dkmpc.condensed.CondensedProblem`):
-   one encoder call and one matrix-vector product give the QP's linear term;
+1. reference shaping (:mod:`dkmpc.control.dkmpc.shaping`): the governor, then obstacles' deflection;
+2. the heading frame (:class:`~dkmpc.control.dkmpc.frame.HeadingFrame`) of a heading-frame model: state,
+   references, obstacles and the keep-out's linearisation path go into the current state's frame;
+3. the condensed problem (:class:`~dkmpc.control.dkmpc.condensed.CondensedProblem`): one encoder call
+   and one matrix-vector product give the QP's linear term;
 4. the constraint objects (:mod:`dkmpc.control.dkmpc.constraints`) give their rows;
-5. the QP: the unconstrained minimiser when it satisfies every row (then it is
-   the exact solution), else DAQP (:class:`~dkmpc.control.dkmpc.qp.FixedHessianQP`);
-   a failed solve falls back to the shifted previous plan, then to hover;
+5. the QP: the unconstrained minimiser when it meets every row (then it is the exact solution), else
+   DAQP (:class:`~dkmpc.control.dkmpc.qp.FixedHessianQP`); a failed solve falls back to the shifted
+   previous plan, then to hover;
 6. the predicted plan goes back to the world frame.
 
-The controller takes the model state (the 12-state, and the rotor speeds for a
-rotor-state model: see :mod:`dkmpc.control.estimators` for what supplies them).
+Without obstacles the step is a few maps of one vector (:attr:`LatentMPC.step_data`,
+:mod:`dkmpc.control.dkmpc.step_data`). The controller takes the model state (the 12-state, and the
+rotor speeds of a rotor-state model: :mod:`dkmpc.control.estimators`).
 """
 
 from __future__ import annotations
@@ -41,15 +41,17 @@ import numpy as np
 from dkmpc.control.base import ControlResult, ObstacleWindow, Rollout, Status
 from dkmpc.control.classic.lqr import dare
 from dkmpc.control.disturbance import disturbance_vector
-from dkmpc.control.dkmpc.condensed import CondensedProblem, StageCost, acceleration_input, plan_in_world
+from dkmpc.control.dkmpc.condensed import CondensedProblem, PlanRollout, StageCost, acceleration_input, plan_in_world
 from dkmpc.control.dkmpc.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.dkmpc.encoder import FastEncoder, WindowEncodings
 from dkmpc.control.dkmpc.frame import HeadingFrame, yaw_vector
 from dkmpc.control.dkmpc.general_kernels import StepKernels
+from dkmpc.control.dkmpc.info import qp_info
 from dkmpc.control.dkmpc.latent_config import LatentMPCConfig, resolve_model_constants
 from dkmpc.control.dkmpc.lean_step import LeanStep
 from dkmpc.control.dkmpc.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
 from dkmpc.control.dkmpc.shaping import ReferenceGovernor
+from dkmpc.control.dkmpc.step_data import StepData, step_data
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import NU, NX, STATE_NAMES
@@ -110,13 +112,8 @@ class LatentMPC:
         )
         steps = spread_steps(H, cfg.limit_steps)
         self._box = StateBox(cfg.state_abs_max, cfg.state_min).rows(self.problem, model.state_names, steps)
-        self.keep_out = ObstacleKeepOut(
-            cfg.obstacle_margin_m,
-            cfg.obstacle_lookahead_s,
-            H,
-            self.dt_s,
-            None if cfg.limit_steps is None else tuple(int(k) for k in steps),
-        )
+        limit_steps = None if cfg.limit_steps is None else tuple(int(k) for k in steps)
+        self.keep_out = ObstacleKeepOut(cfg.obstacle_margin_m, cfg.obstacle_lookahead_s, H, self.dt_s, limit_steps)
         self._vel = [model.state_names.index(v) for v in ("vx", "vy", "vz")] if quad else []
         self._keep_out_rows = self.keep_out.position_rows(self.problem, self._vel) if quad else np.zeros((0, 3, NU * H))
         self._keep_out_free = self.keep_out.free_rows(self.problem, self._vel) if quad else None
@@ -125,9 +122,10 @@ class LatentMPC:
         self.governor = None if d is None else ReferenceGovernor(d, *gov)
         self._gov_limits = None if self.governor is None else self.governor.limits(H, self.dt_s)
         self.frame = HeadingFrame(ds) if model.heading_frame else None
-        self._enc = FastEncoder(model, max_rows=H + 2)
-        self._ref_codes = WindowEncodings(self._enc)
-        self._kernels = StepKernels(self._enc, cfg.compiled_step)  # the general path's calls, compiled or NumPy
+        #: the encoder on the hot path
+        self.encoder = FastEncoder(model, max_rows=H + 2)
+        self._ref_codes = WindowEncodings(self.encoder)
+        self._kernels = StepKernels(self.encoder, cfg.compiled_step)  # the general path's calls, compiled or NumPy
         self._z2, self._s2 = np.empty((2, n)), np.empty((2, ds))
         nU = NU * H
         self._zu = np.empty(n + nU)
@@ -141,16 +139,13 @@ class LatentMPC:
             self._box_white = None if self._box is None else self._box.G @ wh.Rinv
         self._ko_flat = np.ascontiguousarray(self._keep_out_rows.reshape(-1, nU))
         self.solve_counts = {"unconstrained": 0, "qp": 0}
-        self._lean: LeanStep | None = None
-        if (
-            cfg.lean_step
-            and cfg.unconstrained_shortcut
-            and quad
-            and ds in (NX, NX + NU)
-            and self.problem.stage.on_states
-        ):
-            lean = LeanStep(self)
-            self._lean = lean if lean.usable else None
+        #: the step without obstacles as maps of one vector (:mod:`dkmpc.control.dkmpc.step_data`), or ``None``
+        #: where it has no such form (not the quadrotor's states, a latent stage cost, no unconstrained shortcut)
+        self.step_data: StepData | None = None
+        if cfg.unconstrained_shortcut and quad and ds in (NX, NX + NU) and self.problem.stage.on_states:
+            sd = (self.problem, self._box, model.heading_frame, self.u_hover, self.lb_u, self.ub_u, self._gov_limits)
+            self.step_data = step_data(*sd)
+        self._lean = LeanStep(self, self.step_data) if cfg.lean_step and self.step_data is not None else None
         self.reset()  # before the QPs are set up: nothing of a solve to forget yet
         for m in range(cfg.max_obstacles + 1):  # set up now, not in the first step a limit or a sphere binds
             self.layout(self.keep_out.row_count(m) if quad else 0)
@@ -246,7 +241,7 @@ class LatentMPC:
             )
         self._d = self._disturbance_in_frame(x)
         if self._lean is not None and obstacles is None and ref.shape[1] in self._lean.widths:
-            res = self._lean.compute(x, ref)
+            res = self._conclude_fused(x, *self._lean.compute(x, ref))
             res.solve_time_s = time.perf_counter() - t0
             return res
         if self._gov_limits is not None:
@@ -269,6 +264,34 @@ class LatentMPC:
         self._path = self._path if p is None else p  # the plan's path (the last one kept while there is none)
         res.solve_time_s = time.perf_counter() - t0
         return res
+
+    def _conclude_fused(self, x: np.ndarray, feasible: bool, U: np.ndarray) -> ControlResult:
+        """A fused step's result (its ``v``, ``[z0, U, d]`` filled): the plan ``U`` if ``feasible``, else the QP's."""
+        lean = self._lean
+        assert lean is not None
+        v, n = lean.v, self.n
+        if feasible:
+            self.solve_counts["unconstrained"] += 1
+            origin = np.array(x[:NX], dtype=float) if self.frame is not None else None
+            data = lean.data
+            rollout = PlanRollout(data.pred, data.pred_offset, lean.zu.copy(), origin, self.problem.pred_pos)
+            res = self._finish(U, v[:n], True, rollout)
+            self._path = rollout
+            return res
+        res = self._solve_and_finish(lean.data.M @ v, v[:n].copy(), None, None, None, shortcut=False)
+        p = plan_in_world(res, x, self.frame)  # the QP's plan: predicted when read, in the world frame then
+        self._path = self._path if p is None else p
+        return res
+
+    @property
+    def previous_input(self) -> np.ndarray:
+        """``(4,)`` the command sent last, scaled (hover after ``reset``)."""
+        return self._u_prev
+
+    @property
+    def disturbance_in_frame(self) -> np.ndarray | None:
+        """``(3,)`` this step's disturbance in the model's frame [m/s^2], or ``None``."""
+        return self._d
 
     def _disturbance_in_frame(self, x: np.ndarray) -> np.ndarray | None:
         """The disturbance in the model's frame at the state ``x`` (turned by its yaw in the heading frame)."""
@@ -293,7 +316,7 @@ class LatentMPC:
         else:
             if sr.shape[1] != self.state_dim:  # rotor references at hover
                 sr = np.hstack([sr, np.tile(self.u_hover, (sr.shape[0], 1))])
-            z0 = self._enc.encode(s0[None], self._z2[:1])[0].copy()
+            z0 = self.encoder.encode(s0[None], self._z2[:1])[0].copy()
             zr = self._ref_codes.encode(sr)
             m = pb.linear_map(pb.stage_width())
             v = np.empty(m.shape[1])
@@ -421,25 +444,5 @@ class LatentMPC:
 
     # ------------------------------------------------------------------ info
     def qp_info(self) -> dict:
-        """Size and conditioning of the QP (for the structure without obstacles)."""
-        lay = self.layout(0)
-        ev = np.linalg.eigvalsh(lay.qp.H)
-        return {
-            "solver": self.config.solver,
-            "horizon": self.horizon,
-            "latent_dim": self.n,
-            "state_dim": self.state_dim,
-            "variables": lay.qp.n,
-            "input_variables": NU * self.horizon,
-            "slack_variables": lay.n_slack,
-            "simple_bounds": lay.qp.n,
-            "constraints": lay.m,
-            "obstacle_rows_per_obstacle": self.keep_out.row_count(1),
-            "hessian_shape": list(lay.qp.H.shape),
-            "hessian_condition": float(ev[-1] / ev[0]),
-            "terminal": self.config.terminal,
-            "dare_regularised": bool(self.dare_regularised),
-            "u_hover_rad_s": [float(v) for v in self.u_hover],
-            "u_min_rad_s": [float(v) for v in self.u_min],
-            "u_max_rad_s": [float(v) for v in self.u_max],
-        }
+        """Size and conditioning of the QP without obstacles (:func:`~dkmpc.control.dkmpc.info.qp_info`)."""
+        return qp_info(self)

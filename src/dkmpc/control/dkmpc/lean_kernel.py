@@ -174,16 +174,16 @@ class TwoRowEncoder:
     """
 
     def __init__(self, enc: FastEncoder) -> None:
-        self.cat = enc._cat[2]
+        self.cat = enc.rows_buffer[2]
         self._ds = enc.ds
-        nt = enc._thrust_fast
-        mono = enc._mono_idx.astype(np.int64) if nt else np.zeros((0, 1), dtype=np.int64)
-        mono_coef = enc._mono_coef if nt else np.zeros((0, 1))
+        nt = enc.thrust_fast
+        mono = enc.monomial_index.astype(np.int64) if nt else np.zeros((0, 1), dtype=np.int64)
+        mono_coef = enc.monomial_coef if nt else np.zeros((0, 1))
         #: the encoder's arguments of the kernels, after ``cat``
         self.args = (
-            enc.ds, len(enc._trig), np.asarray(enc._trig, dtype=np.int64),
-            tuple(np.ascontiguousarray(w) for w in enc._hidden), _ACT[enc.model.activation], enc._final,
-            mono, mono_coef, enc._quarter_w2 if nt else np.zeros(4), mono_coef.shape[1] if nt else 0,
+            enc.ds, len(enc.trig), np.asarray(enc.trig, dtype=np.int64),
+            tuple(np.ascontiguousarray(w) for w in enc.hidden), _ACT[enc.model.activation], enc.final,
+            mono, mono_coef, enc.quarter_w2 if nt else np.zeros(4), mono_coef.shape[1] if nt else 0,
         )  # fmt: skip
 
     def encode(self, s: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -196,9 +196,9 @@ class TwoRowEncoder:
 def two_row_encoder(enc: FastEncoder) -> TwoRowEncoder | None:
     """The compiled two-row encoder of ``enc``, or ``None`` (no numba, an activation or thrust
     observables the kernel does not cover)."""
-    if _kernel() is None or enc.model.activation not in _ACT or not enc._hidden:
+    if _kernel() is None or enc.model.activation not in _ACT or not enc.hidden:
         return None
-    if enc._thrust_w2 and not enc._thrust_fast:
+    if enc.thrust_w2 and not enc.thrust_fast:
         return None
     return TwoRowEncoder(enc)
 
@@ -213,16 +213,17 @@ class LeanKernel:
         self._f = kernel
         self._enc = enc
         self._step = step
+        d = step.data
         self._U = np.empty(step.nU)
-        if step._box_idx is not None:
-            self._box = (step._box_p, step._box_off, step._box_hi, step._box_lo)
+        box = d.box
+        if box is not None:
+            self._box = (box.pred, box.offset, box.upper, box.lower)
         else:
-            self._box = (np.zeros((0, step._zu.size)), np.zeros(0), np.zeros(0), np.zeros(0))
-        d = step._dist
-        self._dist0, self._nd = (0, 0) if d is None else (d.start, d.stop - d.start)
+            self._box = (np.zeros((0, step.zu.size)), np.zeros(0), np.zeros(0), np.zeros(0))
+        self._dist0, self._nd = (0, 0) if d.dist is None else (d.dist.start, d.dist.stop - d.dist.start)
         H1 = step.H + 1
-        self._no_gov = (np.zeros(H1), np.zeros(H1))
-        self._tpos = step.v[step._up.stop + 1 : step._up.stop + 4] if step.frame else np.zeros(3)
+        self._gov = (np.zeros(H1), np.zeros(H1)) if d.governor is None else d.governor
+        self._tpos = step.v[d.frame] if d.frame is not None else np.zeros(3)
 
     def warm_up(self) -> None:
         """One call on a state at rest, so that loading (or compiling) the kernel falls into the set-up,
@@ -234,13 +235,12 @@ class LeanKernel:
         """The step of ``x`` on the window ``ref`` (the disturbance already in ``v``): fills the step's
         ``v`` and ``[z0, U, d]``; returns ``(feasible, U)`` (``U`` the kernel's own buffer: copy it to keep it)."""
         st = self._step
-        mpc = st.mpc
-        gov = mpc._gov_limits
-        lim_p, lim_y = self._no_gov if gov is None else gov
+        d = st.data
+        lim_p, lim_y = self._gov
         ok = self._f(
-            x, ref, lim_p, lim_y, gov is not None, st.frame, mpc.u_hover, mpc._u_prev, st._up.start,
-            st._vst, self._tpos, self._enc.cat, *self._enc.args, st.v, st.n, st.K, st._zu,
-            st.nU, self._dist0, self._nd, self._U, mpc._u_mid, mpc._u_rad, *self._box,
+            x, ref, lim_p, lim_y, d.governor is not None, st.frame, d.u_hover, st.mpc.previous_input,
+            d.u_prev.start, st.stage_rows, self._tpos, self._enc.cat, *self._enc.args, st.v, st.n, d.K, st.zu,
+            st.nU, self._dist0, self._nd, self._U, d.u_mid, d.u_rad, *self._box,
         )  # fmt: skip
         return bool(ok), self._U
 
