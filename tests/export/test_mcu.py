@@ -208,3 +208,8 @@ def test_systick_counts_a_168_mhz_clock_one_instruction_a_nanosecond(mcu_replay)
     run = mcu_replay[0]
     per = (run["ticks_long"] - run["ticks_short"]) / (2.0 * (run["spin_long"] - run["spin_short"]))
     assert per == pytest.approx(0.168, abs=1e-4)
+
+
+def test_steps_for_another_horizon_stop_the_harness_with_a_clear_error(mcu_build):
+    with pytest.raises(ExportError, match="status 3: the steps' file is not for this build"):
+        replay_mcu(mcu_build[2], np.zeros((2, 12)), np.zeros((2, H, 12)))  # H rows: a window of H - 1

@@ -52,6 +52,14 @@ MCU_PATTERNS = ("Makefile.mcu", "mcu/*.c", "mcu/*.h", "mcu/*.ld")
 #: DAQP's sources the MCU build leaves out (``mcu/daqp_trim.c`` stands in for them).
 DAQP_LEFT_OUT = ("eq_elim.c", "bnb.c", "hierarchical.c", "daqp_prox.c", "avi.c", "presolve.c")
 ELF = "dkmpc_mcu.elf"
+#: The harness's exit statuses (``mcu/mcu_main.c``, ``mcu/startup.c``).
+HARNESS_EXIT = {
+    2: "it could not open its files over semihosting",
+    3: "the steps' file is not for this build (magic, version or horizon)",
+    4: "dkmpc_init failed",
+    5: "the steps' file ended early",
+    99: "a fault (hard, memory, bus or usage)",
+}
 QEMU_MACHINE = "netduinoplus2"
 #: The replay files' magic ("DKMC") and version (``mcu/mcu_main.c``).
 MAGIC, VERSION = 0x434D4B44, 1
@@ -290,11 +298,9 @@ def replay_mcu(elf: str | Path, xs: np.ndarray, refs: np.ndarray, timeout_s: flo
         except subprocess.TimeoutExpired:
             raise ExportError(f"the cortex-m4f replay in QEMU ran past {timeout_s:g} s") from None
         if run.returncode != 0:
-            why = (run.stderr or run.stdout).strip().splitlines()
-            raise ExportError(
-                f"the cortex-m4f replay in QEMU exited with status {run.returncode}"
-                + (f": {why[-1]}" if why else " (the harness's exit code: mcu/mcu_main.c)")
-            )
+            lines = (run.stderr or run.stdout).strip().splitlines()
+            why = HARNESS_EXIT.get(run.returncode) or (lines[-1] if lines else "see mcu/mcu_main.c")
+            raise ExportError(f"the cortex-m4f replay in QEMU exited with status {run.returncode}: {why}")
         out = Path(tmp, "dkmpc_mcu_out.bin")
         data = out.read_bytes() if out.is_file() else b""
     return read_replay_output(data, xs.shape[0])
