@@ -192,6 +192,8 @@ def test_the_float_build_fits_the_flight_mcu(mcu_build, mcu_replay):
     assert run["heap_bytes"] > 0  # DAQP's workspace
     assert rep["ram_bytes"] <= RAM_GOAL_BYTES
     assert rep["step_instructions_median_unconstrained"] <= STEP_GOAL_INSTRUCTIONS
+    # the ARM register panels are in use: 119,623 here with arm-none-eabi-gcc 12.2 (plain loops: about 146,000)
+    assert rep["step_instructions_median_unconstrained"] <= 135_000
 
 
 def test_the_float_step_flies_the_python_pilots_commands_in_qemu(mcu_replay):
