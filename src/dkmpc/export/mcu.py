@@ -82,8 +82,8 @@ ARCH = {" ".join(ARCH_FLAGS)}
 # float throughout (dk_real and DAQP's c_float); unsuffixed constants are float too
 PREC = -DDAQP_SINGLE_PRECISION -fsingle-precision-constant
 SECTIONS = -ffunction-sections -fdata-sections
-# -Wdouble-promotion: a double in the step would run in software
-CFLAGS = -std=c99 -O2 -ffp-contract=fast -fno-math-errno $(ARCH) $(PREC) $(SECTIONS) -Wall -Wdouble-promotion \\
+# -Werror=double-promotion: a double in the step would run in software (a float passed to sin, say)
+CFLAGS = -std=c99 -O2 -ffp-contract=fast -fno-math-errno $(ARCH) $(PREC) $(SECTIONS) -Wall -Werror=double-promotion \\
 \t-Wno-aggressive-loop-optimizations
 # DAQP as its Python package is compiled, but for size (the flash holds the weights)
 DAQP_FLAGS = -std=c99 -Os -fassociative-math -fno-signed-zeros -fno-trapping-math -fno-math-errno $(ARCH) $(PREC) \\
