@@ -42,6 +42,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from dkmpc.control.base import Measurement, Pilot
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.nmpc import NMPC, NMPCConfig
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot, preset_pilot
 from dkmpc.errors import DkmpcError
@@ -111,7 +112,7 @@ def c_library(model, horizon: int, work: Path) -> tuple[Path, Pilot]:
     """Export DK-MPC (``default`` preset at ``horizon``) into ``work``; its replay library, and the export as a
     Python pilot through ctypes (:class:`~dkmpc.export.c_controller.CController`)."""
     out = work / f"h{horizon}"
-    export_c(model, dkmpc_config(model, horizon, "default"), PELICAN.motor_tau_s, out, daqp_sources())
+    export_c(LatentMPC(model, dkmpc_config(model, horizon, "default")), PELICAN.motor_tau_s, out, daqp_sources())
     return build(out, "replay", host_tuned=True), Pilot(load_c(out, model.dt_s, host_tuned=True))
 
 

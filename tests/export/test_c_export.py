@@ -2,8 +2,8 @@
 
 Built in the test with the system compiler (skipped without one, or without DAQP's sources and no
 way to fetch them); the shipped model at a short horizon keeps it quick and exercises every part
-the export covers (observer, governor, heading frame, trig inputs, thrust observables, MLP, soft
-limits through DAQP).
+the export covers (rotor observer, integral action, disturbance observer, rotor feed-forward,
+governor, heading frame, trig inputs, thrust observables, MLP, soft limits through DAQP).
 """
 
 from __future__ import annotations
@@ -20,11 +20,12 @@ import pytest
 
 from dkmpc.cli import main
 from dkmpc.control.base import Measurement
+from dkmpc.control.dkmpc.latent_mpc import LatentMPC
 from dkmpc.control.dkmpc.qp import FixedHessianQP
-from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
+from dkmpc.control.presets import dkmpc_config, dkmpc_pilot, pilot_layers, preset_pilot
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export import daqp_source
-from dkmpc.export.c_export import PANEL_BLOCKS, controller_arrays, export_c, panels, row_starts
+from dkmpc.export.c_export import PANEL_BLOCKS, PARTS, controller_arrays, export_c, panels, row_starts
 from dkmpc.export.daqp_source import ExportError, daqp_sources
 from dkmpc.export.replay import record_flight
 from dkmpc.export.verify import _stack, build, compare, compiler, over_rounds, replay_c, replay_python
@@ -50,50 +51,76 @@ def model():
     return load_numpy_model(shipped_model_path())
 
 
+def _flown(model, overrides=None):
+    """The pilot as the experiments fly the preset (integral action, disturbance observer, rotor feed-forward)."""
+    return preset_pilot(model, H, "default", PELICAN, {**TIGHT, **(overrides or {})}, PELICAN.motor_tau_s)
+
+
+def _rel_diff(c, pilot, xs, refs) -> float:
+    mpc = pilot_layers(pilot.controller).mpc
+    return compare(c, replay_python(pilot, xs, refs), mpc.u_min, mpc.u_max)["max_rel_diff"]
+
+
 @pytest.fixture(scope="module")
 def built(tmp_path_factory, daqp_root, model):
     if compiler() is None or shutil.which("make") is None:
         pytest.skip("no C compiler or make on this machine")
     out = tmp_path_factory.mktemp("export")
-    cfg = dkmpc_config(model, H, "default", overrides=TIGHT)
-    export_c(model, cfg, PELICAN.motor_tau_s, out, daqp_root)
-    return out, build(out, "replay"), cfg
+    exported = export_c(_flown(model).controller, PELICAN.motor_tau_s, out, daqp_root)
+    assert exported.covers == list(PARTS)  # everything but obstacles
+    return out, build(out, "replay")
 
 
 @pytest.fixture(scope="module")
 def states(model, built):
-    pilot = dkmpc_pilot(model, built[2], PELICAN.motor_tau_s)
+    pilot = _flown(model)
     flights = [record_flight("raw_steps", pilot, PELICAN, max_steps=450), record_flight("fast_circle", pilot, PELICAN)]
+    flights.append(record_flight("wind_circle", pilot, PELICAN, max_steps=500))
     return _stack(flights, H)
 
 
-def test_c_controller_equals_the_python_pilot_on_recorded_states(model, built, states):
-    _, lib, cfg = built
+def test_c_pilot_equals_the_python_pilot_on_recorded_states(model, built, states):
+    """The whole pilot as flown (integral action, disturbance observer, rotor feed-forward around the step)."""
+    _, lib = built
     xs, refs = states
     c = replay_c(lib, xs, refs)
-    pilot = dkmpc_pilot(model, cfg, PELICAN.motor_tau_s)
-    py = replay_python(pilot, xs, refs)
-    report = compare(c, py, pilot.controller.u_min, pilot.controller.u_max)  # type: ignore[attr-defined]
+    pilot = _flown(model)
+    mpc = pilot_layers(pilot.controller).mpc
+    report = compare(c, replay_python(pilot, xs, refs), mpc.u_min, mpc.u_max)
     assert report["states"] >= 1000
     assert report["qp_steps"] > 100  # the constrained steps ran DAQP in C
     assert report["status_mismatches"] == 0
     assert report["max_rel_diff"] <= 1e-9
     assert report["step_heap_allocations"] == 0
-    # negative control: a different input weight is a different controller, and the comparison sees it
-    other = dkmpc_pilot(
-        model, dkmpc_config(model, H, "default", overrides={**TIGHT, "r_input": 1.0}), PELICAN.motor_tau_s
-    )
-    assert (
-        compare(c, replay_python(other, xs, refs), other.controller.u_min, other.controller.u_max)[  # type: ignore[attr-defined]
-            "max_rel_diff"
-        ]
-        > 1e-3
-    )
+    # negative controls: a different input weight is a different controller, and the comparison sees it; so
+    # is the step without the wrappers (on the wind's states their integral and estimate are far from zero)
+    assert _rel_diff(c, _flown(model, {"r_input": 1.0}), xs, refs) > 1e-3
+    bare = dkmpc_pilot(model, dkmpc_config(model, H, "default", overrides=TIGHT), PELICAN.motor_tau_s)
+    assert _rel_diff(c, bare, xs, refs) > 1e-3
+    for part in ("integral", "observer"):  # each wrapper alone matters too
+        assert _rel_diff(c, _without(model, part), xs, refs) > 1e-4
+
+
+def _without(model, part):
+    kw = {"integral": False} if part == "integral" else {"observer": False}
+    return preset_pilot(model, H, "default", PELICAN, TIGHT, PELICAN.motor_tau_s, **kw)
+
+
+def test_the_bare_step_exports_without_the_wrappers(model, daqp_root, tmp_path, states):
+    if compiler() is None or shutil.which("make") is None:
+        pytest.skip("no C compiler or make on this machine")
+    cfg = dkmpc_config(model, H, "default", overrides=TIGHT)
+    exported = export_c(LatentMPC(model, cfg), PELICAN.motor_tau_s, tmp_path, daqp_root)
+    assert not {"feedforward", "disturbance_observer", "integral"} & set(exported.covers)
+    assert {"encoder", "qp", "fallbacks"} <= set(exported.covers)
+    xs, refs = states
+    c = replay_c(build(tmp_path, "replay"), xs, refs)
+    assert _rel_diff(c, dkmpc_pilot(model, cfg, PELICAN.motor_tau_s), xs, refs) <= 1e-9
 
 
 def test_a_reset_pilot_replays_as_a_fresh_one(model, built, states, monkeypatch):
     xs, refs = states
-    pilot = dkmpc_pilot(model, built[2], PELICAN.motor_tau_s)
+    pilot = _flown(model)
     first = replay_python(pilot, xs, refs)["u"]
     np.testing.assert_array_equal(replay_python(pilot, xs, refs)["u"], first)  # reset inside the replay
     # negative control: a reset that keeps DAQP's working set replays the constrained steps otherwise
@@ -138,9 +165,9 @@ def test_row_starts_give_the_first_row_a_group_of_columns_reaches():
 
 def test_k_and_m_keep_only_the_entries_of_v_they_read(model):
     """The shipped preset weighs no roll or pitch reference and no previous input: K's and M's columns for
-    them are zero, and the export leaves them (and the disturbance's) out of the products."""
+    them are zero, and the export leaves them (and the disturbance's, without an observer) out of the products."""
     ctrl = dkmpc_pilot(model, dkmpc_config(model, H, "default"), PELICAN.motor_tau_s).controller
-    consts, arrays = controller_arrays(ctrl, PELICAN.motor_tau_s)  # type: ignore[arg-type]
+    consts, arrays = controller_arrays(ctrl, PELICAN.motor_tau_s)
     lean = ctrl.step_data  # type: ignore[attr-defined]
     vcols = arrays["dk_vcols"][0]
     dist = np.arange(lean.K.shape[1])[lean.dist]
@@ -175,7 +202,7 @@ def _cpu_has(flag: str) -> bool:
     ids=["portable", "avx2"],
 )
 def test_another_build_of_the_c_step_gives_the_same_commands(cflags, built, states, tmp_path, monkeypatch):
-    out, lib, _ = built
+    out, lib = built
     xs, refs = states
     shutil.copytree(out, tmp_path / "b", ignore=shutil.ignore_patterns("*.o", "*.a", "*.so", "example"))
     monkeypatch.setenv("CFLAGS", cflags)
@@ -188,7 +215,7 @@ def test_another_build_of_the_c_step_gives_the_same_commands(cflags, built, stat
 def test_example_program_builds_and_runs(built):
     import subprocess
 
-    out, _, _ = built
+    out, _ = built
     build(out, "example")
     run = subprocess.run([str(out / "example")], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0 and "status 0" in run.stdout
@@ -197,7 +224,7 @@ def test_example_program_builds_and_runs(built):
 def test_uncovered_controllers_are_refused(model, tmp_path, daqp_root):
     latent = dkmpc_config(model, H, "default", overrides={"q_latent": (1.0,)})  # stage cost on latents
     with pytest.raises(ExportError, match="covers"):
-        export_c(model, latent, PELICAN.motor_tau_s, tmp_path, daqp_root)
+        export_c(LatentMPC(model, latent), PELICAN.motor_tau_s, tmp_path, daqp_root)
 
 
 def test_daqp_sources_are_checked(tmp_path, monkeypatch):
@@ -236,7 +263,7 @@ def test_c_controller_through_ctypes_flies_as_a_pilot(model, built, states):
     from dkmpc.control.base import Pilot
     from dkmpc.export.c_controller import load
 
-    out, lib, _ = built
+    out, lib = built
     xs, refs = states
     ctrl = load(out, model.dt_s)
     assert ctrl.horizon == H and ctrl.state_dim == 12
@@ -246,7 +273,7 @@ def test_c_controller_through_ctypes_flies_as_a_pilot(model, built, states):
     # the C step's prediction is the Python controller's, on the steps both solved (negative control: the
     # prediction of the step before is not)
     ctrl.reset()
-    pilot = dkmpc_pilot(model, built[2], PELICAN.motor_tau_s)
+    pilot = _flown(model)
     pilot.controller.reset()
     pilot.estimator.reset()
     compared, previous = 0, None
@@ -286,7 +313,7 @@ def test_a_world_frame_12_state_model_exports_too(tmp_path, daqp_root, activatio
     )
     assert not small.heading_frame and small.state_dim == 12
     cfg = dkmpc_config(small, 4, "default")
-    export_c(small, cfg, PELICAN.motor_tau_s, tmp_path, daqp_root)
+    export_c(LatentMPC(small, cfg), PELICAN.motor_tau_s, tmp_path, daqp_root)
     lib = build(tmp_path, "replay")
     pilot = dkmpc_pilot(small, cfg, PELICAN.motor_tau_s)
     xs, refs = _stack([record_flight("raw_steps", pilot, PELICAN, max_steps=300)], 4)

@@ -13,7 +13,7 @@ import struct
 import numpy as np
 import pytest
 
-from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
+from dkmpc.control.presets import pilot_layers, preset_pilot
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export import mcu
 from dkmpc.export.c_export import export_c
@@ -149,10 +149,10 @@ def test_without_a_cross_compiler_the_export_writes_the_mcu_files_unbuilt(tmp_pa
     from dkmpc.export import mcu_job
 
     monkeypatch.setattr(mcu_job.shutil, "which", lambda name: None)  # shutil's own: no program is found
-    rep = mcu_job.mcu_export(tmp_path, None, None, 0.05, PELICAN)  # type: ignore[arg-type]
+    rep = mcu_job.mcu_export(tmp_path, lambda: None, PELICAN)  # type: ignore[arg-type]
     assert rep["built"] is False and (tmp_path / "Makefile.mcu").is_file() and (tmp_path / "mcu/mcu_main.c").is_file()
     with pytest.raises(ExportError, match="gcc-arm-none-eabi"):  # --verify needs the build
-        mcu_job.mcu_export(tmp_path, None, None, 0.05, PELICAN, verify=True)  # type: ignore[arg-type]
+        mcu_job.mcu_export(tmp_path, lambda: None, PELICAN, verify=True)  # type: ignore[arg-type]
 
 
 # --- the build and the replay in QEMU (need the toolchain) ---
@@ -167,24 +167,29 @@ def mcu_build(tmp_path_factory):
     except ExportError as exc:
         pytest.skip(f"DAQP's C sources are not available: {exc}")
     model = load_numpy_model(shipped_model_path())
-    cfg = dkmpc_config(model, H, "default")
     out = tmp_path_factory.mktemp("mcu")
-    export_c(model, cfg, PELICAN.motor_tau_s, out, root)
+    export_c(_flown(model).controller, PELICAN.motor_tau_s, out, root)  # the whole pilot as flown
     write_mcu_files(out)
-    return model, cfg, build_mcu(out)
+    return model, build_mcu(out)
+
+
+def _flown(model):
+    return preset_pilot(model, H, "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
 
 
 @pytest.fixture(scope="module")
 def mcu_replay(mcu_build):
-    model, cfg, elf = mcu_build
-    pilot = dkmpc_pilot(model, cfg, PELICAN.motor_tau_s)
-    xs, refs = _stack([record_flight("raw_steps", pilot, PELICAN, max_steps=300)], H)
-    py = replay_python(dkmpc_pilot(model, cfg, PELICAN.motor_tau_s), xs, refs)
-    return replay_mcu(elf, xs, refs), py, pilot.controller
+    model, elf = mcu_build
+    pilot = _flown(model)
+    flights = [record_flight("raw_steps", pilot, PELICAN, max_steps=300)]
+    flights.append(record_flight("wind_circle", pilot, PELICAN, max_steps=200))  # the observer and integral move
+    xs, refs = _stack(flights, H)
+    py = replay_python(_flown(model), xs, refs)
+    return replay_mcu(elf, xs, refs), py, pilot_layers(pilot.controller).mpc
 
 
 def test_the_float_build_fits_the_flight_mcu(mcu_build, mcu_replay):
-    sizes = elf_sizes(mcu_build[2])
+    sizes = elf_sizes(mcu_build[1])
     run, py, ctrl = mcu_replay
     rep = mcu_compare(run, py, ctrl.u_min, ctrl.u_max, sizes["static_ram_bytes"])  # type: ignore[attr-defined]
     assert sizes["flash_bytes"] <= FLASH_GOAL_BYTES
@@ -199,7 +204,7 @@ def test_the_float_build_fits_the_flight_mcu(mcu_build, mcu_replay):
 def test_the_float_step_flies_the_python_pilots_commands_in_qemu(mcu_replay):
     run, py, ctrl = mcu_replay
     rep = mcu_compare(run, py, ctrl.u_min, ctrl.u_max, 0)  # type: ignore[attr-defined]
-    assert rep["states"] == 300
+    assert rep["states"] == 500
     assert rep["qp_steps"] > 20  # the raw steps' soft limits ran DAQP in float
     assert rep["status_mismatches"] == 0 and rep["daqp_trimmed_calls"] == 0
     assert rep["max_rel_diff"] <= 1e-3
@@ -214,4 +219,4 @@ def test_systick_counts_a_168_mhz_clock_one_instruction_a_nanosecond(mcu_replay)
 
 def test_steps_for_another_horizon_stop_the_harness_with_a_clear_error(mcu_build):
     with pytest.raises(ExportError, match="status 3: the steps' file is not for this build"):
-        replay_mcu(mcu_build[2], np.zeros((2, 12)), np.zeros((2, H, 12)))  # H rows: a window of H - 1
+        replay_mcu(mcu_build[1], np.zeros((2, 12)), np.zeros((2, H, 12)))  # H rows: a window of H - 1

@@ -20,24 +20,14 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         preset: a DK-MPC preset (:mod:`dkmpc.control.presets`): what the experiments fly by default.
         overrides: config fields on top of the preset.
     """
-    from dkmpc.control.disturbance import DisturbanceRejection
-    from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
-    from dkmpc.control.dkmpc.latent_mpc import LatentMPC
-    from dkmpc.control.offset_free import IntegralAction
-    from dkmpc.control.presets import preset_pilot
+    from dkmpc.control.presets import pilot_layers, preset_pilot
     from dkmpc.plant.profiles import PELICAN
 
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
     # DK-MPC as the experiments fly it (preset_pilot): the QP inside the integral action and the feed-forward
     flown = preset_pilot(model, horizon, preset, vehicle, overrides).controller
-    layers = [flown]  # the wrappers from the outside in, DK-MPC last
-    while not isinstance(layers[-1], LatentMPC):
-        layers.append(layers[-1].inner)  # type: ignore[attr-defined]
-    ia = next((c for c in layers if isinstance(c, IntegralAction)), None)
-    rej = next((c for c in layers if isinstance(c, DisturbanceRejection)), None)
-    ff = next((c for c in layers if isinstance(c, ReferenceFeedForward)), None)
-    ctrl = layers[-1]
-    assert isinstance(ctrl, LatentMPC)
+    parts = pilot_layers(flown)  # the wrappers from the outside in, DK-MPC last
+    ia, rej, ff, ctrl = parts.integral, parts.observer, parts.feedforward, parts.mpc
     info = ctrl.qp_info()
     info.update(
         integral=None

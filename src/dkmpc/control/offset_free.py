@@ -151,6 +151,17 @@ class IntegralAction(ControllerWrapper):
             self._integrate(np.zeros(NX), np.zeros((2, NX)), True)
 
     @property
+    def saturation_rad_s(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(4,)`` twice: a command at or below the first, or at or above the second, pauses the integral [rad/s]
+        (the rotor bounds, 1e-6 of their range inside)."""
+        return np.array(self._lo_tol), np.array(self._hi_tol)
+
+    @property
+    def limit_m_s(self) -> float:
+        """The largest ``|I|`` per axis [m s] (``max_shift_m / k_i_per_s``)."""
+        return self._limit
+
+    @property
     def compiled(self) -> bool:
         """Whether a step's bookkeeping runs as one compiled call (else the Python reference)."""
         return self._kernel is not None

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -269,17 +269,21 @@ def preset_pilot(
     integral: bool = True,
     observer: bool = True,
     tilt_rad: float | None = None,
+    compiled: bool = True,
 ) -> Pilot:
     """DK-MPC as the experiments fly it: ``preset``'s config at ``horizon``, the estimator, the rotor
     feed-forward, the disturbance observer and the integral action (none of them for ``plain`` and
     ``paper``; no integral action with ``integral=False``, no observer with ``observer=False``).
     ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's; ``tilt_rad``: the
-    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`)."""
+    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`); ``compiled=False``: the NumPy
+    reference of every part (the step's ``compiled_step`` and the wrappers' bookkeeping)."""
     if motor_tau_s is None:
         motor_tau_s = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
     cfg = dkmpc_config(model, horizon, preset, vehicle, overrides, tilt_rad)
+    if not compiled:
+        cfg = replace(cfg, compiled_step=False)
     if preset in ("plain", "paper"):
-        return dkmpc_pilot(model, cfg, motor_tau_s)
+        return dkmpc_pilot(model, cfg, motor_tau_s, compiled=compiled)
     tilt = float(cfg.state_abs_max.get("roll", tilt_limit_rad(vehicle)))
     return dkmpc_pilot(
         model,
@@ -289,4 +293,39 @@ def preset_pilot(
         tilt,
         vehicle.g_m_s2,
         OBSERVER if observer else None,
+        compiled,
     )
+
+
+@dataclass(frozen=True)
+class PilotLayers:
+    """A DK-MPC pilot's controller taken apart: DK-MPC and the wrappers around it (``None`` where absent).
+
+    Attributes:
+        mpc: the DK-MPC inside. integral: the integral action (outermost). observer: the disturbance
+        rejection. feedforward: the rotor feed-forward (innermost wrapper).
+    """
+
+    mpc: LatentMPC
+    integral: IntegralAction | None
+    observer: DisturbanceRejection | None
+    feedforward: ReferenceFeedForward | None
+
+
+def pilot_layers(controller: Controller) -> PilotLayers:
+    """The layers of a controller :func:`dkmpc_pilot` assembled (the wrappers' ``inner`` down to DK-MPC).
+
+    Raises:
+        ConfigError: no DK-MPC inside, or a wrapper :func:`dkmpc_pilot` does not use.
+    """
+    layers, c = [], controller
+    while not isinstance(c, LatentMPC):
+        if not isinstance(c, (IntegralAction, DisturbanceRejection, ReferenceFeedForward)):
+            raise ConfigError(f"{type(c).__name__} is not a layer of a DK-MPC pilot")
+        layers.append(c)
+        c = c.inner
+
+    ia = next((w for w in layers if isinstance(w, IntegralAction)), None)
+    dr = next((w for w in layers if isinstance(w, DisturbanceRejection)), None)
+    ff = next((w for w in layers if isinstance(w, ReferenceFeedForward)), None)
+    return PilotLayers(c, ia, dr, ff)

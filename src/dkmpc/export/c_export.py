@@ -12,8 +12,9 @@ An export of a model and a preset at a horizon is a folder::
 
 The numbers are read off the Python controller itself (its condensed problem,
 its fused step's maps, its QP layout), so the C step computes what
-:class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC` does; what the export covers is
-:data:`COVERS`.
+:class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC` does, with the pilot's integral action, disturbance
+observer and rotor feed-forward where the exported pilot has them; what an export holds is :func:`covers`
+(of :data:`PARTS`; obstacles are not covered).
 """
 
 from __future__ import annotations
@@ -26,21 +27,27 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
-from dkmpc.control.dkmpc.latent_mpc import LatentMPC
+from dkmpc.control.base import Controller
 from dkmpc.control.dkmpc.qp import FixedHessianQP
+from dkmpc.control.presets import PilotLayers, pilot_layers
+from dkmpc.errors import ConfigError
 from dkmpc.export.daqp_source import DAQP_VERSION, ExportError
 from dkmpc.fileio import copy_file, write_text
-from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import NU, NX
 
-#: What the C controller does (and does not).
-COVERS = (
-    "the DK-MPC step without obstacles on 12-state measurements and 12-column reference windows: "
-    "rotor observer (rotor-state model), reference governor, heading frame, encoder (trig inputs, thrust "
-    "observables, MLP), condensed QP with the soft state limits (unconstrained minimiser, else DAQP), "
-    "fallbacks (shifted plan, then hover), bounds; not: obstacles (keep-out rows, reference deflection)"
+#: The parts of the pilot the C step can hold, by name (``export.json``'s and ``--verify``'s ``covers`` list those
+#: an export holds); :data:`NOT_COVERED`: what it leaves to the Python pilot.
+PARTS = (
+    "encoder",
+    "governor",
+    "qp",
+    "soft_constraints",
+    "feedforward",
+    "disturbance_observer",
+    "integral",
+    "fallbacks",
 )
+NOT_COVERED = ("obstacles",)
 #: The files an export writes into its folder (what a build made there is left alone unless ``--verify`` built it).
 EXPORT_PATTERNS = (
     "dkmpc_controller.h",
@@ -56,55 +63,7 @@ EXPORT_PATTERNS = (
     "daqp/LICENSE",
 )
 _ACTIVATIONS = {"tanh": 0, "relu": 1, "elu": 2, "gelu_tanh": 3}
-_TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "example.c")
-
-MAKEFILE = """\
-# Build of the exported DK-MPC controller: needs a C99 compiler and libm.
-CC ?= cc
-# Tuned for the machine that builds it, where the compiler takes -march=native (the step's vectors follow the
-# target: AVX-512, AVX2 or the compiler's own; dkmpc_controller.c, "Panels"). For another target (a cross
-# build, a CPU other than this one) give CFLAGS, e.g. make CFLAGS="-std=c99 -O3 -mcpu=cortex-a72".
-TUNE = -march=native -ffp-contract=fast
-NATIVE := $(shell $(CC) $(TUNE) -E -x c /dev/null >/dev/null 2>&1 && echo $(TUNE))
-CFLAGS ?= -std=c99 -O3 $(NATIVE) -Wall
-# DAQP's own build flags (as its Python package is compiled: the same arithmetic)
-DAQP_FLAGS = -O3 -fassociative-math -fno-signed-zeros -fno-trapping-math
-INC = -I. -Idaqp/include
-DAQP_OBJ = $(patsubst daqp/src/%.c,daqp/src/%.o,$(wildcard daqp/src/*.c))
-OBJ = dkmpc_controller.o dkmpc_data.o
-
-all: libdkmpc.a example
-
-daqp/src/%.o: daqp/src/%.c
-\t$(CC) -std=c99 $(DAQP_FLAGS) -fPIC -Idaqp/include -c $< -o $@
-
-%.o: %.c dkmpc_params.h dkmpc_controller.h
-\t$(CC) $(CFLAGS) -fPIC $(INC) -c $< -o $@
-
-libdkmpc.a: $(OBJ) $(DAQP_OBJ)
-\tar rcs $@ $^
-
-example: example.c libdkmpc.a
-\t$(CC) $(CFLAGS) $(INC) example.c libdkmpc.a -lm -o $@
-
-libdkmpc.so: $(OBJ) $(DAQP_OBJ)
-\t$(CC) -shared $^ -lm -o $@
-
-# the replay driver of `dkmpc export --verify` (counts heap allocations through --wrap)
-replay: libdkmpc_replay.so
-libdkmpc_replay.so: dkmpc_replay.c $(OBJ) $(DAQP_OBJ)
-\t$(CC) $(CFLAGS) -fPIC $(INC) -shared dkmpc_replay.c $(OBJ) $(DAQP_OBJ) -lm \\
-\t\t-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc -o $@
-
-# the flags this build uses (`dkmpc export --verify` reports them)
-flags:
-\t@echo $(CFLAGS)
-
-clean:
-\trm -f $(OBJ) $(DAQP_OBJ) libdkmpc.a libdkmpc.so libdkmpc_replay.so example
-
-.PHONY: all clean replay flags
-"""
+_TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "example.c", "Makefile")
 
 
 @dataclass(frozen=True)
@@ -114,12 +73,14 @@ class ExportedController:
     Attributes:
         out_dir: the folder. files: the files written (relative to it).
         horizon: H. sizes: dimensions of the controller (latent, QP variables and rows, ...).
+        covers: the parts of the pilot the C step holds (of :data:`PARTS`).
     """
 
     out_dir: Path
     files: tuple[str, ...]
     horizon: int
     sizes: dict
+    covers: list[str]
 
 
 def _array(name: str, a, ctype: str = "double") -> str:
@@ -173,12 +134,24 @@ def row_starts(a: np.ndarray) -> np.ndarray:
     return np.array(starts, int)
 
 
-def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, float | int | str], dict[str, tuple]]:
+def controller_arrays(
+    controller: Controller, motor_tau_s: float
+) -> tuple[dict[str, float | int | str], dict[str, tuple]]:
     """The C controller's switches, sizes and macros (a string: its body), and its arrays ``name -> (values, ctype)``.
 
+    Args:
+        controller: DK-MPC, or a pilot's controller around it (:func:`~dkmpc.control.presets.dkmpc_pilot`: the
+            integral action, the disturbance observer and the rotor feed-forward go into the C step too).
+        motor_tau_s: the rotor observer's motor time constant [s].
+
     Raises:
-        ExportError: a controller the C export does not cover (see :data:`COVERS`).
+        ExportError: a controller the C export does not cover (:data:`NOT_COVERED`, or not DK-MPC's step data).
     """
+    try:
+        parts = pilot_layers(controller)
+    except ConfigError as exc:
+        raise ExportError(f"the C export covers a DK-MPC pilot; {exc}") from None
+    ctrl = parts.mpc
     sd, cfg, model = ctrl.step_data, ctrl.config, ctrl.model
     if sd is None:
         raise ExportError(
@@ -206,19 +179,24 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         calls.append(f"X({lay_i}, {dims[lay_i]}, {dims[lay_i + 1]}, {w_off}, {b_off}, {act})")
         enc_w.append(panels(w))
         w_off, b_off = w_off + enc_w[-1].size, b_off + w.shape[0]
+    if parts.feedforward is not None and NX + NU not in sd.widths:
+        raise ExportError("the C step's rotor feed-forward needs a stage cost that leaves the rotor states out")
+    nd = 0 if parts.observer is None or sd.dist is None else 3  # the prediction's columns [z0, U, d]
+    npred = n + NU * H + nd
     box, limits = ctrl.box, sd.box
     if box is not None and limits is not None:
-        idx = limits.index
-        pbox, pbox_off, hi, lo = pb.pred_matrix[idx], limits.offset, limits.upper, limits.lower
+        pbox, pbox_off, hi, lo = limits.pred[:, :npred], limits.offset, limits.upper, limits.lower
         E, b0 = box.E, box.b0
+        if nd:  # the rows move with the disturbance: E [z0; d]
+            E = np.hstack([E, box.D if box.D is not None else np.zeros((E.shape[0], nd))])
     else:
         pbox = pbox_off = hi = lo = np.zeros(0)
-        E, b0 = np.zeros((0, n)), np.zeros(0)
+        E, b0 = np.zeros((0, n + nd)), np.zeros(0)
     gov = sd.governor or (np.zeros(H + 1), np.zeros(H + 1))
-    # the entries of v that K and M read: not the columns that are zero in both, nor the disturbance's (the C
-    # step runs no disturbance observer: they stay zero)
+    # the entries of v that K and M read: not the columns that are zero in both, nor the disturbance's where the
+    # pilot has no observer (they stay zero)
     live = np.any(sd.K != 0.0, axis=0) | np.any(sd.M != 0.0, axis=0)
-    if sd.dist is not None:
+    if sd.dist is not None and not nd:
         live[sd.dist] = False
     vcols = np.flatnonzero(live) if live.any() else np.zeros(1, int)  # C99 has no empty arrays
     consts: dict[str, float | int | str] = {
@@ -246,6 +224,9 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "DKMPC_THRUST_W2": float(model.thrust_w2) if thrust else 1.0,
         "DKMPC_ROT2": float(model.rotation2_scale),
         "DKMPC_ALPHA": 1.0 - math.exp(-ctrl.dt_s / motor_tau_s),
+        "DKMPC_DT": float(ctrl.dt_s),
+        "DKMPC_NDIST": nd,
+        **_pilot_consts(parts, nd),
         # X(layer, in, out, weight offset, bias offset, activation?) for each layer of the encoder
         "DKMPC_ENC_LAYERS(X)": " ".join(calls),
     }
@@ -283,11 +264,55 @@ def controller_arrays(ctrl: LatentMPC, motor_tau_s: float) -> tuple[dict[str, fl
         "dk_f_slack": (lay.f[nU:], "double"),
         "dk_gov_p": (gov[0], "double"),
         "dk_gov_y": (gov[1], "double"),
-        "dk_predt": (pb.pred_matrix.T, "double"),
-        "dk_pred_from": (row_starts(pb.pred_matrix), "int"),
+        "dk_predt": (sd.pred[:, :npred].T, "double"),
+        "dk_pred_from": (row_starts(sd.pred[:, :npred]), "int"),
+        # the next step's predicted velocity (the observer's): its three rows alone, so that a build without
+        # dkmpc_predict leaves the whole prediction out
+        "dk_pred_v1": (sd.pred[NX + 6 : NX + 9, :npred], "double"),
+        "dk_pred_v1_off": (sd.pred_offset[NX + 6 : NX + 9], "double"),
         "dk_pred_off": (pb.pred_offset, "double"),
     }
+    ia = parts.integral
+    axes = [int(ia is not None and a in ia.gains.axes) for a in range(3)]
+    lo_tol, hi_tol = ia.saturation_rad_s if ia is not None else (np.zeros(NU), np.zeros(NU))
+    arrays.update({"dk_i_axes": (np.array(axes), "int"), "dk_u_lo_tol": (lo_tol, "double")})
+    arrays["dk_u_hi_tol"] = (hi_tol, "double")
     return consts, arrays
+
+
+def _pilot_consts(parts: PilotLayers, nd: int) -> dict[str, float | int]:
+    """The switches and settings of the pilot's wrappers in the C step (0 where a wrapper is absent)."""
+    ia, dr, ff = parts.integral, parts.observer if nd else None, parts.feedforward
+    out: dict[str, float | int] = {
+        "DKMPC_INTEGRAL": int(ia is not None),
+        "DKMPC_DISTURBANCE": int(dr is not None),
+        "DKMPC_FEEDFORWARD": int(ff is not None),
+    }
+    if ia is not None:
+        g = ia.gains
+        w0 = g.turn_rate_rad_s
+        out.update(DKMPC_KI=float(g.k_i_per_s), DKMPC_I_EBAND=float(g.error_band_m))
+        out.update(DKMPC_I_VBAND=float(g.speed_band_m_s), DKMPC_I_LIMIT=float(ia.limit_m_s))
+        out["DKMPC_I_W0"] = 0.0 if w0 is None else float(w0)
+    if dr is not None:
+        o = dr.observer.gains
+        out.update(DKMPC_OBS_RATE=1.0 / float(o.time_constant_s), DKMPC_OBS_MAX=float(o.max_accel_m_s2))
+        out.update(DKMPC_OBS_EBAND=float(o.error_band_m), DKMPC_OBS_VBAND=float(o.speed_band_m_s))
+    if ff is not None:
+        out.update(DKMPC_FF_COS=math.cos(ff.tilt_rad), DKMPC_FF_TAN=math.tan(ff.tilt_rad), DKMPC_G=float(ff.g_m_s2))
+    return out
+
+
+def covers(consts: dict) -> list[str]:
+    """The parts of :data:`PARTS` an export with these switches (:func:`controller_arrays`) holds."""
+    absent = {
+        "governor": not consts["DKMPC_GOVERNOR"],
+        "soft_constraints": not consts["DKMPC_NBOX"],
+        "feedforward": not consts["DKMPC_FEEDFORWARD"],
+        "disturbance_observer": not consts["DKMPC_DISTURBANCE"],
+        "integral": not consts["DKMPC_INTEGRAL"],
+    }
+    return [p for p in PARTS if not absent.get(p, False)]
 
 
 def _params_header(consts: dict, arrays: dict, what: str) -> str:
@@ -328,19 +353,19 @@ def _params_header(consts: dict, arrays: dict, what: str) -> str:
 
 
 def export_c(
-    model: NumpyKoopman,
-    config: LatentMPCConfig,
+    controller: Controller,
     motor_tau_s: float,
     out_dir: str | Path,
     daqp_root: str | Path,
     *,
     description: dict | None = None,
 ) -> ExportedController:
-    """Write the C controller of DK-MPC on ``model`` with ``config`` (and the rotor observer of ``motor_tau_s``).
+    """Write the C controller of a DK-MPC pilot (and the rotor observer of ``motor_tau_s``).
 
     Args:
-        model: the latent model.
-        config: the controller's settings (a preset at a horizon, :func:`dkmpc.control.presets.dkmpc_config`).
+        controller: the pilot's controller: DK-MPC (:class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC`) or the
+            wrappers :func:`~dkmpc.control.presets.dkmpc_pilot` puts around it (``preset_pilot(...).controller``:
+            the pilot as the experiments fly it); its state is not changed.
         motor_tau_s: the rotor observer's motor time constant [s] (a rotor-state model).
         out_dir: the folder (created; the caller claims it, :func:`dkmpc.cli.outputs.claim_output`).
         daqp_root: an unpacked DAQP source distribution (:func:`dkmpc.export.daqp_source.daqp_sources`).
@@ -349,11 +374,11 @@ def export_c(
     Raises:
         ExportError: a controller the export does not cover.
     """
-    ctrl = LatentMPC(model, config)
+    ctrl = controller
     consts, arrays = controller_arrays(ctrl, motor_tau_s)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    what = json.dumps({**(description or {}), "horizon": ctrl.horizon})
+    what = json.dumps({**(description or {}), "horizon": consts["DKMPC_H"]})
     files = []
     write_text(out / "dkmpc_params.h", _params_header(consts, arrays, what))
     data = ["/* The numbers of this DK-MPC controller, written by `dkmpc export`. */", '#include "dkmpc_params.h"', ""]
@@ -364,8 +389,6 @@ def export_c(
     for name in _TEMPLATES:
         write_text(out / name, (src / name).read_text())
         files.append(name)
-    write_text(out / "Makefile", MAKEFILE)
-    files.append("Makefile")
     root = Path(daqp_root)
     for sub in ("src", "include"):
         dst = out / "daqp" / sub
@@ -378,7 +401,7 @@ def export_c(
         copy_file(root / "LICENSE", out / "daqp" / "LICENSE")
         files.append("daqp/LICENSE")
     sizes = {k.removeprefix("DKMPC_").lower(): v for k, v in consts.items() if isinstance(v, int)}
-    manifest = {**(description or {}), "daqp_version": DAQP_VERSION, "covers": COVERS, "sizes": sizes}
+    manifest = {**(description or {}), "daqp_version": DAQP_VERSION, "covers": covers(consts), "sizes": sizes}
     write_text(out / "export.json", json.dumps(manifest, indent=2) + "\n")
     files.append("export.json")
-    return ExportedController(out, tuple(files), ctrl.horizon, sizes)
+    return ExportedController(out, tuple(files), int(consts["DKMPC_H"]), sizes, covers(consts))

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from dkmpc.control.dkmpc.latent_mpc import LatentMPC
-from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
-from dkmpc.export.c_export import COVERS, export_c
+from dkmpc.control.base import Pilot
+from dkmpc.control.presets import pilot_layers, preset_pilot
+from dkmpc.export.c_export import NOT_COVERED, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, daqp_sources
 from dkmpc.export.mcu import MCU_TARGET
 from dkmpc.export.mcu_job import mcu_export
@@ -58,36 +57,39 @@ def run_export(
     model = load_numpy_model(model_path)
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
     tau = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
-    cfg = dkmpc_config(model, horizon, preset, vehicle)
+
+    def flown(compiled: bool = True) -> Pilot:
+        """A new pilot as the experiments fly ``preset`` (``compiled=False``: its NumPy reference)."""
+        return preset_pilot(model, horizon, preset, vehicle, motor_tau_s=tau, compiled=compiled)
+
     root = daqp_sources(daqp_src)
     desc = {"model": str(model_path), "preset": preset, "vehicle": vehicle.name}
-    exported = export_c(model, cfg, tau, out_dir, root, description=desc)
+    exported = export_c(flown().controller, tau, out_dir, root, description=desc)
     report: dict = {
         "out": str(Path(out_dir)),
         "files": list(exported.files),
         "horizon": int(horizon),
         "preset": preset,
         "daqp_version": DAQP_VERSION,
-        "covers": COVERS,
+        "covers": exported.covers,
+        "not_covered": list(NOT_COVERED),
         "sizes": exported.sizes,
     }
     if target == MCU_TARGET:
-        return {**report, **mcu_export(out_dir, model, cfg, tau, vehicle, verify=verify)}
+        return {**report, **mcu_export(out_dir, flown, vehicle, verify=verify)}
     if not verify:
         return report
     report["machine"] = machine_facts()  # what the timings ran on (docs/RESULTS.md heads its table with it)
     started_s = time.time()
     lib = build(out_dir, "replay")  # the Makefile's own flags: what a user's `make` gives
     adopt_new_files(out_dir, started_s)  # the objects and library the build made are this run's files
-    recorder = dkmpc_pilot(model, cfg, tau)
+    recorder = flown()
     with threadpool_limits(limits=1):  # one BLAS thread: what the control hot path runs with
         flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]
         xs, refs = _stack(flights, horizon)
-        pilot = dkmpc_pilot(model, cfg, tau)
-        # the NumPy reference of the Python step (no compiled kernel), timed on the same states
-        numpy_pilot = dkmpc_pilot(model, replace(cfg, compiled_step=False), tau)
-        ctrl = recorder.controller
-        assert isinstance(ctrl, LatentMPC)
+        pilot = flown()
+        numpy_pilot = flown(compiled=False)  # the NumPy reference of the Python pilot, timed on the same states
+        ctrl = pilot_layers(recorder.controller).mpc
         rounds, ref_rounds = [], []
         for _ in range(VERIFY_ROUNDS):  # in turn, so that a slow phase of the machine falls on all three
             c = replay_c(lib, xs, refs)

@@ -14,14 +14,14 @@ from __future__ import annotations
 import shutil
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from dkmpc.control.dkmpc.latent_config import LatentMPCConfig
-from dkmpc.control.dkmpc.latent_mpc import LatentMPC
-from dkmpc.control.presets import dkmpc_pilot
+from dkmpc.control.base import Pilot
+from dkmpc.control.presets import pilot_layers
 from dkmpc.export.mcu import (
     FLASH_GOAL_BYTES,
     MAX_REL_DIFF_MCU,
@@ -37,7 +37,6 @@ from dkmpc.export.mcu import (
 from dkmpc.export.replay import record_flight
 from dkmpc.export.verify import C_STATUS, VERIFY_SCENARIOS, _stack, replay_python
 from dkmpc.fileio import adopt_new_files
-from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.plant.vehicle import Vehicle
 
 
@@ -125,16 +124,14 @@ def short_of_goals(report: dict) -> list[str]:
 
 def mcu_export(
     out_dir: str | Path,
-    model: NumpyKoopman,
-    cfg: LatentMPCConfig,
-    motor_tau_s: float,
+    make_pilot: Callable[[], Pilot],
     vehicle: Vehicle,
     *,
     verify: bool = False,
 ) -> dict:
     """Add the cortex-m4f build to the export in ``out_dir`` (written by :func:`dkmpc.export.c_export.export_c`
-    for ``model`` and ``cfg``); build it where the cross compiler is found (always with ``verify``) and, with
-    ``verify``, replay the verify flights in QEMU against the Python pilot.
+    for the pilot ``make_pilot`` gives, a new one each call); build it where the cross compiler is found (always
+    with ``verify``) and, with ``verify``, replay the verify flights in QEMU against the Python pilot.
 
     Returns:
         ``files`` (added), ``built``, and once built ``flash_bytes``, ``static_ram_bytes``, ``compiler``;
@@ -153,13 +150,12 @@ def mcu_export(
     report.update(built=True, elf=str(elf), compiler=_version("arm-none-eabi-gcc"), **elf_sizes(elf))
     if not verify:
         return report
-    recorder = dkmpc_pilot(model, cfg, motor_tau_s)
-    ctrl = recorder.controller
-    assert isinstance(ctrl, LatentMPC)
+    recorder = make_pilot()
+    ctrl = pilot_layers(recorder.controller).mpc
     with threadpool_limits(limits=1):
         flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]
         xs, refs = _stack(flights, ctrl.horizon)
-        py = replay_python(dkmpc_pilot(model, cfg, motor_tau_s), xs, refs)
+        py = replay_python(make_pilot(), xs, refs)
     run = replay_mcu(elf, xs, refs)
     v = mcu_compare(run, py, ctrl.u_min, ctrl.u_max, report["static_ram_bytes"])
     v.update(scenarios=list(VERIFY_SCENARIOS), qemu=_version("qemu-system-arm"))

@@ -19,6 +19,8 @@ Scenarios (:data:`SCENARIOS`):
   the preset's envelope bind on most steps);
 * ``raw_steps``: the raw 1 m position steps and the 45 deg yaw step of
   ``experiments/stabilize.py`` (the governor and the soft limits bind);
+* ``wind_circle``: the 1 m/s circle of radius 1 m in a steady wind, as a constant acceleration of
+  :data:`WIND_ACCEL_M_S2` on the vehicle (the disturbance observer and the integral action take it up);
 * ``avoid_crossing``, ``avoid_head_on``: the avoid scenarios of
   ``experiments/avoid.py``, known obstacle futures, the ``obstacles`` preset.
 """
@@ -39,7 +41,17 @@ from dkmpc.sim.references import Reference, circle, figure_eight, step_sequence
 from dkmpc.sim.scenarios import STEP_TARGETS, avoid_scenario, hover_at
 from dkmpc.state import NX
 
-SCENARIOS = ("circle", "fast_circle", "fast_figure_eight", "raw_steps", "avoid_crossing", "avoid_head_on")
+SCENARIOS = (
+    "circle",
+    "fast_circle",
+    "fast_figure_eight",
+    "raw_steps",
+    "wind_circle",
+    "avoid_crossing",
+    "avoid_head_on",
+)
+#: The steady wind of ``wind_circle``, as the acceleration its drag gives the vehicle [m/s^2] (world frame).
+WIND_ACCEL_M_S2 = (1.5, -1.0, 0.0)
 #: Which DK-MPC preset each scenario flies (:mod:`dkmpc.control.presets`).
 SCENARIO_PRESET = {s: ("obstacles" if s.startswith("avoid_") else "default") for s in SCENARIOS}
 #: Hold per set-point of the raw steps [s] (stabilize's 4 s, shortened: the transients are what matters here).
@@ -98,7 +110,7 @@ class RecordedFlight:
 
 def scenario(name: str, dt_s: float, vehicle_radius_m: float) -> tuple[Reference, ObstacleSet | None, float]:
     """The reference, the obstacles (or ``None``) and the duration [s] of scenario ``name``."""
-    if name == "circle":
+    if name in ("circle", "wind_circle"):
         return circle(1.0, 1.0, (0.0, 0.0, 1.5), duration_s=8.0, dt_s=dt_s), None, 8.0
     if name == "fast_circle":
         return circle(2.0, 3.0, (0.0, 0.0, 1.5), duration_s=8.0, dt_s=dt_s, ramp_s=1.0), None, 8.0
@@ -143,6 +155,7 @@ def record_flight(
     x = hover_at(ref)
     w = np.asarray(vehicle.hover_input, float).copy()
     alpha = 1.0 - np.exp(-dt / vehicle.motor_tau_s)
+    wind = np.asarray(WIND_ACCEL_M_S2 if name == "wind_circle" else (0.0, 0.0, 0.0), dtype=float)
     ctrl.reset()
     est.reset()
     xs, refs, centers = np.empty((n, NX)), np.empty((n, H + 1, NX)), []
@@ -157,6 +170,8 @@ def record_flight(
         est.update(u)
         w = w + alpha * (u - w)
         x = rk4_step(x, w, dt, vehicle)
+        x[:3] += 0.5 * dt * dt * wind  # the wind's constant acceleration over the step
+        x[6:9] += dt * wind
         if on_step is not None:
             on_step(k)
     cm = np.array(centers) if obstacles is not None else None

@@ -32,6 +32,9 @@
 #define dk_fabs fabsf
 #define dk_tanh tanhf
 #define dk_expm1 expm1f
+#define dk_atan2 atan2f
+#define dk_asin asinf
+#define dk_hypot hypotf
 #else
 #define dk_sin sin
 #define dk_cos cos
@@ -39,9 +42,12 @@
 #define dk_fabs fabs
 #define dk_tanh tanh
 #define dk_expm1 expm1
+#define dk_atan2 atan2
+#define dk_asin asin
+#define dk_hypot hypot
 #endif
 
-#define NP (DKMPC_N + DKMPC_NU) /* columns of the prediction rows: [z0, U] */
+#define NP (DKMPC_N + DKMPC_NU + DKMPC_NDIST) /* columns of the prediction rows: [z0, U, d] */
 
 #if DKMPC_NLAYERS > 1
 #if DKMPC_ACT == 0 && !defined(DAQP_SINGLE_PRECISION)
@@ -544,6 +550,132 @@ static void governor(dkmpc_t *c, const dk_real *s, const dk_real *ref) {
 #endif
 }
 
+/*
+ * The pilot around the step, as the Python wrappers fly it (dkmpc.control.offset_free.IntegralAction,
+ * dkmpc.control.disturbance.DisturbanceRejection, dkmpc.control.dkmpc.feedforward.ReferenceFeedForward), in
+ * that order from the outside in: each a switch of dkmpc_params.h.
+ */
+
+/* whether every axis of s is inside the bands around the reference row r0: position (eb) and velocity (vb) */
+static int near_row(const dk_real *s, const dk_real *r0, const int *axes, dk_real eb, dk_real vb) {
+    int a;
+    for (a = 0; a < 3; a++)
+        if (axes[a] && !(dk_fabs(s[a] - r0[a]) < eb && dk_fabs(s[6 + a] - r0[6 + a]) < vb)) return 0;
+    return 1;
+}
+
+/* Integral action: the integral of the position error moves (near the reference, not paused, faded on
+ * turns), then the window's positions shift by -k_i I into c->wref. */
+static void integral_window(dkmpc_t *c, const dk_real *s, const dk_real *ref) {
+    int k, a;
+    memcpy(c->wref, ref, sizeof(dk_real) * (DKMPC_H + 1) * 12);
+#if DKMPC_INTEGRAL
+    if (!c->paused && near_row(s, ref, dk_i_axes, DKMPC_I_EBAND, DKMPC_I_VBAND)) {
+        dk_real fade = 1.0, kk;
+        if (DKMPC_I_W0 > 0.0) {
+            dk_real vx = ref[6], vy = ref[7], ax = (ref[12 + 6] - vx) / DKMPC_DT, ay = (ref[12 + 7] - vy) / DKMPC_DT;
+            dk_real vv = vx * vx + vy * vy, w = vv > 1e-6 ? dk_fabs(vx * ay - vy * ax) / vv : 0.0;
+            fade = 1.0 / (1.0 + (w / DKMPC_I_W0) * (w / DKMPC_I_W0));
+        }
+        kk = DKMPC_DT * fade;
+        for (a = 0; a < 3; a++) {
+            dk_real i1;
+            if (!dk_i_axes[a]) continue;
+            i1 = c->integral[a] + kk * (s[a] - ref[a]);
+            c->integral[a] = i1 > DKMPC_I_LIMIT ? DKMPC_I_LIMIT : (i1 < -DKMPC_I_LIMIT ? -DKMPC_I_LIMIT : i1);
+        }
+    }
+    for (k = 0; k <= DKMPC_H; k++)
+        for (a = 0; a < 3; a++) c->wref[12 * k + a] -= c->integral[a] * DKMPC_KI;
+#else
+    (void)k;
+    (void)a;
+    (void)s;
+#endif
+}
+
+/* The disturbance observer: near the (shifted) reference, the estimate moves by rate times the velocity
+ * the last plan missed, clamped; the prediction then carries it (c->dist, world frame). */
+static void observe(dkmpc_t *c, const dk_real *s) {
+#if DKMPC_DISTURBANCE
+    static const int all[3] = {1, 1, 1};
+    int i;
+    if (!c->has_v_next || !near_row(s, c->wref, all, DKMPC_OBS_EBAND, DKMPC_OBS_VBAND)) return;
+    for (i = 0; i < 3; i++) {
+        dk_real e = s[6 + i] - c->v_next[i], a;
+        if (!isfinite(e)) continue;
+        a = c->dist[i] + DKMPC_OBS_RATE * e;
+        c->dist[i] = a > DKMPC_OBS_MAX ? DKMPC_OBS_MAX : (a < -DKMPC_OBS_MAX ? -DKMPC_OBS_MAX : a);
+    }
+#else
+    (void)c;
+    (void)s;
+#endif
+}
+
+/* The rotor feed-forward: every row's tilt capped at the envelope's (its vertical thrust kept), and the
+ * rotor speeds that carry the last row's collective thrust (c->ff_w; the stage cost reads no rotor column). */
+static void feedforward(dkmpc_t *c) {
+#if DKMPC_FEEDFORWARD
+    int k, j;
+    dk_real *r, a, ratio, sq;
+    for (k = 0; k <= DKMPC_H; k++) {
+        dk_real cr, cp, wz;
+        r = c->wref + 12 * k;
+        cr = dk_cos(r[3]);
+        cp = dk_cos(r[4]);
+        wz = cp * cr;
+        if (wz < DKMPC_FF_COS) {
+            dk_real wx = dk_sin(r[4]) * cr, wy = -dk_sin(r[3]), h = dk_hypot(wx, wy), f, n, q;
+            f = DKMPC_FF_TAN * (wz > 1e-12 ? wz : 1e-12) / (h > 1e-12 ? h : 1e-12);
+            wx *= f;
+            wy *= f;
+            n = dk_sqrt(wx * wx + wy * wy + wz * wz);
+            q = -wy / n;
+            r[3] = dk_asin(q > 1.0 ? 1.0 : (q < -1.0 ? -1.0 : q));
+            r[4] = dk_atan2(wx / n, wz / n);
+        }
+    }
+    r = c->wref + 12 * DKMPC_H;
+    a = (r[8] - r[8 - 12]) / DKMPC_DT; /* a_z at the last row: one-sided */
+    ratio = a * (1.0 / DKMPC_G) + 1.0;
+    sq = dk_cos(r[3]) * dk_cos(r[4]);
+    ratio /= sq > 1e-6 ? sq : 1e-6;
+    sq = dk_sqrt(ratio > 0.0 ? ratio : 0.0);
+    for (j = 0; j < 4; j++) {
+        dk_real w = sq * dk_u_hover[j];
+        w = w > dk_u_min[j] ? w : dk_u_min[j];
+        c->ff_w[j] = w < dk_u_max[j] ? w : dk_u_max[j];
+    }
+#else
+    int j;
+    for (j = 0; j < 4; j++) c->ff_w[j] = dk_u_hover[j];
+#endif
+}
+
+/* The velocity the plan predicts for the next step (world frame): the prediction's rows of it on zu. */
+static void next_velocity(dkmpc_t *c, const dk_real *zu) {
+    int i, j;
+    dk_real v[3];
+    for (i = 0; i < 3; i++) {
+        const dk_real *row = dk_pred_v1 + (long)i * NP;
+        dk_real acc = dk_pred_v1_off[i];
+        for (j = 0; j < NP; j++) acc += row[j] * zu[j];
+        v[i] = acc;
+    }
+#if DKMPC_HEADING_FRAME
+    {
+        dk_real cs = dk_cos(c->origin[2]), sn = dk_sin(c->origin[2]);
+        c->v_next[0] = cs * v[0] - sn * v[1];
+        c->v_next[1] = sn * v[0] + cs * v[1];
+    }
+#else
+    c->v_next[0] = v[0];
+    c->v_next[1] = v[1];
+#endif
+    c->v_next[2] = v[2];
+}
+
 int dkmpc_init(dkmpc_t *c) {
     int i, flag;
     dk_real t = 0.0;
@@ -582,6 +714,14 @@ void dkmpc_reset(dkmpc_t *c) {
     c->has_plan = 0;
     c->plan_age = 0;
     c->z0_ok = 0;
+    for (i = 0; i < 3; i++) {
+        c->integral[i] = 0.0;
+        c->dist[i] = 0.0;
+        c->d_frame[i] = 0.0;
+        c->v_next[i] = 0.0;
+    }
+    c->paused = 0;
+    c->has_v_next = 0;
 }
 
 void dkmpc_free(dkmpc_t *c) {
@@ -603,7 +743,16 @@ static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
     DAQPResult res;
     matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
     for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
+#if DKMPC_DISTURBANCE
+    {
+        dk_real zd[DKMPC_N + 3]; /* the rows move with the disturbance too: [E D] [z0; d] */
+        memcpy(zd, z0, sizeof(dk_real) * DKMPC_N);
+        memcpy(zd + DKMPC_N, c->d_frame, sizeof(dk_real) * 3);
+        matvec_p(dk_E, zd, DKMPC_M, DKMPC_N + 3, c->rowval);
+    }
+#else
     matvec_p(dk_E, z0, DKMPC_M, DKMPC_N, c->rowval);
+#endif
     for (i = 0; i < DKMPC_M; i++) {
         c->bu[DKMPC_NV + i] = dk_b0[i] - c->rowval[i];
         if (!isfinite(c->bu[DKMPC_NV + i])) return 0;
@@ -635,11 +784,14 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
 #if DKMPC_OBSERVER
     for (i = 0; i < 4; i++) c->s[12 + i] = c->w[i];
 #endif
-    governor(c, c->s, ref);
+    integral_window(c, c->s, ref);
+    observe(c, c->s);
+    feedforward(c);
+    governor(c, c->s, c->wref);
     last = c->gref + 12 * DKMPC_H;
     memcpy(rows[0], c->s, sizeof(dk_real) * DKMPC_DS);
     memcpy(rows[1], last, sizeof(dk_real) * 12);
-    for (i = 12; i < DKMPC_DS; i++) rows[1][i] = dk_u_hover[i - 12];
+    for (i = 12; i < DKMPC_DS; i++) rows[1][i] = c->ff_w[i - 12];
 #if DKMPC_HEADING_FRAME
     cs = dk_cos(c->s[5]);
     sn = dk_sin(c->s[5]);
@@ -678,7 +830,13 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
     v[i + 6] = ty;
     v[i + 7] = tyaw;
 #endif
-    /* the disturbance entries of v (the last ones) stay zero: the C step runs no disturbance observer */
+#if DKMPC_DISTURBANCE
+    /* the disturbance in the model's frame: the last entries of v, and of [z0, U, d] */
+    c->d_frame[0] = cs * c->dist[0] + sn * c->dist[1];
+    c->d_frame[1] = cs * c->dist[1] - sn * c->dist[0];
+    c->d_frame[2] = c->dist[2];
+    for (i = 0; i < 3; i++) v[DKMPC_NVEC - 3 + i] = c->zu[DKMPC_N + DKMPC_NU + i] = c->d_frame[i];
+#endif
     (void)tx;
     (void)ty;
     (void)tyaw;
@@ -729,6 +887,15 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
         c->w[i] += DKMPC_ALPHA * (u[i] - c->w[i]);
 #endif
     }
+#if DKMPC_DISTURBANCE
+    c->has_v_next = status == DKMPC_OK;
+    if (c->has_v_next) next_velocity(c, c->zu);
+#endif
+#if DKMPC_INTEGRAL
+    c->paused = status != DKMPC_OK;
+    for (i = 0; i < 4; i++)
+        if (u[i] <= dk_u_lo_tol[i] || u[i] >= dk_u_hi_tol[i]) c->paused = 1;
+#endif
     return status;
 }
 
@@ -737,6 +904,7 @@ void dkmpc_predict(const dkmpc_t *c, dk_real *pred) {
     int i, k;
     memcpy(zu, c->z0, sizeof(dk_real) * DKMPC_N);
     for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = c->has_plan ? c->plan[i] : 0.0;
+    for (i = DKMPC_N + DKMPC_NU; i < NP; i++) zu[i] = c->d_frame[i - DKMPC_N - DKMPC_NU];
     if (!c->has_plan)
         for (i = 0; i < DKMPC_NU; i++) zu[DKMPC_N + i] = (dk_u_hover[i % 4] - dk_u_center[i % 4]) / dk_u_half[i % 4];
     matvec_from_t(dk_predt, zu, (DKMPC_H + 1) * 12, NP, dk_pred_from, pred);

@@ -36,12 +36,20 @@ typedef struct {
     dk_real plan[DKMPC_NU];       /* the plan, scaled inputs, step-major */
     int has_plan;
     int plan_age;
+    dk_real integral[3];          /* integral action: the integrated position error [m s], world frame */
+    int paused;                   /* the last command saturated or the step fell back: the integral holds */
+    dk_real dist[3];              /* disturbance observer: the acceleration estimate [m/s^2], world frame */
+    dk_real v_next[3];            /* the velocity the last plan predicted for this step [m/s], world frame */
+    int has_v_next;
+    dk_real d_frame[3];           /* this step's disturbance in the model's frame */
+    dk_real ff_w[4];              /* the rotor feed-forward of the window's last row [rad/s] */
     /* scratch */
     dk_real s[DKMPC_DS];
+    dk_real wref[(DKMPC_H + 1) * 12]; /* the window after the integral shift and the feed-forward's tilt cap */
     dk_real gref[(DKMPC_H + 1) * 12];
     dk_real v[DKMPC_NVEC];
     dk_real vc[DKMPC_NVC];        /* the entries of v that K and M read (dk_vcols) */
-    dk_real zu[DKMPC_N + DKMPC_NU];
+    dk_real zu[DKMPC_N + DKMPC_NU + DKMPC_NDIST]; /* [z0, U, d] */
     dk_real f[DKMPC_NV];
     dk_real bu[DKMPC_NV + DKMPC_M];
     dk_real bl[DKMPC_NV + DKMPC_M];
