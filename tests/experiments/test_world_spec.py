@@ -80,7 +80,8 @@ def test_factories_and_worlds_pickle():
     assert back[1]().vehicle.mass_kg == pytest.approx(1.1 * PELICAN.mass_kg)
 
 
-def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to():
+def test_dkmpc_and_nmpc_fly_with_integral_action_unless_told_not_to(monkeypatch):
+    monkeypatch.setenv("DKMPC_BACKEND", "python")  # the Python pilot's layers (the C backend holds them in C)
     from dkmpc.control.disturbance import DisturbanceRejection
     from dkmpc.control.dkmpc.feedforward import ReferenceFeedForward
     from dkmpc.control.dkmpc.latent_mpc import LatentMPC

@@ -20,13 +20,14 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         preset: a DK-MPC preset (:mod:`dkmpc.control.presets`): what the experiments fly by default.
         overrides: config fields on top of the preset.
     """
-    from dkmpc.control.presets import pilot_layers, preset_pilot
+    from dkmpc.control.presets import pilot_layers, pilot_motor_tau_s, preset_pilot
+    from dkmpc.export.backend import compiled_pilot
     from dkmpc.plant.profiles import PELICAN
 
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
     # DK-MPC as the experiments fly it (preset_pilot): the QP inside the integral action and the feed-forward
-    flown = preset_pilot(model, horizon, preset, vehicle, overrides).controller
-    parts = pilot_layers(flown)  # the wrappers from the outside in, DK-MPC last
+    pilot = preset_pilot(model, horizon, preset, vehicle, overrides)
+    parts = pilot_layers(pilot.controller)  # the wrappers from the outside in, DK-MPC last
     ia, rej, ff, ctrl = parts.integral, parts.observer, parts.feedforward, parts.mpc
     info = ctrl.qp_info()
     info.update(
@@ -55,6 +56,9 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         state_floors=dict(ctrl.config.state_min),
         governor=ctrl.governor is not None,
     )
+    # the backend the commands fly this pilot on (dkmpc.export.backend: its C step where it can be built)
+    _, backend = compiled_pilot(pilot, pilot_motor_tau_s(model, vehicle))
+    info.update(backend=backend.name, backend_reason=backend.reason)
     return info
 
 
@@ -98,6 +102,7 @@ def _info(args: argparse.Namespace) -> int:
         f"condition {info['hessian_condition']:.3g}, fixed (factored once)"
     )
     print(f"  solver             {info['solver']}")
+    print(f"  backend            {info['backend']}: {info['backend_reason']}")
     print(f"  terminal cost      {info['terminal']}" + (" (regularised)" if info["dare_regularised"] else ""))
     print(
         f"  rotor speeds       {info['u_min_rad_s'][0]:.1f}..{info['u_max_rad_s'][0]:.1f} rad/s "

@@ -258,6 +258,11 @@ def dkmpc_pilot(
     return Pilot(ctrl, est, trained, tilt_limit)
 
 
+def pilot_motor_tau_s(model: NumpyKoopman, vehicle: Vehicle) -> float:
+    """The motor time constant a pilot's rotor observer runs with [s]: the model's vehicle facts, else ``vehicle``'s."""
+    return float(model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s)
+
+
 def preset_pilot(
     model: NumpyKoopman,
     horizon: int,
@@ -278,7 +283,7 @@ def preset_pilot(
     envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`); ``compiled=False``: the NumPy
     reference of every part (the step's ``compiled_step`` and the wrappers' bookkeeping)."""
     if motor_tau_s is None:
-        motor_tau_s = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
+        motor_tau_s = pilot_motor_tau_s(model, vehicle)
     cfg = dkmpc_config(model, horizon, preset, vehicle, overrides, tilt_rad)
     if not compiled:
         cfg = replace(cfg, compiled_step=False)

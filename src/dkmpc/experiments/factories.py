@@ -10,13 +10,16 @@ from __future__ import annotations
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dkmpc.control.base import Pilot
 from dkmpc.errors import ConfigError, DkmpcError
 from dkmpc.experiments.common import ControllerFactory
 from dkmpc.plant.profiles import PELICAN
 from dkmpc.plant.vehicle import Vehicle, vehicle_differences
+
+if TYPE_CHECKING:
+    from dkmpc.export.backend import Backend
 
 #: The model file shipped inside the package (see ``make default-model``).
 SHIPPED_MODEL = "default_model.safetensors"
@@ -53,6 +56,8 @@ class DkmpcFactory:
         vehicle: the vehicle flown (its bounds and envelope; the plant's nominal vehicle); ``None``: the
             model's own.
         tilt_rad: the envelope's tilt instead of the vehicle's own (a comparison's shared one).
+        backend: ``"auto"``, ``"c"`` or ``"python"`` (:mod:`dkmpc.export.backend`; default ``$DKMPC_BACKEND``,
+            else ``"auto"``: the pilot's exported C step where it can be built, else its Python reference).
 
     Raises:
         ConfigError: the model was trained on another vehicle than ``vehicle``.
@@ -71,9 +76,11 @@ class DkmpcFactory:
         vehicle: Vehicle | None = None,
         observer: bool = True,
         tilt_rad: float | None = None,
+        backend: str | None = None,
     ) -> None:
         from dkmpc.koopman.io import load_numpy_model
 
+        self.backend = backend
         self.tilt_rad = tilt_rad
         self.integral = integral
         self.observer = observer
@@ -92,9 +99,15 @@ class DkmpcFactory:
         self.vehicle = vehicle or own or PELICAN
 
     def __call__(self, horizon: int) -> Pilot:
-        from dkmpc.control.presets import preset_pilot
+        return self.with_backend(horizon)[0]
 
-        return preset_pilot(
+    def with_backend(self, horizon: int) -> tuple[Pilot, Backend]:
+        """The pilot at ``horizon`` on the backend :func:`~dkmpc.export.backend.compiled_pilot` picks (its C step
+        where a compiler is there and it covers the pilot, else the Python reference), and which it is."""
+        from dkmpc.control.presets import pilot_motor_tau_s, preset_pilot
+        from dkmpc.export.backend import compiled_pilot
+
+        pilot = preset_pilot(
             self.model,
             horizon,
             self.preset,
@@ -104,6 +117,7 @@ class DkmpcFactory:
             observer=self.observer,
             tilt_rad=self.tilt_rad,
         )
+        return compiled_pilot(pilot, pilot_motor_tau_s(self.model, self.vehicle), self.backend)
 
 
 class NmpcFactory:

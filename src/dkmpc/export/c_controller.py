@@ -61,6 +61,7 @@ class CController:
         self._step = lib.dkmpc_step
         lib.dkmpc_predict.argtypes = [ctypes.c_void_p] * 2
         self._pred = np.zeros((self._h + 1, NX))
+        self._steps = 0  # steps taken: a result's prediction is read before the next one (_Prediction)
 
     @property
     def dt_s(self) -> float:
@@ -69,6 +70,11 @@ class CController:
     @property
     def horizon(self) -> int:
         return self._h
+
+    @property
+    def steps_taken(self) -> int:
+        """How many steps this controller has computed (a result's prediction is valid until the next)."""
+        return self._steps
 
     def reset(self) -> None:
         """Forget the plan; the observer back at hover."""
@@ -84,7 +90,9 @@ class CController:
         if r.shape != (self._h + 1, NX):
             raise ConfigError(f"compute got ref {r.shape}; expected ({self._h + 1}, {NX})")
         status = self._step(self._ptr, self._x.ctypes.data, r.ctypes.data, self._u.ctypes.data)
-        return ControlResult(self._u.copy(), _STATUS[int(status)], time.perf_counter() - t0, None)
+        self._steps += 1
+        res = ControlResult(self._u.copy(), _STATUS[int(status)], time.perf_counter() - t0, None, _Prediction(self))
+        return res
 
     def predicted_x(self) -> np.ndarray:
         """The last step's predicted states ``(H+1, 12)`` [physical units, world frame]: the plan it chose (or
@@ -96,6 +104,25 @@ class CController:
         lib = getattr(self, "_lib", None)
         if lib is not None:
             lib.dkmpc_free(ctypes.c_void_p(self._ptr))
+
+
+class _Prediction:
+    """A C step's prediction, asked of the C side when read (:class:`~dkmpc.control.base.Rollout`); only until
+    the controller's next step, whose plan replaces it."""
+
+    def __init__(self, ctrl: CController) -> None:
+        self._ctrl, self._step = ctrl, ctrl.steps_taken
+
+    def states(self) -> np.ndarray:
+        if self._ctrl.steps_taken != self._step:
+            raise ConfigError("a C step's prediction is read before the controller's next step")
+        return self._ctrl.predicted_x()
+
+    def state(self, k: int) -> np.ndarray | None:
+        return self.states()[k] if 0 <= k <= self._ctrl.horizon else None
+
+    def positions(self) -> np.ndarray:
+        return self.states()[:, :3].copy()
 
 
 def load(export_dir: str | Path, dt_s: float, host_tuned: bool = False) -> CController:

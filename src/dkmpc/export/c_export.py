@@ -63,7 +63,8 @@ EXPORT_PATTERNS = (
     "daqp/LICENSE",
 )
 _ACTIVATIONS = {"tanh": 0, "relu": 1, "elu": 2, "gelu_tanh": 3}
-_TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "example.c", "Makefile")
+#: The hand-written files of an export (``csrc/``), copied as they are.
+TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "example.c", "Makefile")
 
 
 @dataclass(frozen=True)
@@ -386,7 +387,7 @@ def export_c(
     write_text(out / "dkmpc_data.c", "\n".join(data))
     files += ["dkmpc_params.h", "dkmpc_data.c"]
     src = resources.files("dkmpc.export") / "csrc"
-    for name in _TEMPLATES:
+    for name in TEMPLATES:
         write_text(out / name, (src / name).read_text())
         files.append(name)
     root = Path(daqp_root)

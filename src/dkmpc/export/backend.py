@@ -1,0 +1,179 @@
+"""The compiled backend: a DK-MPC pilot flown through its exported C step, built once per pilot.
+
+The Python pilot (:func:`~dkmpc.control.presets.preset_pilot`: DK-MPC and the integral action, the
+disturbance observer and the rotor feed-forward around it) stays the reference; where a C compiler and
+DAQP's C sources are at hand, :func:`compiled_pilot` exports it (:func:`~dkmpc.export.c_export.export_c`),
+builds ``libdkmpc.so`` with the host's flags into the cache (``<cache>/pilots/<hash of the numbers>``: a
+second pilot with the same numbers loads the library built before) and returns the same pilot with its
+controller in C (:class:`~dkmpc.export.c_controller.CController`, which runs the rotor observer itself).
+DAQP's objects are compiled once per compiler and reused by every build (its flags do not depend on the
+pilot), so a new pilot costs the compilation of its own two files.
+
+``DKMPC_BACKEND`` picks: ``auto`` (default: C where it can be built and covers the pilot, else Python),
+``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: obstacles (the
+``obstacles`` preset), an estimator other than the rotor observer (measured rotor speeds), and what the
+export refuses (:func:`~dkmpc.export.c_export.controller_arrays`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from dkmpc.control.base import Pilot, StateOnly
+from dkmpc.control.estimators import RotorObserver
+from dkmpc.control.presets import pilot_layers
+from dkmpc.errors import ConfigError
+from dkmpc.export.c_controller import CController
+from dkmpc.export.c_export import TEMPLATES, controller_arrays, export_c
+from dkmpc.export.daqp_source import DAQP_VERSION, ExportError, cache_dir, daqp_sources
+from dkmpc.export.verify import build, compiler, host_cflags
+
+#: The environment variable that picks the backend, and its values.
+BACKEND_ENV = "DKMPC_BACKEND"
+BACKENDS = ("auto", "c", "python")
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Which backend flies a pilot and why.
+
+    Attributes:
+        name: ``"c"`` (the exported step, through ctypes) or ``"python"`` (the NumPy reference).
+        reason: one line: what was built or loaded, or what kept the pilot in Python.
+        library: the loaded ``libdkmpc.so`` (``None`` in Python).
+    """
+
+    name: str
+    reason: str
+    library: str | None = None
+
+
+def backend_mode(value: str | None = None) -> str:
+    """``value``, else ``$DKMPC_BACKEND``, else ``"auto"``, checked.
+
+    Raises:
+        ConfigError: not one of :data:`BACKENDS`.
+    """
+    mode = (value or os.environ.get(BACKEND_ENV) or "auto").strip().lower()
+    if mode not in BACKENDS:
+        raise ConfigError(f"{BACKEND_ENV}={mode!r}; expected one of {', '.join(BACKENDS)}")
+    return mode
+
+
+def _not_covered(pilot: Pilot) -> str | None:
+    """Why the C step cannot fly ``pilot`` (``None``: it can, as far as the pilot's parts go)."""
+    try:
+        mpc = pilot_layers(pilot.controller).mpc
+    except ConfigError as exc:
+        return str(exc)
+    if mpc.config.max_obstacles > 0:
+        return "the pilot flies obstacle rows, which the C step does not cover"
+    if not isinstance(pilot.estimator, (RotorObserver, StateOnly)):
+        return f"the C step runs its own rotor observer; this pilot's estimator is {type(pilot.estimator).__name__}"
+    return None
+
+
+def _digest(consts: dict, arrays: dict, flags: str) -> str:
+    """A hash of everything a build depends on: the numbers, the step's sources, DAQP's release, the flags."""
+    h = hashlib.sha256()
+    h.update(json.dumps(consts, sort_keys=True, default=str).encode())
+    for name in sorted(arrays):
+        values, ctype = arrays[name]
+        h.update(f"{name}:{ctype}:".encode())
+        h.update(np.ascontiguousarray(values, dtype=float).tobytes())
+    src = resources.files("dkmpc.export") / "csrc"
+    for name in TEMPLATES:
+        h.update((src / name).read_bytes())
+    h.update(f"{DAQP_VERSION}|{flags}|{compiler()}".encode())
+    return h.hexdigest()[:20]
+
+
+def _daqp_objects() -> Path:
+    """Where DAQP's compiled objects are kept for reuse (per DAQP release and compiler)."""
+    tag = hashlib.sha256(f"{DAQP_VERSION}|{compiler()}".encode()).hexdigest()[:12]
+    return cache_dir() / "daqp-objects" / tag
+
+
+def _build(controller, motor_tau_s: float, folder: Path, flags: str) -> Path:
+    """Export and build into ``folder`` (atomically: a half-built folder never stays); its ``libdkmpc.so``."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".build-"))
+    try:
+        export_c(controller, motor_tau_s, tmp, daqp_sources())
+        objects = _daqp_objects()
+        if objects.is_dir():  # copied after the sources: newer, so make leaves them
+            for o in objects.glob("*.o"):
+                shutil.copy(o, tmp / "daqp" / "src" / o.name)
+        build(tmp, "libdkmpc.so", host_tuned=True)
+        if not objects.is_dir():
+            keep = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=".daqp-"))
+            for o in (tmp / "daqp" / "src").glob("*.o"):
+                shutil.copy(o, keep / o.name)
+            objects.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                keep.rename(objects)
+            except OSError:  # another process kept them first
+                shutil.rmtree(keep, ignore_errors=True)
+        for f in sorted(tmp.rglob("*"), reverse=True):  # keep the library and what it is: the sources can be
+            if f.is_file() and f.name not in ("libdkmpc.so", "export.json", "dkmpc_params.h"):  # exported again
+                f.unlink()
+            elif f.is_dir() and not any(f.iterdir()):
+                f.rmdir()
+        try:
+            tmp.rename(folder)
+        except OSError:  # another process built the same pilot first: use that one
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder / "libdkmpc.so"
+
+
+def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) -> tuple[Pilot, Backend]:
+    """``pilot`` with its controller in C where the backend is C (module docstring), else ``pilot`` itself.
+
+    Args:
+        pilot: a DK-MPC pilot (:func:`~dkmpc.control.presets.preset_pilot`); used as it is, not changed.
+        motor_tau_s: its rotor observer's motor time constant [s] (the C step runs the observer itself).
+        mode: ``"auto"``, ``"c"`` or ``"python"`` (default: ``$DKMPC_BACKEND``, else ``"auto"``).
+
+    Returns:
+        The pilot flown, and which backend and why.
+
+    Raises:
+        ExportError: ``mode="c"`` and the C step cannot be built or does not cover the pilot.
+        ConfigError: an unknown mode.
+    """
+    mode = backend_mode(mode)
+    if mode == "python":
+        return pilot, Backend("python", f"{BACKEND_ENV}=python")
+    try:
+        why = _not_covered(pilot)
+        if why is not None:
+            raise ExportError(why)
+        flags = host_cflags()
+        if compiler() is None or shutil.which("make") is None or flags is None:
+            raise ExportError("no C compiler and make on this machine")
+        consts, arrays = controller_arrays(pilot.controller, motor_tau_s)
+        folder = cache_dir() / "pilots" / _digest(consts, arrays, flags)
+        lib = folder / "libdkmpc.so"
+        built = not lib.is_file()
+        if built:
+            lib = _build(pilot.controller, motor_tau_s, folder, flags)
+        ctrl = CController(lib, float(pilot_layers(pilot.controller).mpc.dt_s))
+    except ExportError as exc:
+        if mode == "c":
+            raise
+        return pilot, Backend("python", f"the C step is not used: {exc}")
+    flown = Pilot(ctrl, StateOnly(), pilot.training_range, pilot.tilt_limit_rad)
+    what = "built" if built else "loaded"
+    return flown, Backend("c", f"{what} {lib} ({flags})", str(lib))

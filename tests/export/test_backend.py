@@ -1,0 +1,118 @@
+"""The compiled backend (dkmpc.export.backend): a pilot flown through its C step equals its Python reference."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from dkmpc.control.base import Measurement
+from dkmpc.control.presets import pilot_motor_tau_s, preset_pilot
+from dkmpc.errors import ConfigError
+from dkmpc.experiments.factories import DkmpcFactory
+from dkmpc.experiments.setup import shipped_model_path
+from dkmpc.export.backend import backend_mode, compiled_pilot
+from dkmpc.export.c_controller import CController
+from dkmpc.export.daqp_source import ExportError, daqp_sources
+from dkmpc.export.replay import record_flight
+from dkmpc.export.verify import _stack, compiler, replay_python
+from dkmpc.koopman.io import load_numpy_model
+from dkmpc.plant.profiles import PELICAN
+
+H = 6
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_numpy_model(shipped_model_path())
+
+
+@pytest.fixture(scope="module")
+def can_build():
+    if compiler() is None or shutil.which("make") is None:
+        pytest.skip("no C compiler or make on this machine")
+    try:
+        daqp_sources()
+    except ExportError as exc:
+        pytest.skip(f"DAQP's C sources are not available: {exc}")
+
+
+def _python(model, **overrides):
+    return preset_pilot(model, H, "default", PELICAN, overrides or None, PELICAN.motor_tau_s)
+
+
+def test_the_c_pilot_flies_the_python_pilots_commands(model, can_build):
+    flown, backend = compiled_pilot(_python(model), PELICAN.motor_tau_s, "c")
+    assert backend.name == "c" and isinstance(flown.controller, CController) and backend.library
+    _, second = compiled_pilot(_python(model), PELICAN.motor_tau_s, "c")
+    assert second.reason.startswith("loaded") and second.library == backend.library  # built once, then reused
+    rec = _python(model)
+    flights = [record_flight("raw_steps", rec, PELICAN, max_steps=300), record_flight("wind_circle", rec, PELICAN)]
+    xs, refs = _stack(flights, H)
+    c, py = replay_python(flown, xs, refs), replay_python(_python(model), xs, refs)
+    assert c["status"] == py["status"]
+    np.testing.assert_allclose(c["u"], py["u"], rtol=0, atol=1e-6)
+    other = replay_python(_python(model, r_input=1.0), xs, refs)  # negative control: another pilot differs
+    assert np.abs(other["u"] - c["u"]).max() > 1e-1
+    assert flown.tilt_limit_rad == rec.tilt_limit_rad and flown.training_range == rec.training_range
+
+
+def test_a_c_steps_prediction_is_the_pythons_until_the_next_step(model, can_build):
+    flown, _ = compiled_pilot(_python(model), PELICAN.motor_tau_s, "c")
+    ref = _python(model)
+    xs, refs = _stack([record_flight("fast_circle", ref, PELICAN, max_steps=60)], H)
+    for pilot in (flown, ref):
+        pilot.controller.reset()
+        pilot.estimator.reset()
+    for k in range(xs.shape[0]):
+        a = flown.controller.compute(flown.estimator.estimate(Measurement(xs[k])), refs[k])
+        flown.estimator.update(a.u)
+        b = ref.controller.compute(ref.estimator.estimate(Measurement(xs[k])), refs[k])
+        ref.estimator.update(b.u)
+        np.testing.assert_allclose(a.predicted_x, b.predicted_x, rtol=0, atol=1e-8)
+    stale = flown.controller.compute(xs[0], refs[0])
+    flown.controller.compute(xs[1], refs[1])
+    with pytest.raises(ConfigError, match="next step"):
+        _ = stale.predicted_x
+
+
+def test_what_the_c_step_does_not_cover_stays_in_python(model, can_build):
+    avoid = preset_pilot(model, H, "obstacles", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
+    same, backend = compiled_pilot(avoid, PELICAN.motor_tau_s, "auto")
+    assert same is avoid and backend.name == "python" and "obstacle" in backend.reason
+    with pytest.raises(ExportError, match="obstacle"):
+        compiled_pilot(avoid, PELICAN.motor_tau_s, "c")
+
+
+def test_the_backend_is_chosen_by_name_or_environment(model, monkeypatch):
+    pilot = _python(model)
+    same, backend = compiled_pilot(pilot, PELICAN.motor_tau_s, "python")
+    assert same is pilot and backend.name == "python"
+    monkeypatch.setenv("DKMPC_BACKEND", "Python")
+    assert backend_mode() == "python" and compiled_pilot(pilot, PELICAN.motor_tau_s)[0] is pilot
+    monkeypatch.setenv("DKMPC_BACKEND", "gpu")
+    with pytest.raises(ConfigError, match="DKMPC_BACKEND='gpu'; expected one of auto, c, python"):
+        backend_mode()
+    monkeypatch.delenv("DKMPC_BACKEND")
+    assert backend_mode() == "auto"
+
+
+def test_without_a_compiler_auto_flies_python_and_c_says_why(model, monkeypatch):
+    from dkmpc.export import backend as b
+
+    monkeypatch.setattr(b, "compiler", lambda: None)
+    pilot = _python(model)
+    same, backend = compiled_pilot(pilot, PELICAN.motor_tau_s, "auto")
+    assert same is pilot and backend.name == "python" and "no C compiler" in backend.reason
+    with pytest.raises(ExportError, match="no C compiler"):
+        compiled_pilot(pilot, PELICAN.motor_tau_s, "c")
+
+
+def test_the_experiments_factory_flies_the_backend_it_is_given(model, can_build):
+    f = DkmpcFactory(None, backend="c")
+    pilot, backend = f.with_backend(H)
+    assert backend.name == "c" and isinstance(pilot.controller, CController)
+    assert pilot_motor_tau_s(model, PELICAN) == pytest.approx(PELICAN.motor_tau_s)
+    py, pb = DkmpcFactory(None, backend="python").with_backend(H)
+    assert pb.name == "python" and not isinstance(py.controller, CController)
