@@ -9,7 +9,9 @@ constrained steps. DK-MPC flies the shipped model with the experiments' preset
 (``limit_steps``, ``qp_iter_limit``, ``max_obstacles``: docs/CONTROL.md);
 ``baseline`` is the same preset with them off (:data:`BASELINE`), replayed on the
 same states right after it, and the table gives preset/baseline ratios; ``dkmpc_flown``
-is the whole pilot the experiments fly on the circle (:func:`~dkmpc.control.presets.preset_pilot`:
+(Python) and ``dkmpc_flown_c`` (the same pilot through the C backend, :mod:`dkmpc.export.backend`: what the
+commands fly where a compiler is there) are the whole pilot the experiments fly on the circle
+(:func:`~dkmpc.control.presets.preset_pilot`:
 the rotor feed-forward, the disturbance observer and the integral action around the same step),
 replayed on a circle recorded with that pilot itself (the observer compares each state with its own
 last plan; on another pilot's flight it would see the difference between the two). A Python time is the pilot's step
@@ -47,6 +49,7 @@ from dkmpc.control.nmpc import NMPC, NMPCConfig
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot, preset_pilot
 from dkmpc.errors import DkmpcError
 from dkmpc.experiments.setup import shipped_model_path
+from dkmpc.export.backend import compiled_pilot
 from dkmpc.export.c_controller import load as load_c
 from dkmpc.export.c_export import export_c
 from dkmpc.export.daqp_source import daqp_sources
@@ -170,6 +173,14 @@ def main(argv: list[str] | None = None) -> int:
                 if s == "circle":  # as flown: the rotor feed-forward and the integral action around it
                     flown = preset_pilot(model, H, "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
                     add("dkmpc_flown", s, H, time_repeated(flown, flights["circle_flown"], H, args.steps, args.repeats))
+                    if not args.no_c and c_note is None:  # the same pilot through the C backend (what commands fly)
+                        try:
+                            flown_c, _ = compiled_pilot(flown, PELICAN.motor_tau_s, "c")
+                        except DkmpcError as exc:
+                            c_note = f"C column skipped: {exc}"
+                        else:
+                            t = time_repeated(flown_c, flights["circle_flown"], H, args.steps, args.repeats)
+                            add("dkmpc_flown_c", s, H, t)
                 if lib is not None and c_pilot is not None and SCENARIO_PRESET[s] == "default":
                     add("dkmpc_c", s, H, time_c(lib, flights[s], H, args.steps))
                     if s == "circle":
@@ -198,6 +209,11 @@ def goals(rows: list[dict]) -> list[dict]:
         if r is not None:
             met = r["median_us"] <= 60 and r["p99_us"] <= 200
             out.append({"goal": f"H=25 median <= 60 us and p99 <= 200 us (wall), {label} (`{who}`)", "met": met})
+    r = by.get(("dkmpc_flown_c", "circle", 25))
+    if r is not None:  # issue 25: the pilot as flown through the C backend
+        met = r["median_us"] <= 25 and r["p99_us"] <= 60
+        goal = "H=25 median <= 25 us and p99 <= 60 us (wall), as flown in C (`dkmpc_flown_c`)"
+        out.append({"goal": goal, "met": met})
     nmpc = any(k[0].startswith("nmpc") for k in by)
     for who, label in (("dkmpc_c", "C"), ("dkmpc_c_ctypes", "C via ctypes"), ("dkmpc", "Python")):
         if nmpc and any(k[0] == who for k in by):
@@ -242,6 +258,8 @@ def report(rows: list[dict], model: str, steps: int, c_note: str | None) -> None
         extra = "" if f is None or p is None else f"  (+{f['median_us'] - p['median_us']:.0f} us median)"
         if f is not None and "cpu_least_median_us" in f:
             extra += f"  least CPU {f['cpu_least_median_us']:.0f} / {f['cpu_least_p99_us']:.0f}"
+        fc = by.get(("dkmpc_flown_c", "circle", H))
+        extra += "" if fc is None else f"  | through the C backend {fmt(fc)}"
         print(f"{H:>3} | {fmt(f):>15}{extra}")
     cpu = lambda r: "n/a" if r is None else f"{r['cpu_median_us']:.0f} / {r['cpu_p99_us']:.0f} / {r['cpu_max_us']:.0f}"
     least = lambda r: (
