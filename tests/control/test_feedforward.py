@@ -1,4 +1,4 @@
-"""The flat path's rotor feed-forward: tilt cap, collective thrust, governed rows, the wrapper, the fused step."""
+"""The flat path's rotor feed-forward: tilt cap, collective thrust, governed rows, the wrapper, the step data."""
 
 from __future__ import annotations
 
@@ -134,27 +134,13 @@ def test_wrapper_needs_a_rotor_state_model(km):
         ReferenceFeedForward(rot, 2.0, G)
 
 
-def test_fused_step_takes_16_column_rows_as_the_general_path(km):
-    H = 8
-    _, lean = _rotor_mpc(km, H)
-    _, general = _rotor_mpc(km, H, lean_step=False)
-    assert lean._lean is not None and lean._lean.widths == (12, 16)
-    ff_a = ReferenceFeedForward(lean, tilt_limit_rad(PELICAN), G)
-    ff_b = ReferenceFeedForward(general, tilt_limit_rad(PELICAN), G)
-    rng = np.random.default_rng(3)
-    full = circle(1.0, 3.0, duration_s=3.0, ramp_s=1.0).states(301)
-    for k in range(100, 200, 9):
-        ref = full[k : k + H + 1]
-        x = np.concatenate([ref[0] + rng.normal(0, 0.05, 12), lean.u_hover + rng.normal(0, 30, 4)])
-        ra, rb = ff_a.compute(x, ref), ff_b.compute(x, ref)
-        assert ra.status == rb.status
-        np.testing.assert_allclose(ra.u, rb.u, rtol=1e-9, atol=1e-9)
-    assert lean.solve_counts == general.solve_counts
-
-
-def test_fused_step_keeps_to_12_columns_when_the_stage_weighs_the_rotors(km):
-    _, mpc = _rotor_mpc(km, 6, q_state={"px": 100.0, "rotor1": 1e-5})
-    assert mpc._lean is not None and mpc._lean.widths == (12,)
+def test_the_step_data_takes_16_column_rows_only_where_the_stage_leaves_the_rotors_out(km):
+    """What the C export's feed-forward needs: the stage cost reads no rotor column, the terminal reads the last
+    row's (:attr:`StepData.widths`)."""
+    _, mpc = _rotor_mpc(km, 8)
+    assert mpc.step_data is not None and mpc.step_data.widths == (12, 16)
+    _, weighed = _rotor_mpc(km, 6, q_state={"px": 100.0, "rotor1": 1e-5})
+    assert weighed.step_data is not None and weighed.step_data.widths == (12,)
 
 
 def test_preset_pilot_flies_the_feedforward_on_a_rotor_state_model_only(km):

@@ -1,4 +1,4 @@
-"""DK-MPC's step data (dkmpc.control.dkmpc.step_data): the maps the fused step, its kernel and the C export read."""
+"""DK-MPC's step data (dkmpc.control.dkmpc.step_data): the maps of one vector that the C export reads."""
 
 from __future__ import annotations
 
@@ -7,13 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dkmpc.control.base import Measurement
 from dkmpc.control.dkmpc.latent_mpc import LatentMPC
-from dkmpc.control.presets import dkmpc_config, dkmpc_pilot
+from dkmpc.control.presets import dkmpc_config
 from dkmpc.experiments.setup import shipped_model_path
-from dkmpc.export.replay import record_flight
 from dkmpc.koopman.io import load_numpy_model
-from dkmpc.plant.profiles import PELICAN
 
 H = 8
 
@@ -63,21 +60,40 @@ def test_the_data_is_read_only_and_the_controller_keeps_its_own_arrays(ctrl):
     np.testing.assert_array_equal(sd.governor[0], ctrl.governor.limits(H, ctrl.dt_s)[0])
 
 
-def test_the_fused_step_computes_k_v(model):
-    """A flown step's unconstrained plan is ``K v`` of the ``v`` it filled (NumPy reference of the step)."""
-    cfg = dkmpc_config(model, H, "default", overrides={"compiled_step": False})
-    pilot = dkmpc_pilot(model, cfg, PELICAN.motor_tau_s)
-    mpc = pilot.controller
-    assert isinstance(mpc, LatentMPC) and mpc.step_data is not None
-    flight = record_flight("fast_circle", pilot, PELICAN, max_steps=40)
-    lean = mpc._lean  # type: ignore[attr-defined]
-    pilot.controller.reset()
-    pilot.estimator.reset()
-    for k in range(flight.steps):
-        x = pilot.estimator.estimate(Measurement(flight.x[k]))
-        _, U = lean.compute(x, flight.window(k, H))
-        np.testing.assert_allclose(U, mpc.step_data.K @ lean.v, rtol=0, atol=1e-12)
-        pilot.estimator.update(mpc.compute(x, flight.window(k, H)).u)
+def test_an_unconstrained_step_is_k_v(model):
+    """The general path's plan of a step whose limits do not bind is ``K v`` of the ``v`` the module docstring
+    describes (what the C step computes): the encodings, the stage rows, the previous input, 1, the frame's
+    translation, the disturbance, all in the heading frame of the state."""
+    from dkmpc.control.dkmpc.step_data import FRAME_COLUMNS
+
+    cfg = dkmpc_config(model, H, "default")
+    mpc = LatentMPC(model, cfg)
+    sd = mpc.step_data
+    assert sd is not None and sd.frame is not None and sd.dist is not None
+    rng = np.random.default_rng(4)
+    x = np.concatenate([[0.3, -0.2, 1.5, 0.01, -0.02, 0.4, 0.2, 0.1, 0.0, 0.0, 0.0, 0.0], mpc.u_hover + 5.0])
+    ref = np.zeros((H + 1, 12))
+    ref[:, :3] = x[:3] + 0.02 * rng.normal(size=(H + 1, 3))
+    ref[:, 5] = 0.4
+    d_world = np.array([0.4, -0.3, 0.1])
+    mpc.set_disturbance(d_world)
+    res = mpc.compute(x, ref)
+    assert mpc.solve_counts == {"unconstrained": 1, "qp": 0}
+    fr = mpc.frame.at(x)
+    rows = fr.states(np.vstack([x[:12], ref[-1]]))
+    s2 = np.vstack([np.r_[rows[0], x[12:]], np.r_[rows[1], mpc.u_hover]])
+    v = sd.first_vector()
+    v[: 2 * mpc.n] = model.encode(s2).reshape(-1)
+    rot, shift = fr.affine(12)
+    v[sd.stage] = (ref[1:-1] @ rot).reshape(-1)
+    v[sd.u_prev] = model.scale_u(mpc.u_hover)  # the previous input after a reset: hover
+    v[sd.frame] = shift[list(FRAME_COLUMNS)]
+    c, s = np.cos(x[5]), np.sin(x[5])
+    v[sd.dist] = [c * d_world[0] + s * d_world[1], c * d_world[1] - s * d_world[0], d_world[2]]
+    u0 = (sd.K @ v)[:4] * model.u_half + model.u_center
+    np.testing.assert_allclose(res.u, u0, rtol=0, atol=1e-8)
+    v[sd.dist] = 0.0  # negative control: the disturbance's entries matter
+    assert np.abs((sd.K @ v)[:4] * model.u_half + model.u_center - res.u).max() > 1e-3
 
 
 def test_a_latent_stage_cost_or_no_shortcut_has_no_step_data(model):

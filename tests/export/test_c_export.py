@@ -394,3 +394,15 @@ def test_verify_says_where_the_c_step_disagrees_and_the_command_exits_3(monkeypa
     far.update(agree)  # the negative control: an agreeing report exits 0
     assert main([*argv, "--force"]) == 0
     assert json.loads(capsys.readouterr().out)["agrees"] is True
+
+
+def test_a_pilot_without_soft_limits_exports_too(model, daqp_root, tmp_path):
+    """The ``plain`` preset has no state box: no box rows in C (an export of it used to fail on the empty rows)."""
+    if compiler() is None or shutil.which("make") is None:
+        pytest.skip("no C compiler or make on this machine")
+    pilot = preset_pilot(model, 4, "plain", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
+    exported = export_c(pilot.controller, PELICAN.motor_tau_s, tmp_path, daqp_root)
+    assert "soft_constraints" not in exported.covers and exported.sizes["m"] == 0
+    xs, refs = _stack([record_flight("raw_steps", pilot, PELICAN, max_steps=200)], 4)
+    c = replay_c(build(tmp_path, "replay"), xs, refs)
+    assert _rel_diff(c, preset_pilot(model, 4, "plain", PELICAN, motor_tau_s=PELICAN.motor_tau_s), xs, refs) <= 1e-9

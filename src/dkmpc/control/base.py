@@ -40,7 +40,7 @@ class Status(StrEnum):
 
 
 class Rollout(Protocol):
-    """A plan's prediction, computed when asked for (DK-MPC's fused step predicts only the rows its
+    """A plan's prediction, computed when asked for (DK-MPC's step predicts only the rows its
     constraints check; a step whose prediction nobody reads computes no more)."""
 
     def states(self) -> np.ndarray:

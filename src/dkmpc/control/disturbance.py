@@ -27,8 +27,8 @@ the input cost still pulls towards the model's hover, so the integral action sta
 for what is left at steady state. It also takes the model's own one-step error for a disturbance,
 which is what it should do with a model that is wrong in a steady way.
 
-With numba the bands and the correction run as one compiled call (:func:`_observe_rows`); the Python
-code stays its reference (``compiled=False``; the tests replay both).
+The exported C step holds the same observer (:mod:`dkmpc.export.c_export`: ``disturbance_observer``);
+this Python code is its reference.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ from typing import Protocol
 import numpy as np
 
 from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
-from dkmpc.control.jit import njit
 from dkmpc.control.offset_free import near_reference
 from dkmpc.errors import ConfigError
 
@@ -73,23 +72,6 @@ class ObserverGains:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"ObserverGains.{name} = {v!r}; expected a finite value > 0")
-
-
-def _observe_rows(x, ref0, v_next, a, rate, max_accel, error_band_m, speed_band_m_s):
-    """:meth:`DisturbanceRejection.compute`'s correction in one loop (the same formulas): where ``x`` is near
-    the reference row ``ref0``, ``a`` (3,) moves by ``rate`` times the velocity error to ``v_next`` (3,), clamped;
-    returns whether it was near."""
-    for i in range(3):
-        if not (abs(x[i] - ref0[i]) < error_band_m and abs(x[6 + i] - ref0[6 + i]) < speed_band_m_s):
-            return False
-    for i in range(3):
-        e = x[6 + i] - v_next[i]
-        if math.isfinite(e):
-            a[i] = min(max_accel, max(-max_accel, a[i] + rate * e))
-    return True
-
-
-_observe_compiled = njit(_observe_rows)
 
 
 class AccelerationObserver:
@@ -133,15 +115,6 @@ class AccelerationObserver:
         self._a[:] = a
         return self._a
 
-    def correct_near(self, x: np.ndarray, ref0: np.ndarray, v_predicted_m_s: np.ndarray) -> np.ndarray | None:
-        """:meth:`correct` with ``x``'s velocity where the state ``x (>=9,)`` is near the reference row
-        ``ref0 (>=9,)`` (the gains' bands on every axis), in one compiled call (:func:`_observe_rows`);
-        returns the estimate (the observer's own buffer) where it was near, else ``None``. All arrays
-        C-contiguous float64."""
-        g, kernel = self.gains, _observe_compiled or _observe_rows
-        near = kernel(x, ref0, v_predicted_m_s, self._a, self._rate, g.max_accel_m_s2, g.error_band_m, g.speed_band_m_s)
-        return self._a if near else None
-
 
 def disturbance_vector(accel_m_s2) -> np.ndarray:
     """``(3,)`` an acceleration disturbance [m/s^2] as floats, checked (what ``set_disturbance`` takes).
@@ -169,8 +142,6 @@ class DisturbanceRejection(ControllerWrapper):
         inner: the controller flown (DK-MPC, or a wrapper of it that returns its prediction).
         prediction: the DK-MPC under ``inner`` that takes the estimate.
         observer: the disturbance observer.
-        compiled: the bands and the correction in one compiled call where numba is at hand (``False``: the
-            Python reference).
 
     Each step compares the velocity of the state with the one the last step's plan predicted for it
     (its ``predicted_state(1)``), updates the observer, hands the estimate to ``prediction`` and flies
@@ -182,21 +153,12 @@ class DisturbanceRejection(ControllerWrapper):
         inner: Controller,
         prediction: DisturbedPrediction,
         observer: AccelerationObserver,
-        compiled: bool = True,
     ) -> None:
         self.inner = inner
         self.prediction = prediction
         self.observer = observer
-        #: the velocity the last plan predicted for this step [m/s] (an array for the kernel, floats for Python)
-        self._v_next: np.ndarray | list[float] | None = None
-        self._compiled = compiled and _observe_compiled is not None
-        if _observe_compiled is not None and compiled:  # compiled (or loaded) now, not in a flight's first step
-            _observe_compiled(np.zeros(9), np.ones(9), np.zeros(3), np.zeros(3), 1.0, 1.0, 0.5, 0.5)
-
-    @property
-    def compiled(self) -> bool:
-        """Whether the bands and the correction run as one compiled call (else the Python reference)."""
-        return self._compiled
+        #: the velocity the last plan predicted for this step [m/s]
+        self._v_next: list[float] | None = None
 
     @property
     def estimate_m_s2(self) -> np.ndarray:
@@ -214,16 +176,11 @@ class DisturbanceRejection(ControllerWrapper):
         """Correct the estimate with ``x``'s velocity (near the reference ``ref[0]``), then fly ``inner`` with it."""
         g = self.observer.gains
         x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
-        if self._v_next is not None and self._compiled:
-            v_next = np.asarray(self._v_next, dtype=float)
-            a = self.observer.correct_near(np.ascontiguousarray(x), np.ascontiguousarray(ref[0]), v_next)
-            if a is not None:
-                self.prediction.set_disturbance(a)
-        elif self._v_next is not None:
+        if self._v_next is not None:
             xs = x[:9].tolist()
             if near_reference(xs, ref[0, :9].tolist(), _AXES, g.error_band_m, g.speed_band_m_s):
                 self.prediction.set_disturbance(self.observer.correct(xs[6:9], list(self._v_next)))
         res = self.inner.compute(x, ref, obstacles)
         p = res.predicted_state(1) if res.status == Status.OK else None
-        self._v_next = None if p is None else (p[_V].copy() if self._compiled else p[_V].tolist())
+        self._v_next = None if p is None else p[_V].tolist()
         return res

@@ -23,9 +23,8 @@ removing offset. With ``turn_rate_rad_s = w0`` the integral moves by ``1 / (1 + 
 increment, ``w`` the reference's horizontal turn rate now (``|v x a| / |v|^2`` from its first two
 rows): a hover or a straight line integrates fully, a 3 m/s turn of 1 m radius at a tenth of it.
 
-With numba a step's bookkeeping (the bands, the fade, the update and the shifted window) is one
-compiled call (:func:`_integrate_rows`); the Python code of :meth:`IntegralAction.compute` stays its
-reference (``compiled=False``; the tests replay both).
+The exported C step holds the same integral action (:mod:`dkmpc.export.c_export`: ``integral``); this
+Python code is its reference.
 """
 
 from __future__ import annotations
@@ -37,9 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
-from dkmpc.control.jit import njit
 from dkmpc.errors import ConfigError
-from dkmpc.state import NX
 
 
 @dataclass(frozen=True)
@@ -84,35 +81,6 @@ def near_reference(
     return all(abs(x[a] - ref0[a]) < error_band_m and abs(x[6 + a] - ref0[6 + a]) < speed_band_m_s for a in axes)
 
 
-def _integrate_rows(x, ref, integral, k_i, dt_s, w0, error_band_m, speed_band_m_s, limit, axes, paused, out):
-    """:meth:`IntegralAction.compute`'s bookkeeping in one loop (the same formulas): ``integral`` (3,) updated
-    in place where the vehicle is near ``ref[0]`` and ``paused`` is false, the shifted window into ``out``;
-    ``w0 <= 0``: no turn-rate fade."""
-    near = not paused
-    for a in axes:
-        if near and not (abs(x[a] - ref[0, a]) < error_band_m and abs(x[6 + a] - ref[0, 6 + a]) < speed_band_m_s):
-            near = False
-    if near:
-        fade = 1.0
-        if w0 > 0.0 and ref.shape[0] >= 2:
-            vx, vy = ref[0, 6], ref[0, 7]
-            ax, ay = (ref[1, 6] - vx) / dt_s, (ref[1, 7] - vy) / dt_s
-            vv = vx * vx + vy * vy
-            w = abs(vx * ay - vy * ax) / vv if vv > 1e-6 else 0.0
-            fade = 1.0 / (1.0 + (w / w0) ** 2)
-        k = dt_s * fade
-        for a in axes:
-            integral[a] = min(limit, max(-limit, integral[a] + k * (x[a] - ref[0, a])))
-    for r in range(ref.shape[0]):
-        for j in range(ref.shape[1]):
-            out[r, j] = ref[r, j]
-        for j in range(3):
-            out[r, j] -= integral[j] * k_i
-
-
-_integrate_compiled = njit(_integrate_rows)
-
-
 class IntegralAction(ControllerWrapper):
     """A controller with integral action on its position error (module docstring).
 
@@ -120,8 +88,6 @@ class IntegralAction(ControllerWrapper):
         inner: the controller wrapped (its ``state_dim``, ``horizon`` and ``dt_s`` are this one's).
         gains: the integral settings.
         u_min_rad_s, u_max_rad_s: ``(4,)`` rotor-speed bounds: a command at a bound pauses the integral.
-        compiled: a step's bookkeeping in one compiled call where numba is at hand (``False``: the Python
-            reference).
     """
 
     def __init__(
@@ -130,7 +96,6 @@ class IntegralAction(ControllerWrapper):
         gains: IntegralGains,
         u_min_rad_s: np.ndarray,
         u_max_rad_s: np.ndarray,
-        compiled: bool = True,
     ) -> None:
         self.inner = inner
         self.gains = gains
@@ -143,12 +108,6 @@ class IntegralAction(ControllerWrapper):
         self._axes = list(gains.axes)
         self._integral = np.zeros(3)
         self._paused = False
-        self._kernel = _integrate_compiled if compiled else None
-        self._axes_i = np.asarray(self._axes, dtype=np.int64)
-        w0 = gains.turn_rate_rad_s
-        self._w0 = 0.0 if w0 is None else float(w0)
-        if self._kernel is not None:  # compiled (or loaded) now, not in a flight's first step
-            self._integrate(np.zeros(NX), np.zeros((2, NX)), True)
 
     @property
     def saturation_rad_s(self) -> tuple[np.ndarray, np.ndarray]:
@@ -160,11 +119,6 @@ class IntegralAction(ControllerWrapper):
     def limit_m_s(self) -> float:
         """The largest ``|I|`` per axis [m s] (``max_shift_m / k_i_per_s``)."""
         return self._limit
-
-    @property
-    def compiled(self) -> bool:
-        """Whether a step's bookkeeping runs as one compiled call (else the Python reference)."""
-        return self._kernel is not None
 
     @property
     def shift_m(self) -> np.ndarray:
@@ -193,29 +147,16 @@ class IntegralAction(ControllerWrapper):
         """Integrate the error of ``x`` against ``ref[0]``, then fly the shifted references."""
         g = self.gains
         x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
-        if self._kernel is not None:
-            shifted = self._integrate(x, ref, self._paused)
-        else:
-            xs, r0 = x[:9].tolist(), ref[0, :9].tolist()
-            if not self._paused and near_reference(xs, r0, self._axes, g.error_band_m, g.speed_band_m_s):
-                k, lim, integral = self._dt * self.turn_fade(ref), self._limit, self._integral.tolist()
-                for a in self._axes:
-                    integral[a] = min(lim, max(-lim, integral[a] + k * (xs[a] - r0[a])))
-                self._integral[:] = integral
-            shifted = np.array(ref, dtype=float)
-            shifted[:, :3] -= g.k_i_per_s * self._integral
+        xs, r0 = x[:9].tolist(), ref[0, :9].tolist()
+        if not self._paused and near_reference(xs, r0, self._axes, g.error_band_m, g.speed_band_m_s):
+            k, lim, integral = self._dt * self.turn_fade(ref), self._limit, self._integral.tolist()
+            for a in self._axes:
+                integral[a] = min(lim, max(-lim, integral[a] + k * (xs[a] - r0[a])))
+            self._integral[:] = integral
+        shifted = np.array(ref, dtype=float)
+        shifted[:, :3] -= g.k_i_per_s * self._integral
         res = self.inner.compute(x, shifted, obstacles)
         u = np.asarray(res.u, dtype=float).tolist()
         saturated = any(a <= b for a, b in zip(u, self._lo_tol)) or any(a >= b for a, b in zip(u, self._hi_tol))
         self._paused = res.status != Status.OK or saturated
         return res
-
-    def _integrate(self, x: np.ndarray, ref: np.ndarray, paused: bool) -> np.ndarray:
-        """The compiled bookkeeping (:func:`_integrate_rows`): the integral updated, the shifted window."""
-        assert self._kernel is not None
-        g, out = self.gains, np.empty(ref.shape)
-        self._kernel(
-            np.ascontiguousarray(x), np.ascontiguousarray(ref), self._integral, g.k_i_per_s, self._dt, self._w0,
-            g.error_band_m, g.speed_band_m_s, self._limit, self._axes_i, paused, out,
-        )  # fmt: skip
-        return out

@@ -233,28 +233,26 @@ def dkmpc_pilot(
     feedforward_tilt_rad: float | None = None,
     g_m_s2: float = PELICAN.g_m_s2,
     observer: ObserverGains | None = None,
-    compiled: bool = True,
 ) -> Pilot:
     """DK-MPC on ``model`` with the estimator its model state needs (a rotor observer for a rotor-state
     model); with ``feedforward_tilt_rad`` (the largest reference tilt) a rotor-state model gets the flat
     path's rotor feed-forward (:class:`~dkmpc.control.dkmpc.feedforward.ReferenceFeedForward`); with
     ``observer`` its prediction carries an observed disturbance
     (:class:`~dkmpc.control.disturbance.DisturbanceRejection`), and the whole is wrapped in integral
-    action when ``integral`` is given. ``compiled=False``: the wrappers' bookkeeping in their Python
-    reference code, not compiled (the DK-MPC step's own is ``config.compiled_step``). The pilot's
-    ``tilt_limit_rad`` is the config's soft roll limit (``None`` without one)."""
+    action when ``integral`` is given. The pilot's ``tilt_limit_rad`` is the config's soft roll limit
+    (``None`` without one)."""
     mpc = LatentMPC(model, config)
     est = estimator_for(model.state_dim, mpc.dt_s, motor_tau_s, mpc.u_hover)
     ctrl: Controller = mpc
     if feedforward_tilt_rad is not None and mpc.state_dim == NX + NU:
-        ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2, compiled)
+        ctrl = ReferenceFeedForward(mpc, feedforward_tilt_rad, g_m_s2)
     if observer is not None:
-        ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s), compiled)
+        ctrl = DisturbanceRejection(ctrl, mpc, AccelerationObserver(observer, mpc.dt_s))
     trained = model_training_range(model.meta, model.s_center, model.s_half, model.heading_frame)
     tilt = config.state_abs_max.get("roll")
     tilt_limit = float(tilt) if tilt is not None else None
     if integral is not None:
-        ctrl = IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max, compiled)
+        ctrl = IntegralAction(ctrl, integral, mpc.u_min, mpc.u_max)
     return Pilot(ctrl, est, trained, tilt_limit)
 
 
@@ -280,15 +278,15 @@ def preset_pilot(
     feed-forward, the disturbance observer and the integral action (none of them for ``plain`` and
     ``paper``; no integral action with ``integral=False``, no observer with ``observer=False``).
     ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's; ``tilt_rad``: the
-    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`); ``compiled=False``: the NumPy
-    reference of every part (the step's ``compiled_step`` and the wrappers' bookkeeping)."""
+    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`); ``compiled=False``: NumPy
+    throughout (the step's ``compiled_step`` off)."""
     if motor_tau_s is None:
         motor_tau_s = pilot_motor_tau_s(model, vehicle)
     cfg = dkmpc_config(model, horizon, preset, vehicle, overrides, tilt_rad)
     if not compiled:
         cfg = replace(cfg, compiled_step=False)
     if preset in ("plain", "paper"):
-        return dkmpc_pilot(model, cfg, motor_tau_s, compiled=compiled)
+        return dkmpc_pilot(model, cfg, motor_tau_s)
     tilt = float(cfg.state_abs_max.get("roll", tilt_limit_rad(vehicle)))
     return dkmpc_pilot(
         model,
@@ -298,7 +296,6 @@ def preset_pilot(
         tilt,
         vehicle.g_m_s2,
         OBSERVER if observer else None,
-        compiled,
     )
 
 

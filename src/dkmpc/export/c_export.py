@@ -11,7 +11,7 @@ An export of a model and a preset at a horizon is a folder::
     export.json               what was exported (model, preset, horizon, sizes, coverage)
 
 The numbers are read off the Python controller itself (its condensed problem,
-its fused step's maps, its QP layout), so the C step computes what
+its step data (:mod:`dkmpc.control.dkmpc.step_data`), its QP layout), so the C step computes what
 :class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC` does, with the pilot's integral action, disturbance
 observer and rotor feed-forward where the exported pilot has them; what an export holds is :func:`covers`
 (of :data:`PARTS`; obstacles are not covered).
@@ -191,7 +191,7 @@ def controller_arrays(
         if nd:  # the rows move with the disturbance: E [z0; d]
             E = np.hstack([E, box.D if box.D is not None else np.zeros((E.shape[0], nd))])
     else:
-        pbox = pbox_off = hi = lo = np.zeros(0)
+        pbox, pbox_off, hi, lo = np.zeros((0, npred)), np.zeros(0), np.zeros(0), np.zeros(0)
         E, b0 = np.zeros((0, n + nd)), np.zeros(0)
     gov = sd.governor or (np.zeros(H + 1), np.zeros(H + 1))
     # the entries of v that K and M read: not the columns that are zero in both, nor the disturbance's where the

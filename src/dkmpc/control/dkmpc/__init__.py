@@ -3,6 +3,7 @@
 ``latent_config`` (the settings), ``encoder`` (state and references into the latent space),
 ``frame`` (the heading frame), ``condensed`` (the condensed QP), ``constraints`` and ``shaping``
 (soft state limits, the governor, the envelope), ``qp`` (DAQP and OSQP), ``obstacle_qp`` (keep-out
-rows), ``feedforward`` (the rotor feed-forward), ``latent_mpc`` (the controller), ``lean_step``,
-``lean_kernel`` and ``general_kernels`` (its fast paths).
+rows), ``feedforward`` (the rotor feed-forward), ``latent_mpc`` (the controller, the reference of the
+exported C step), ``step_data`` (its step without obstacles as maps of one vector: what the C export
+reads), ``general_kernels`` and ``encoder_kernel`` (its compiled calls), ``info`` (``control info``).
 """

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dkmpc.control.base import ObstacleWindow
-from dkmpc.control.dkmpc.lean_kernel import two_row_encoder
+from dkmpc.control.dkmpc.encoder_kernel import two_row_encoder
 from dkmpc.control.dkmpc.shaping import deflect_reference, govern_reference
 from dkmpc.control.jit import njit
 

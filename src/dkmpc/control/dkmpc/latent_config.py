@@ -103,13 +103,10 @@ class LatentMPCConfig:
         max_obstacles: the QP for steps with 1..max_obstacles keep-out spheres is
             set up at construction, so the first step with obstacles sets nothing
             up (more spheres than that still fly: their QP is set up in that step).
-        lean_step: the fused NumPy step (:mod:`dkmpc.control.dkmpc.lean_step`) where it
-            applies (no obstacles, 12-column references, state stage cost, the
-            shortcut on); ``False``: always the general path, the reference.
-        compiled_step: the fused step's arithmetic as one compiled call
-            (:mod:`dkmpc.control.dkmpc.lean_kernel`, numba) where it applies, and the general path's
-            governor, deflection, keep-out normals and two-row encoding as compiled calls
-            (:mod:`dkmpc.control.dkmpc.general_kernels`); ``False``: NumPy throughout (the reference).
+        compiled_step: the step's governor, deflection, keep-out normals and two-row encoding as
+            compiled calls (:mod:`dkmpc.control.dkmpc.general_kernels`, numba); ``False``: NumPy
+            throughout (the reference). The fast backend is the exported C step
+            (:mod:`dkmpc.export.backend`), not this class.
     """
 
     horizon: int = 10
@@ -141,7 +138,6 @@ class LatentMPCConfig:
     limit_steps: int | None = None
     qp_iter_limit: int = 10000
     max_obstacles: int = 0
-    lean_step: bool = True
     compiled_step: bool = True
 
     def __post_init__(self) -> None:

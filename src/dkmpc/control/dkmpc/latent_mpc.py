@@ -26,9 +26,10 @@ A step is composed of small parts, each testable on its own:
    previous plan, then to hover;
 6. the predicted plan goes back to the world frame.
 
-Without obstacles the step is a few maps of one vector (:attr:`LatentMPC.step_data`,
-:mod:`dkmpc.control.dkmpc.step_data`). The controller takes the model state (the 12-state, and the
-rotor speeds of a rotor-state model: :mod:`dkmpc.control.estimators`).
+Without obstacles the step is also a few maps of one vector (:attr:`LatentMPC.step_data`,
+:mod:`dkmpc.control.dkmpc.step_data`), which the C export reads: the compiled backend
+(:mod:`dkmpc.export.backend`) flies that, this class is its reference. The controller takes the model
+state (the 12-state, and the rotor speeds of a rotor-state model: :mod:`dkmpc.control.estimators`).
 """
 
 from __future__ import annotations
@@ -41,14 +42,13 @@ import numpy as np
 from dkmpc.control.base import ControlResult, ObstacleWindow, Rollout, Status
 from dkmpc.control.classic.lqr import dare
 from dkmpc.control.disturbance import disturbance_vector
-from dkmpc.control.dkmpc.condensed import CondensedProblem, PlanRollout, StageCost, acceleration_input, plan_in_world
+from dkmpc.control.dkmpc.condensed import CondensedProblem, StageCost, acceleration_input, plan_in_world
 from dkmpc.control.dkmpc.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.dkmpc.encoder import FastEncoder, WindowEncodings
 from dkmpc.control.dkmpc.frame import HeadingFrame, yaw_vector
 from dkmpc.control.dkmpc.general_kernels import StepKernels
 from dkmpc.control.dkmpc.info import qp_info
 from dkmpc.control.dkmpc.latent_config import LatentMPCConfig, resolve_model_constants
-from dkmpc.control.dkmpc.lean_step import LeanStep
 from dkmpc.control.dkmpc.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
 from dkmpc.control.dkmpc.shaping import ReferenceGovernor
 from dkmpc.control.dkmpc.step_data import StepData, step_data
@@ -145,12 +145,9 @@ class LatentMPC:
         if cfg.unconstrained_shortcut and quad and ds in (NX, NX + NU) and self.problem.stage.on_states:
             sd = (self.problem, self._box, model.heading_frame, self.u_hover, self.lb_u, self.ub_u, self._gov_limits)
             self.step_data = step_data(*sd)
-        self._lean = LeanStep(self, self.step_data) if cfg.lean_step and self.step_data is not None else None
         self.reset()  # before the QPs are set up: nothing of a solve to forget yet
         for m in range(cfg.max_obstacles + 1):  # set up now, not in the first step a limit or a sphere binds
             self.layout(self.keep_out.row_count(m) if quad else 0)
-        if self._lean is not None and self._lean.kernel is not None:
-            self._lean.kernel.warm_up()  # the compiled kernel loaded now, not in the first step
         self._kernels.warm_up(self.keep_out if quad else None, self.problem, self._vel)  # and the general path's
 
     # ---------------------------------------------------------------- set-up
@@ -180,7 +177,7 @@ class LatentMPC:
             lay.qp.reset()
         self._plan: np.ndarray | None = None  # (H, 4) scaled inputs
         self._plan_age = 0
-        #: (H+1, 3) last predicted positions [m], world frame, or the fused step's prediction (not computed yet)
+        #: (H+1, 3) last predicted positions [m], world frame, or the plan's rollout (not computed yet)
         self._path: np.ndarray | Rollout | None = None
         self._u_prev = self.model.scale_u(self.u_hover)
         self._ref_codes.reset()
@@ -240,10 +237,6 @@ class LatentMPC:
                 f"obstacles over {obstacles.steps} steps for a horizon of {H}; expected {H + 1} (and a quadrotor model)"
             )
         self._d = self._disturbance_in_frame(x)
-        if self._lean is not None and obstacles is None and ref.shape[1] in self._lean.widths:
-            res = self._conclude_fused(x, *self._lean.compute(x, ref))
-            res.solve_time_s = time.perf_counter() - t0
-            return res
         if self._gov_limits is not None:
             ref = self._kernels.govern(x, ref, self._gov_limits)
         if obstacles is not None and self.config.deflect_reference:
@@ -264,34 +257,6 @@ class LatentMPC:
         self._path = self._path if p is None else p  # the plan's path (the last one kept while there is none)
         res.solve_time_s = time.perf_counter() - t0
         return res
-
-    def _conclude_fused(self, x: np.ndarray, feasible: bool, U: np.ndarray) -> ControlResult:
-        """A fused step's result (its ``v``, ``[z0, U, d]`` filled): the plan ``U`` if ``feasible``, else the QP's."""
-        lean = self._lean
-        assert lean is not None
-        v, n = lean.v, self.n
-        if feasible:
-            self.solve_counts["unconstrained"] += 1
-            origin = np.array(x[:NX], dtype=float) if self.frame is not None else None
-            data = lean.data
-            rollout = PlanRollout(data.pred, data.pred_offset, lean.zu.copy(), origin, self.problem.pred_pos)
-            res = self._finish(U, v[:n], True, rollout)
-            self._path = rollout
-            return res
-        res = self._solve_and_finish(lean.data.M @ v, v[:n].copy(), None, None, None, shortcut=False)
-        p = plan_in_world(res, x, self.frame)  # the QP's plan: predicted when read, in the world frame then
-        self._path = self._path if p is None else p
-        return res
-
-    @property
-    def previous_input(self) -> np.ndarray:
-        """``(4,)`` the command sent last, scaled (hover after ``reset``)."""
-        return self._u_prev
-
-    @property
-    def disturbance_in_frame(self) -> np.ndarray | None:
-        """``(3,)`` this step's disturbance in the model's frame [m/s^2], or ``None``."""
-        return self._d
 
     def _disturbance_in_frame(self, x: np.ndarray) -> np.ndarray | None:
         """The disturbance in the model's frame at the state ``x`` (turned by its yaw in the heading frame)."""

@@ -10,8 +10,9 @@ references, ``u_prev`` the previous command (scaled), the frame's translation of
 the acceleration disturbance in the model's frame), and ``f = M v`` is the QP's linear term, ``U = K v``
 its unconstrained minimiser, ``pred [z0, U, d] + pred_offset`` the plan's predicted states. The soft
 state limits are the predictions at the limited (step, state) entries. :class:`StepData` holds these maps
-and limits; the fused step (:mod:`dkmpc.control.dkmpc.lean_step`), its compiled kernel, the C export
-(:mod:`dkmpc.export.c_export`) and the tests read it, never the controller's private attributes.
+and limits; the C export (:mod:`dkmpc.export.c_export`) and the tests read it, never the controller's
+private attributes; :class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC`'s general path is the reference it
+is checked against (the exported step flies the same commands, ``tests/export``).
 """
 
 from __future__ import annotations

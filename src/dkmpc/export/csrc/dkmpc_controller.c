@@ -2,7 +2,7 @@
  * DK-MPC step in C99 (see dkmpc_controller.h). The numbers (weights, scaling, the condensed QP)
  * are in dkmpc_data.c, their sizes and switches in dkmpc_params.h, both written by `dkmpc export`.
  *
- * The step follows the Python pilot (dkmpc.control.lean_step, dkmpc.control.latent_mpc):
+ * The step follows the Python pilot (dkmpc.control.dkmpc.latent_mpc, its step data dkmpc.control.dkmpc.step_data):
  *   1. the model state: the measurement, then the observer's rotor speeds (rotor-state model);
  *   2. the reference governor pulls each window row into a funnel around the vehicle;
  *   3. the heading frame of the current state: the state, the last reference row (encoded) and the
