@@ -81,7 +81,7 @@ def test_what_the_c_step_does_not_cover_stays_in_python(model, can_build):
     avoid = preset_pilot(model, H, "obstacles", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
     same, backend = compiled_pilot(avoid, PELICAN.motor_tau_s, "auto")
     assert same is avoid and backend.name == "python" and "obstacle" in backend.reason
-    with pytest.raises(ExportError, match="obstacle"):
+    with pytest.raises(ExportError, match="the C backend cannot fly this pilot: the pilot flies obstacle rows"):
         compiled_pilot(avoid, PELICAN.motor_tau_s, "c")
 
 

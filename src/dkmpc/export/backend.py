@@ -17,6 +17,7 @@ export refuses (:func:`~dkmpc.export.c_export.controller_arrays`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -67,6 +68,13 @@ def backend_mode(value: str | None = None) -> str:
     if mode not in BACKENDS:
         raise ConfigError(f"{BACKEND_ENV}={mode!r}; expected one of {', '.join(BACKENDS)}")
     return mode
+
+
+@functools.lru_cache(maxsize=8)
+def _host_flags(cflags_env: str | None, cc: str | None) -> str | None:
+    """:func:`~dkmpc.export.verify.host_cflags`, probed once per ``$CFLAGS`` and compiler (a probe runs the
+    compiler)."""
+    return host_cflags()
 
 
 def _not_covered(pilot: Pilot) -> str | None:
@@ -160,7 +168,7 @@ def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) ->
         why = _not_covered(pilot)
         if why is not None:
             raise ExportError(why)
-        flags = host_cflags()
+        flags = _host_flags(os.environ.get("CFLAGS"), compiler())
         if compiler() is None or shutil.which("make") is None or flags is None:
             raise ExportError("no C compiler and make on this machine")
         consts, arrays = controller_arrays(pilot.controller, motor_tau_s)
@@ -170,9 +178,9 @@ def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) ->
         if built:
             lib = _build(pilot.controller, motor_tau_s, folder, flags)
         ctrl = CController(lib, float(pilot_layers(pilot.controller).mpc.dt_s))
-    except ExportError as exc:
+    except (ExportError, OSError) as exc:  # OSError: a cache folder that cannot be written, say
         if mode == "c":
-            raise
+            raise ExportError(f"the C backend cannot fly this pilot: {exc}") from None
         return pilot, Backend("python", f"the C step is not used: {exc}")
     flown = Pilot(ctrl, StateOnly(), pilot.training_range, pilot.tilt_limit_rad)
     what = "built" if built else "loaded"
