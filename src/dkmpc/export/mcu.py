@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from dkmpc.export.daqp_source import ExportError
+from dkmpc.export.verify import run_make
 from dkmpc.fileio import write_text
 
 #: ``dkmpc export --target``: the host (double, the Makefile's build) or the flight MCU.
@@ -176,15 +177,8 @@ def build_mcu(out_dir: str | Path, timeout_s: float = 600.0) -> Path:
             "libnewlib-arm-none-eabi (make mcu-tools in the dkmpc repository)"
         )
     out = Path(out_dir)
-    run = subprocess.run(
-        ["make", "-C", str(out), "-f", "Makefile.mcu", "-j", "2", ELF],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-    )
-    if run.returncode != 0:
-        tail = " | ".join((run.stderr or run.stdout).strip().splitlines()[-3:])
-        raise ExportError(f"the cortex-m4f build in {out} failed: {tail}")
+    cmd = ["make", "-C", str(out), "-f", "Makefile.mcu", "-j", "2", ELF]
+    run_make(cmd, f"the cortex-m4f build in {out}", timeout_s)
     return out / ELF
 
 

@@ -117,16 +117,20 @@ def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0,
     jobs = str(max(1, min(4, os.cpu_count() or 1)))
     flags = host_cflags() if host_tuned else None
     extra = [f"CFLAGS={flags}"] if flags else []
-    run = subprocess.run(
-        [make, "-C", str(out), "-j", jobs, f"CC={cc}", *extra, target],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-    )
+    run_make([make, "-C", str(out), "-j", jobs, f"CC={cc}", *extra, target], f"building {out}", timeout_s)
+    return out / ("libdkmpc_replay.so" if target == "replay" else target)
+
+
+def run_make(cmd: list[str], what: str, timeout_s: float) -> None:
+    """Run a ``make`` command line.
+
+    Raises:
+        ExportError: it failed: ``"<what> failed: "`` and its last three lines of output.
+    """
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
     if run.returncode != 0:
         tail = " | ".join((run.stderr or run.stdout).strip().splitlines()[-3:])
-        raise ExportError(f"building {out} failed: {tail}")
-    return out / ("libdkmpc_replay.so" if target == "replay" else target)
+        raise ExportError(f"{what} failed: {tail}")
 
 
 def _stack(flights: list[RecordedFlight], horizon: int) -> tuple[np.ndarray, np.ndarray]:
