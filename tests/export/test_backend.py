@@ -116,3 +116,16 @@ def test_the_experiments_factory_flies_the_backend_it_is_given(model, can_build)
     assert pilot_motor_tau_s(model, PELICAN) == pytest.approx(PELICAN.motor_tau_s)
     py, pb = DkmpcFactory(None, backend="python").with_backend(H)
     assert pb.name == "python" and not isinstance(py.controller, CController)
+
+
+def test_a_flight_records_the_backend_that_flew_it(model, can_build):
+    from dkmpc.experiments.common import fly_pilot, start_on
+    from dkmpc.plant.rotorpy_plant import RotorPyPlant
+    from dkmpc.sim.metrics import metrics_dict
+    from dkmpc.sim.references import circle
+
+    ref = circle(1.0, 1.0, (0.0, 0.0, 1.5), duration_s=1.0)
+    for mode in ("c", "python"):
+        pilot, _ = compiled_pilot(_python(model), PELICAN.motor_tau_s, mode)
+        res = fly_pilot(pilot, lambda: RotorPyPlant(PELICAN), ref, start_on(ref), seed=0, name="dkmpc")
+        assert res.backend == mode and metrics_dict(res)["backend"] == mode

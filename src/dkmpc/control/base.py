@@ -278,6 +278,8 @@ class Pilot:
             it), else ``None``.
         tilt_limit_rad: the largest roll and pitch the controller flies to [rad] (soft or hard, as the
             controller keeps it; the experiments record it beside each run), ``None``: no limit.
+        backend: what computes the controller's steps: ``"python"``, or ``"c"`` for a DK-MPC pilot flown
+            through its exported C step (:mod:`dkmpc.export.backend`); the experiments record it beside each run.
 
     Raises:
         ConfigError: the estimator's output does not fit the controller.
@@ -287,6 +289,7 @@ class Pilot:
     estimator: Estimator = field(default_factory=StateOnly)
     training_range: Mapping[str, Any] | None = None
     tilt_limit_rad: float | None = None
+    backend: str = "python"
 
     def __post_init__(self) -> None:
         if self.estimator.state_dim != self.controller.state_dim:

@@ -101,6 +101,7 @@ def fly_pilot(
         **loop,
     )
     res.tilt_limit_rad = pilot.tilt_limit_rad
+    res.backend = pilot.backend
     if pilot.training_range:
         res.range_excess = range_excess(pilot.training_range, flight_columns(res.x, res.u, res.rotor_speeds))
     return res

@@ -182,6 +182,6 @@ def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) ->
         if mode == "c":
             raise ExportError(f"the C backend cannot fly this pilot: {exc}") from None
         return pilot, Backend("python", f"the C step is not used: {exc}")
-    flown = Pilot(ctrl, StateOnly(), pilot.training_range, pilot.tilt_limit_rad)
+    flown = Pilot(ctrl, StateOnly(), pilot.training_range, pilot.tilt_limit_rad, backend="c")
     what = "built" if built else "loaded"
     return flown, Backend("c", f"{what} {lib} ({flags})", str(lib))

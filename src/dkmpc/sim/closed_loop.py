@@ -129,6 +129,8 @@ class ClosedLoopResult:
             when the controller has no model.
         tilt_limit_rad: the tilt limit the pilot flew with (:attr:`~dkmpc.control.base.Pilot.tilt_limit_rad`,
             filled by the experiments), ``None``: none or not recorded.
+        backend: what computed the steps (:attr:`~dkmpc.control.base.Pilot.backend`, filled by the
+            experiments): ``"python"`` or ``"c"``.
     """
 
     controller: str
@@ -158,6 +160,7 @@ class ClosedLoopResult:
     cpu_time_s: np.ndarray | None = None
     range_excess: list[dict] = field(default_factory=list)
     tilt_limit_rad: float | None = None
+    backend: str = "python"
 
     @property
     def n_steps(self) -> int:

@@ -200,6 +200,7 @@ def metrics_dict(result: ClosedLoopResult) -> dict:
         "saturated_fraction": saturated_fraction(result.u, result.u_min, result.u_max),
         "range_excess": list(result.range_excess),
         "tilt_limit_rad": result.tilt_limit_rad,
+        "backend": result.backend,
     }
     if result.segments:
         steps = step_metrics(result.t_s, x, result.segments)
