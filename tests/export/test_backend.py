@@ -129,3 +129,20 @@ def test_a_flight_records_the_backend_that_flew_it(model, can_build):
         pilot, _ = compiled_pilot(_python(model), PELICAN.motor_tau_s, mode)
         res = fly_pilot(pilot, lambda: RotorPyPlant(PELICAN), ref, start_on(ref), seed=0, name="dkmpc")
         assert res.backend == mode and metrics_dict(res)["backend"] == mode
+
+
+def test_sources_that_cannot_be_fetched_are_tried_once(model, monkeypatch):
+    from dkmpc.export import backend as b
+
+    calls = []
+
+    def offline(*args, **kwargs):
+        calls.append(1)
+        raise ExportError("could not fetch daqp (offline)")
+
+    monkeypatch.setattr(b, "daqp_sources", offline)
+    monkeypatch.setattr(b, "_DAQP_FAILED", [])
+    for _ in range(3):
+        with pytest.raises(ExportError, match="offline"):
+            b._daqp_root()
+    assert calls == [1]

@@ -105,6 +105,25 @@ def _digest(consts: dict, arrays: dict, flags: str) -> str:
     return h.hexdigest()[:20]
 
 
+_DAQP_FAILED: list[str] = []  # why this process could not get DAQP's sources (tried once, not per pilot)
+
+
+def _daqp_root() -> Path:
+    """DAQP's sources (:func:`~dkmpc.export.daqp_source.daqp_sources`, fetched once); a failed fetch is not tried
+    again in this process (offline, each pilot would wait for pip).
+
+    Raises:
+        ExportError: they are not in the cache and could not be fetched.
+    """
+    if _DAQP_FAILED:
+        raise ExportError(_DAQP_FAILED[0])
+    try:
+        return daqp_sources()
+    except ExportError as exc:
+        _DAQP_FAILED.append(str(exc))
+        raise
+
+
 def _daqp_objects() -> Path:
     """Where DAQP's compiled objects are kept for reuse (per DAQP release and compiler)."""
     tag = hashlib.sha256(f"{DAQP_VERSION}|{compiler()}".encode()).hexdigest()[:12]
@@ -116,7 +135,7 @@ def _build(controller, motor_tau_s: float, folder: Path, flags: str) -> Path:
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".build-"))
     try:
-        export_c(controller, motor_tau_s, tmp, daqp_sources())
+        export_c(controller, motor_tau_s, tmp, _daqp_root())
         objects = _daqp_objects()
         if objects.is_dir():  # copied after the sources: newer, so make leaves them
             for o in objects.glob("*.o"):
