@@ -58,6 +58,9 @@ class CController:
         self._dt = float(dt_s)
         self._x = np.zeros(NX)
         self._u = np.zeros(NU)
+        self._ref = np.zeros((self._h + 1, NX))
+        # the buffers' addresses, taken once (each ndarray.ctypes.data costs about 2 us, a third of a C step)
+        self._args = (self._ptr, self._x.ctypes.data, self._ref.ctypes.data, self._u.ctypes.data)
         self._step = lib.dkmpc_step
         lib.dkmpc_predict.argtypes = [ctypes.c_void_p] * 2
         self._pred = np.zeros((self._h + 1, NX))
@@ -85,11 +88,11 @@ class CController:
         t0 = time.perf_counter()
         if obstacles is not None:
             raise ConfigError("the exported C controller takes no obstacles")
+        if np.shape(ref) != self._ref.shape:
+            raise ConfigError(f"compute got ref {np.shape(ref)}; expected ({self._h + 1}, {NX})")
         self._x[:] = x
-        r = ref if ref.flags.c_contiguous and ref.dtype == np.float64 else np.ascontiguousarray(ref, dtype=float)
-        if r.shape != (self._h + 1, NX):
-            raise ConfigError(f"compute got ref {r.shape}; expected ({self._h + 1}, {NX})")
-        status = self._step(self._ptr, self._x.ctypes.data, r.ctypes.data, self._u.ctypes.data)
+        self._ref[:] = ref
+        status = self._step(*self._args)
         self._steps += 1
         res = ControlResult(self._u.copy(), _STATUS[int(status)], time.perf_counter() - t0, None, _Prediction(self))
         return res
