@@ -101,3 +101,22 @@ def test_a_latent_stage_cost_or_no_shortcut_has_no_step_data(model):
     assert LatentMPC(model, replace(base, q_latent=(1.0,))).step_data is None  # the stage cost on the latents
     assert LatentMPC(model, replace(base, unconstrained_shortcut=False)).step_data is None
     assert LatentMPC(model, base).step_data is not None
+
+
+def test_pilot_layers_take_dkmpc_pilots_order_only(model):
+    from dkmpc.control.disturbance import AccelerationObserver, DisturbanceRejection
+    from dkmpc.control.offset_free import IntegralAction
+    from dkmpc.control.presets import INTEGRAL, OBSERVER, pilot_layers, preset_pilot
+    from dkmpc.errors import ConfigError
+    from dkmpc.plant.profiles import PELICAN
+
+    flown = preset_pilot(model, H, "default", PELICAN, motor_tau_s=PELICAN.motor_tau_s).controller
+    parts = pilot_layers(flown)
+    assert parts.integral is flown and parts.observer is flown.inner and parts.feedforward is not None
+    mpc = parts.mpc
+    swapped = DisturbanceRejection(
+        IntegralAction(mpc, INTEGRAL, mpc.u_min, mpc.u_max), mpc, AccelerationObserver(OBSERVER, mpc.dt_s)
+    )
+    with pytest.raises(ConfigError, match="not dkmpc_pilot's"):
+        pilot_layers(swapped)
+    assert pilot_layers(mpc).integral is None

@@ -318,7 +318,8 @@ def pilot_layers(controller: Controller) -> PilotLayers:
     """The layers of a controller :func:`dkmpc_pilot` assembled (the wrappers' ``inner`` down to DK-MPC).
 
     Raises:
-        ConfigError: no DK-MPC inside, or a wrapper :func:`dkmpc_pilot` does not use.
+        ConfigError: no DK-MPC inside, a wrapper :func:`dkmpc_pilot` does not use, or its wrappers twice or in
+            another order (what the C export would not compute the same).
     """
     layers, c = [], controller
     while not isinstance(c, LatentMPC):
@@ -327,6 +328,14 @@ def pilot_layers(controller: Controller) -> PilotLayers:
         layers.append(c)
         c = c.inner
 
+    order = (IntegralAction, DisturbanceRejection, ReferenceFeedForward)  # dkmpc_pilot's, from the outside in
+    ranks = [next(i for i, kind in enumerate(order) if isinstance(w, kind)) for w in layers]
+    if ranks != sorted(set(ranks)):
+        names = " around ".join(type(w).__name__ for w in layers)
+        raise ConfigError(
+            f"the wrappers {names} are not dkmpc_pilot's: once each, IntegralAction around DisturbanceRejection "
+            "around ReferenceFeedForward"
+        )
     ia = next((w for w in layers if isinstance(w, IntegralAction)), None)
     dr = next((w for w in layers if isinstance(w, DisturbanceRejection)), None)
     ff = next((w for w in layers if isinstance(w, ReferenceFeedForward)), None)
