@@ -146,3 +146,18 @@ def test_sources_that_cannot_be_fetched_are_tried_once(model, monkeypatch):
         with pytest.raises(ExportError, match="offline"):
             b._daqp_root()
     assert calls == [1]
+
+
+def test_the_cache_keeps_the_most_recently_used_pilots(tmp_path):
+    import os
+
+    from dkmpc.export.backend import prune_pilots
+
+    for i in range(5):
+        d = tmp_path / f"pilot{i}"
+        d.mkdir()
+        os.utime(d, (1000.0 + i, 1000.0 + i))  # pilot4 the most recent
+    (tmp_path / ".build-x").mkdir()  # a build in progress stays
+    removed = prune_pilots(tmp_path, 2)
+    assert sorted(p.name for p in removed) == ["pilot0", "pilot1", "pilot2"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".build-x", "pilot3", "pilot4"]

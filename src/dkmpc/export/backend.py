@@ -7,7 +7,8 @@ builds ``libdkmpc.so`` with the host's flags into the cache (``<cache>/pilots/<h
 second pilot with the same numbers loads the library built before) and returns the same pilot with its
 controller in C (:class:`~dkmpc.export.c_controller.CController`, which runs the rotor observer itself).
 DAQP's objects are compiled once per compiler and reused by every build (its flags do not depend on the
-pilot), so a new pilot costs the compilation of its own two files.
+pilot), so a new pilot costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS`
+most recently used pilots.
 
 ``DKMPC_BACKEND`` picks: ``auto`` (default: C where it can be built and covers the pilot, else Python),
 ``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: obstacles (the
@@ -41,6 +42,8 @@ from dkmpc.export.verify import build, compiler, host_cflags
 #: The environment variable that picks the backend, and its values.
 BACKEND_ENV = "DKMPC_BACKEND"
 BACKENDS = ("auto", "c", "python")
+#: Pilots kept in the cache (about 0.3 MB each): a new build removes the least recently used beyond these.
+KEEP_PILOTS = 200
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,17 @@ def _build(controller, motor_tau_s: float, folder: Path, flags: str) -> Path:
     return folder / "libdkmpc.so"
 
 
+def prune_pilots(folder: Path, keep: int) -> list[Path]:
+    """Remove all but the ``keep`` most recently used pilot builds in ``folder`` (a folder's time: its build or
+    its last load); returns what was removed. Builds in progress (``.build-*``) are left alone."""
+    builds = [p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    builds.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    removed = builds[keep:]
+    for p in removed:
+        shutil.rmtree(p, ignore_errors=True)
+    return removed
+
+
 def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) -> tuple[Pilot, Backend]:
     """``pilot`` with its controller in C where the backend is C (module docstring), else ``pilot`` itself.
 
@@ -196,6 +210,9 @@ def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) ->
         built = not lib.is_file()
         if built:
             lib = _build(pilot.controller, motor_tau_s, folder, flags)
+            prune_pilots(folder.parent, KEEP_PILOTS)
+        else:
+            os.utime(folder)  # used now: the pruning keeps the recently used
         ctrl = CController(lib, float(pilot_layers(pilot.controller).mpc.dt_s))
     except (ExportError, OSError) as exc:  # OSError: a cache folder that cannot be written, say
         if mode == "c":
