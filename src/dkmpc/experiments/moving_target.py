@@ -16,14 +16,8 @@ from dkmpc.experiments.common import (
     write_metrics,
 )
 from dkmpc.plots.closed_loop_plots import plot_path_3d, plot_tracking
-from dkmpc.sim.references import MovingTarget, Reference, lissajous
-
-
-def default_target_path(duration_s: float, dt_s: float) -> Reference:
-    """The hidden target path: a 3-D Lissajous at 0.8 m/s mean speed, ramping up over 1 s."""
-    return lissajous(
-        (1.5, 1.0, 0.3), (1.0, 2.0, 1.0), (0.0, 0.0, 1.5708), 0.8, (0.0, 0.0, 1.5), duration_s=duration_s, dt_s=dt_s
-    )
+from dkmpc.sim.references import MovingTarget, Reference
+from dkmpc.sim.scenarios import TARGET_START_OFFSET_M, target_path
 
 
 def moving_target(
@@ -34,7 +28,7 @@ def moving_target(
     horizon: int = 10,
     duration_s: float = 15.0,
     path: Reference | None = None,
-    start_offset_m: tuple = (-0.5, 0.0, 0.0),
+    start_offset_m: tuple = TARGET_START_OFFSET_M,
     seed: int = 0,
     progress: bool = False,
 ) -> dict:
@@ -51,7 +45,7 @@ def moving_target(
         out_dir: output folder (created).
         horizon: MPC horizon [steps].
         duration_s: run length [s] (the default path's length too).
-        path: the target's hidden path (default :func:`default_target_path`).
+        path: the target's hidden path (default :func:`~dkmpc.sim.scenarios.target_path`).
         start_offset_m: vehicle start relative to the target's start [m].
         seed: plant seed.
 
@@ -60,7 +54,7 @@ def moving_target(
     """
     out = prepare_out(out_dir)
     dt_s = plant_factory().dt_s
-    target = MovingTarget(path if path is not None else default_target_path(duration_s, dt_s))
+    target = MovingTarget(path if path is not None else target_path(duration_s, dt_s))
     results = fly_all(
         controllers,
         plant_factory,

@@ -19,6 +19,8 @@ Scenarios (:data:`SCENARIOS`):
   the preset's envelope bind on most steps);
 * ``raw_steps``: the raw 1 m position steps and the 45 deg yaw step of
   ``experiments/stabilize.py`` (the governor and the soft limits bind);
+* ``moving_target``: the chase of ``dkmpc moving-target`` (the target's state extrapolated at constant
+  velocity each step, :class:`~dkmpc.sim.references.MovingTarget`, from its start offset);
 * ``wind_circle``: the 1 m/s circle of radius 1 m in a steady wind, as a constant acceleration of
   :data:`WIND_ACCEL_M_S2` on the vehicle (the disturbance observer and the integral action take it up);
 * ``avoid_crossing``, ``avoid_head_on``: the avoid scenarios of
@@ -37,8 +39,8 @@ from dkmpc.errors import ConfigError
 from dkmpc.plant.nominal import rk4_step
 from dkmpc.plant.vehicle import Vehicle
 from dkmpc.sim.obstacles import ObstacleSet
-from dkmpc.sim.references import Reference, circle, figure_eight, step_sequence
-from dkmpc.sim.scenarios import STEP_TARGETS, avoid_scenario, hover_at
+from dkmpc.sim.references import MovingTarget, Reference, circle, figure_eight, step_sequence
+from dkmpc.sim.scenarios import STEP_TARGETS, TARGET_START_OFFSET_M, avoid_scenario, hover_at, target_path
 from dkmpc.state import NX
 
 SCENARIOS = (
@@ -46,6 +48,7 @@ SCENARIOS = (
     "fast_circle",
     "fast_figure_eight",
     "raw_steps",
+    "moving_target",
     "wind_circle",
     "avoid_crossing",
     "avoid_head_on",
@@ -116,6 +119,8 @@ def scenario(name: str, dt_s: float, vehicle_radius_m: float) -> tuple[Reference
         return circle(2.0, 3.0, (0.0, 0.0, 1.5), duration_s=8.0, dt_s=dt_s, ramp_s=1.0), None, 8.0
     if name == "fast_figure_eight":
         return figure_eight(1.5, 3.0, (0.0, 0.0, 1.5), duration_s=8.0, dt_s=dt_s), None, 8.0
+    if name == "moving_target":
+        return MovingTarget(target_path(8.0, dt_s)), None, 8.0
     if name == "raw_steps":
         ref = step_sequence(np.asarray(STEP_TARGETS, float), STEP_HOLD_S, dt_s)
         return ref, None, ref.duration_s
@@ -152,7 +157,7 @@ def record_flight(
     n = round(duration / dt)
     if max_steps is not None:
         n = min(n, int(max_steps))
-    x = hover_at(ref)
+    x = hover_at(ref, TARGET_START_OFFSET_M if name == "moving_target" else (0.0, 0.0, 0.0))
     w = np.asarray(vehicle.hover_input, float).copy()
     alpha = 1.0 - np.exp(-dt / vehicle.motor_tau_s)
     wind = np.asarray(WIND_ACCEL_M_S2 if name == "wind_circle" else (0.0, 0.0, 0.0), dtype=float)

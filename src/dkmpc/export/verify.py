@@ -29,7 +29,7 @@ from dkmpc.export.daqp_source import ExportError
 from dkmpc.export.replay import RecordedFlight
 
 #: The scenarios ``--verify`` replays (:data:`dkmpc.export.replay.SCENARIOS`).
-VERIFY_SCENARIOS = ("raw_steps", "fast_circle", "fast_figure_eight", "wind_circle")
+VERIFY_SCENARIOS = ("raw_steps", "fast_circle", "fast_figure_eight", "moving_target", "wind_circle")
 #: Rounds of the timed replays (C, Python, the NumPy reference, in turn): each time the report gives is
 #: the median over the rounds of that round's number, so a slow phase of a shared machine moves one
 #: round, not the ratio.

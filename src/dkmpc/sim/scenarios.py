@@ -11,7 +11,7 @@ import numpy as np
 
 from dkmpc.errors import ConfigError
 from dkmpc.sim.obstacles import Obstacle, ObstacleSet
-from dkmpc.sim.references import Reference, linear_move
+from dkmpc.sim.references import Reference, linear_move, lissajous
 from dkmpc.state import NX, POS, YAW
 
 #: Stabilization set-points ``(x, y, z, yaw)`` [m, rad], flown as raw steps.
@@ -30,6 +30,18 @@ AVOID_SCENARIOS: dict[str, tuple[tuple[float, tuple[float, float, float], float]
     "crossing": ((1.0, (0.0, -0.5, 0.0), 0.3), (2.0, (0.0, 0.6, 0.0), 0.3), (3.0, (0.0, -0.4, 0.05), 0.3)),
     "head_on": ((1.5, (-0.35, 0.35, 0.0), 0.3), (2.5, (-0.4, 0.0, 0.0), 0.3)),
 }
+
+
+#: Where the moving-target chase starts, relative to the target's start [m].
+TARGET_START_OFFSET_M = (-0.5, 0.0, 0.0)
+
+
+def target_path(duration_s: float, dt_s: float) -> Reference:
+    """The moving target's hidden path (``dkmpc moving-target``, and the C export's replay of it): a 3-D
+    Lissajous at 0.8 m/s mean speed, ramping up over 1 s."""
+    return lissajous(
+        (1.5, 1.0, 0.3), (1.0, 2.0, 1.0), (0.0, 0.0, 1.5708), 0.8, (0.0, 0.0, 1.5), duration_s=duration_s, dt_s=dt_s
+    )
 
 
 def hover_at(reference: Reference, offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
