@@ -45,6 +45,13 @@ def cpu_model(path: str = "/proc/cpuinfo") -> str:
     return name or platform.processor() or platform.machine() or "unknown CPU"
 
 
+def cpu_identity(path: str = "/proc/cpuinfo") -> str:
+    """The CPU as a build tuned for it (``-march=native``) depends on it: the architecture, the model name and
+    every feature flag the system lists (two machines with the same identity run each other's native builds)."""
+    name, flags = _cpuinfo(path)
+    return f"{platform.machine()}|{name or platform.processor()}|{' '.join(sorted(flags))}"
+
+
 def vector_extensions(path: str = "/proc/cpuinfo") -> list[str]:
     """Those of :data:`VECTOR_FLAGS` the CPU has, in that order (empty where the system does not say)."""
     _, flags = _cpuinfo(path)

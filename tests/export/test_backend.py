@@ -161,3 +161,20 @@ def test_the_cache_keeps_the_most_recently_used_pilots(tmp_path):
     removed = prune_pilots(tmp_path, 2)
     assert sorted(p.name for p in removed) == ["pilot0", "pilot1", "pilot2"]
     assert sorted(p.name for p in tmp_path.iterdir()) == [".build-x", "pilot3", "pilot4"]
+
+
+def test_a_build_tuned_for_one_cpu_is_not_loaded_on_another(model, tmp_path, monkeypatch):
+    """``-march=native`` builds run only on their CPU kind: the cache key holds the CPU (a shared home on a
+    cluster of other CPUs gets one build per kind)."""
+    from dkmpc.export import backend as b
+    from dkmpc.export.c_export import controller_arrays
+    from dkmpc.machine import cpu_identity
+
+    consts, arrays = controller_arrays(_python(model).controller, PELICAN.motor_tau_s)
+    here = b._digest(consts, arrays, "-O3 -march=native")
+    assert b._digest(consts, arrays, "-O3 -march=native") == here  # the same machine: the same build
+    fake = tmp_path / "cpuinfo"
+    fake.write_text("model name\t: Other CPU\nflags\t\t: fpu sse2 avx2\n")
+    assert "Other CPU" in cpu_identity(str(fake)) and "avx2" in cpu_identity(str(fake))
+    monkeypatch.setattr(b, "cpu_identity", lambda: cpu_identity(str(fake)))
+    assert b._digest(consts, arrays, "-O3 -march=native") != here

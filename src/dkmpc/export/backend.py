@@ -3,12 +3,14 @@
 The Python pilot (:func:`~dkmpc.control.presets.preset_pilot`: DK-MPC and the integral action, the
 disturbance observer and the rotor feed-forward around it) stays the reference; where a C compiler and
 DAQP's C sources are at hand, :func:`compiled_pilot` exports it (:func:`~dkmpc.export.c_export.export_c`),
-builds ``libdkmpc.so`` with the host's flags into the cache (``<cache>/pilots/<hash of the numbers>``: a
-second pilot with the same numbers loads the library built before) and returns the same pilot with its
-controller in C (:class:`~dkmpc.export.c_controller.CController`, which runs the rotor observer itself).
-DAQP's objects are compiled once per compiler and reused by every build (its flags do not depend on the
-pilot), so a new pilot costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS`
-most recently used pilots.
+builds ``libdkmpc.so`` with the host's flags into the cache and returns the same pilot with its controller
+in C (:class:`~dkmpc.export.c_controller.CController`, which runs the rotor observer itself).
+
+The cache folder is ``<cache>/pilots/<hash>``, the hash of the numbers, the sources, the flags, the compiler
+and the CPU: a second pilot with the same numbers on the same kind of CPU loads the library built before, and
+a home shared by a cluster of other CPUs gets one build per CPU kind (``-march=native``). DAQP's objects are
+compiled once per compiler and reused by every build (its flags do not depend on the pilot), so a new pilot
+costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS` most recently used pilots.
 
 ``DKMPC_BACKEND`` picks: ``auto`` (default: C where it can be built and covers the pilot, else Python),
 ``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: obstacles (the
@@ -38,6 +40,7 @@ from dkmpc.export.c_controller import CController
 from dkmpc.export.c_export import TEMPLATES, controller_arrays, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, ExportError, cache_dir, daqp_sources
 from dkmpc.export.verify import build, compiler, host_cflags
+from dkmpc.machine import cpu_identity
 
 #: The environment variable that picks the backend, and its values.
 BACKEND_ENV = "DKMPC_BACKEND"
@@ -104,7 +107,7 @@ def _digest(consts: dict, arrays: dict, flags: str) -> str:
     src = resources.files("dkmpc.export") / "csrc"
     for name in TEMPLATES:
         h.update((src / name).read_bytes())
-    h.update(f"{DAQP_VERSION}|{flags}|{compiler()}".encode())
+    h.update(f"{DAQP_VERSION}|{flags}|{compiler()}|{cpu_identity()}".encode())  # -march=native: this CPU's build
     return h.hexdigest()[:20]
 
 
