@@ -146,7 +146,7 @@ def _build(controller, motor_tau_s: float, folder: Path, flags: str) -> Path:
         if objects.is_dir():  # copied after the sources: newer, so make leaves them
             for o in objects.glob("*.o"):
                 shutil.copy(o, tmp / "daqp" / "src" / o.name)
-        build(tmp, "libdkmpc.so", host_tuned=True)
+        build(tmp, "libdkmpc.so", cflags=flags)  # the flags the cache key holds, not probed again
         if not objects.is_dir():
             keep = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=".daqp-"))
             for o in (tmp / "daqp" / "src").glob("*.o"):

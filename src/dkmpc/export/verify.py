@@ -101,11 +101,18 @@ def make_cflags(out_dir: str | Path) -> str | None:
     return run.stdout.strip() if run.returncode == 0 else None
 
 
-def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0, host_tuned: bool = False) -> Path:
+def build(
+    out_dir: str | Path,
+    target: str = "replay",
+    timeout_s: float = 600.0,
+    host_tuned: bool = False,
+    cflags: str | None = None,
+) -> Path:
     """``make <target>`` in an export folder (``replay``: ``libdkmpc_replay.so``); returns what it built.
 
     With ``host_tuned`` the controller is compiled with :func:`host_cflags` (for timing it on this machine,
-    as ``dkmpc export --verify`` and the benchmark do); otherwise with the Makefile's portable flags.
+    as ``dkmpc export --verify`` and the benchmark do), with ``cflags`` with those (probed already);
+    otherwise with the Makefile's portable flags.
 
     Raises:
         ExportError: no compiler or make, or the build failed (its last lines in the message).
@@ -115,7 +122,7 @@ def build(out_dir: str | Path, target: str = "replay", timeout_s: float = 600.0,
         raise ExportError(f"building the export needs a C compiler and make; found cc={cc}, make={make}")
     out = Path(out_dir)
     jobs = str(max(1, min(4, os.cpu_count() or 1)))
-    flags = host_cflags() if host_tuned else None
+    flags = cflags or (host_cflags() if host_tuned else None)
     extra = [f"CFLAGS={flags}"] if flags else []
     run_make([make, "-C", str(out), "-j", jobs, f"CC={cc}", *extra, target], f"building {out}", timeout_s)
     return out / ("libdkmpc_replay.so" if target == "replay" else target)
