@@ -34,6 +34,7 @@ state (the 12-state, and the rotor speeds of a rotor-state model: :mod:`dkmpc.co
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -139,12 +140,6 @@ class LatentMPC:
             self._box_white = None if self._box is None else self._box.G @ wh.Rinv
         self._ko_flat = np.ascontiguousarray(self._keep_out_rows.reshape(-1, nU))
         self.solve_counts = {"unconstrained": 0, "qp": 0}
-        #: the step without obstacles as maps of one vector (:mod:`dkmpc.control.dkmpc.step_data`), or ``None``
-        #: where it has no such form (not the quadrotor's states, a latent stage cost, no unconstrained shortcut)
-        self.step_data: StepData | None = None
-        if cfg.unconstrained_shortcut and quad and ds in (NX, NX + NU) and self.problem.stage.on_states:
-            sd = (self.problem, self._box, model.heading_frame, self.u_hover, self.lb_u, self.ub_u, self._gov_limits)
-            self.step_data = step_data(*sd)
         self.reset()  # before the QPs are set up: nothing of a solve to forget yet
         for m in range(cfg.max_obstacles + 1):  # set up now, not in the first step a limit or a sphere binds
             self.layout(self.keep_out.row_count(m) if quad else 0)
@@ -165,6 +160,17 @@ class LatentMPC:
                 None if wh is None else (wh, self._box_white, self._pos_white),
             )
         return self._layouts[n_obstacle_rows]
+
+    @functools.cached_property
+    def step_data(self) -> StepData | None:
+        """The step without obstacles as maps of one vector (:mod:`dkmpc.control.dkmpc.step_data`; built when
+        first asked: the C export reads it, the step does not), or ``None`` where it has no such form (not the
+        quadrotor's states, a latent stage cost, no unconstrained shortcut)."""
+        cfg, ds = self.config, self.state_dim
+        if not (cfg.unconstrained_shortcut and self._quad and ds in (NX, NX + NU) and self.problem.stage.on_states):
+            return None
+        gov, model = self._gov_limits, self.model
+        return step_data(self.problem, self._box, model.heading_frame, self.u_hover, self.lb_u, self.ub_u, gov)
 
     @property
     def box(self) -> BoxRows | None:
