@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from dkmpc.cli import main
+from dkmpc.errors import ConfigError
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 REQUIRED = {
@@ -197,6 +198,11 @@ def test_settings_reach_the_controllers():
     )
     assert dict(tuned.dkmpc) == {"r_rate": 0.1} and dict(tuned.nmpc) == {"r_input": 2}
     assert on.dkmpc == {} and on.nmpc == {}
+    # none is None for a field that may be None (no governor), and text for a text field (no terminal cost)
+    none = pilot_settings([("dkmpc.governor_distance_m", "none"), ("dkmpc.terminal", "none")])["dkmpc"]
+    assert none == {"governor_distance_m": None, "terminal": "none"}
+    with pytest.raises(ConfigError, match=r"dkmpc.governor_distance_m='abc': expected a number"):
+        pilot_settings([("dkmpc.governor_distance_m", "abc")])
 
 
 def test_no_subcommand_takes_more_than_16_flags():

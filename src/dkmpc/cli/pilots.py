@@ -71,11 +71,19 @@ def pilot_settings(pairs) -> dict[str, Any]:
 
 
 def _check_fields(part: str, config: type, values: dict[str, Any]) -> None:
-    """Build ``config`` from ``values`` alone, so an unknown field or a refused value is said now."""
-    names = [f.name for f in dataclasses.fields(config) if f.name not in ("horizon", "solver")]
+    """Build ``config`` from ``values`` alone, so an unknown field or a refused value is said now; ``none`` is
+    ``None`` for a field that may be ``None`` and is not text (``dkmpc.governor_distance_m=none``: no governor)."""
+    fields = {f.name: str(f.type) for f in dataclasses.fields(config) if f.name not in ("horizon", "solver")}
+    names = list(fields)
     unknown = sorted(set(values) - set(names))
     if unknown:
         raise ConfigError(f"--set {part}.{unknown[0]}: unknown; expected one of {part}.{{{','.join(names)}}}")
+    for key, value in values.items():
+        kind = fields[key]
+        if isinstance(value, str) and value.lower() == "none" and "None" in kind and "str" not in kind:
+            values[key] = None
+        elif isinstance(value, str) and kind.split(" | ")[0] in ("float", "int"):
+            raise ConfigError(f"--set {part}.{key}={value!r}: expected a number ({kind})")
     try:
         config(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
     except (ConfigError, TypeError, ValueError) as exc:
