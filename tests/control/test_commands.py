@@ -45,7 +45,7 @@ def test_info_json_reports_the_qp(model_file, capsys):
     assert info["preset"] == "default"
     assert info["state_limits"] == pytest.approx({"roll": tilt, "pitch": tilt, "vx": 3.75, "vy": 3.75, "vz": 2.5})
     assert info["variables"] == 28 + 5 and info["constraints"] == 2 * 7 * 5 and info["hessian_shape"] == [33, 33]
-    assert info["integral"] == {"k_i_per_s": 3.0, "turn_rate_rad_s": 2.0, "max_shift_m": 0.5}  # around it, as flown
+    assert info["integral"] == {"k_i_per_s": 3.0, "turn_rate_rad_s": 2.0, "path_share": 0.5, "max_shift_m": 0.5}
     assert main(["control", "info", str(model_file), "--horizon", "7", "--preset", "plain", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["variables"] == 28 and info["constraints"] == 0 and info["hessian_shape"] == [28, 28]

@@ -144,3 +144,63 @@ def test_turn_rate_fade_halves_the_increment_at_its_turn_rate(km):
     np.testing.assert_allclose(plain.shift_m[0], -1.0 * n * DT * 0.1, rtol=1e-9)  # no fade: the full increment
     with pytest.raises(ConfigError, match="turn_rate_rad_s"):
         IntegralGains(turn_rate_rad_s=0.0)
+
+
+def _circle_window(t0, radius, w, rows=11):
+    """``(rows, 12)`` a circle of ``radius`` [m] flown at ``w`` [rad/s] from time ``t0``, every DT."""
+    t = t0 + DT * np.arange(rows)
+    ref = np.zeros((rows, 12))
+    ref[:, 0], ref[:, 1] = radius * np.cos(w * t), radius * np.sin(w * t)
+    ref[:, 6], ref[:, 7] = -radius * w * np.sin(w * t), radius * w * np.cos(w * t)
+    return ref
+
+
+def _fly_circle(A, B, ctrl, d_path, radius=2.0, w=0.5, steps=4000):
+    """The linear plant on a circle with an input disturbance fixed in the path's frame: ``d_path[0]`` outwards,
+    ``d_path[1]`` along the path (it turns with the path: what a model's error at speed looks like); returns the
+    position errors of the last turn (m)."""
+    s = _circle_window(0.0, radius, w, 1)[0]
+    errs = []
+    for k in range(steps):
+        ref = _circle_window(k * DT, radius, w)
+        u = np.asarray(ctrl.compute(s, ref).u, float)
+        th = w * k * DT
+        d = np.zeros(4)
+        d[:2] = d_path[0] * np.array([np.cos(th), np.sin(th)]) + d_path[1] * np.array([-np.sin(th), np.cos(th)])
+        s = A @ s + B @ (u + d)
+        if k >= steps - round(2 * np.pi / w / DT):
+            errs.append(np.linalg.norm(s[:2] - _circle_window((k + 1) * DT, radius, w, 1)[0, :2]))
+    return np.array(errs)
+
+
+def test_the_path_turned_integral_removes_an_offset_that_turns_with_the_path(km):
+    d_path = (0.3, -0.2)  # outwards and against the motion [the plant's input units]
+    loose = dict(k_i_per_s=1.0, error_band_m=0.5, speed_band_m_s=5.0, max_shift_m=1.0)
+    none = _fly_circle(*_setup(km), d_path)
+    world = _fly_circle(*_setup(km, IntegralGains(**loose)), d_path)
+    # a world-frame integral cannot hold a shift that turns: a steady error of the order of none's remains
+    assert world.min() > 0.5 * none.min() > 0.02
+    turned = _fly_circle(*_setup(km, IntegralGains(**loose, path_share=1.0)), d_path)
+    assert turned.max() < 1e-4  # the turned integral alone removes it
+    half = _fly_circle(*_setup(km, IntegralGains(**loose, path_share=0.5)), d_path)
+    assert half.max() < 0.1 * world.min()  # beside the world-frame one: most of it, and still converging
+    # a hover or a straight line: the turned integral equals the world-frame one, the same flight
+    d = np.array([0.4, -0.3, 0.5, 0.0])
+    A, B, both = _setup(km, IntegralGains(k_i_per_s=1.0, error_band_m=0.5, max_shift_m=1.0, path_share=0.5))
+    np.testing.assert_allclose(_fly(A, B, both, d), 0.0, atol=1e-6)
+
+
+def test_path_turn_is_the_turn_of_the_reference_velocity():
+    from dkmpc.control.offset_free import TURN_SPEED_M_S, path_turn_rad
+
+    w, r = 1.5, 2.0  # 3 m/s on a 2 m circle: the velocity turns by w dt each step
+    assert path_turn_rad(_circle_window(0.3, r, w)) == pytest.approx(w * DT, rel=1e-9)
+    assert path_turn_rad(_circle_window(0.3, r, -w)) == pytest.approx(-w * DT, rel=1e-9)
+    slow = _circle_window(0.3, 0.1, w)  # 0.15 m/s: its heading counts (v / TURN_SPEED)^2
+    assert path_turn_rad(slow) == pytest.approx(w * DT * (0.15 / TURN_SPEED_M_S) ** 2, rel=1e-9)
+    assert path_turn_rad(np.zeros((11, 12))) == 0.0  # at rest
+    assert path_turn_rad(_circle_window(0.3, r, w, rows=1)) == 0.0  # one row: nothing to turn by
+    with pytest.raises(ConfigError, match="path_share"):
+        IntegralGains(path_share=1.5)
+    with pytest.raises(ConfigError, match="lack one"):
+        IntegralGains(axes=(0, 2), path_share=0.5)

@@ -36,6 +36,7 @@ def control_info(model, horizon: int, preset: str = "default", overrides: dict[s
         else {
             "k_i_per_s": ia.gains.k_i_per_s,
             "turn_rate_rad_s": ia.gains.turn_rate_rad_s,
+            "path_share": ia.gains.path_share,
             "max_shift_m": ia.gains.max_shift_m,
         },
         feedforward_tilt_rad=None if ff is None else ff.tilt_rad,
@@ -116,6 +117,7 @@ def _info(args: argparse.Namespace) -> int:
         + (
             f"integral action ({ig['k_i_per_s']:g} / s"
             + (f", faded on turns of {ig['turn_rate_rad_s']:g} rad/s" if ig["turn_rate_rad_s"] else "")
+            + (f", {ig['path_share']:g} of it turning with the path" if ig["path_share"] else "")
             + ")"
             if ig is not None
             else "no integral action"

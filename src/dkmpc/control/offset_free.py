@@ -23,6 +23,17 @@ removing offset. With ``turn_rate_rad_s = w0`` the integral moves by ``1 / (1 + 
 increment, ``w`` the reference's horizontal turn rate now (``|v x a| / |v|^2`` from its first two
 rows): a hover or a straight line integrates fully, a 3 m/s turn of 1 m radius at a tenth of it.
 
+Path-turned integral: an offset that a model's error at speed leaves on a turn (too little of the
+centripetal acceleration, too much drag) is fixed in the path's frame and turns with it, so a
+world-frame integral cannot remove it at all: in its steady state ``I`` stands still, but the shift
+it has to give turns. With ``path_share = s`` the shift is ``-k_i ((1 - s) I + s J)``: ``I`` the
+world-frame integral, ``J`` a second one that integrates the same error and turns each step by the
+angle the reference's horizontal velocity turns from its first row to its second (that angle times
+``min(1, |v|^2 / TURN_SPEED_M_S^2)``: where the reference hardly moves its heading means nothing and
+``J`` stands still). On a circle ``J`` turns with the offset and removes it; in a hover or on a
+straight line ``J`` equals ``I``; a steady wind, fixed in the world, is left to ``I`` (and to the
+disturbance observer). Measured in docs/CONTROL.md, 4.3.
+
 The exported C step holds the same integral action (:mod:`dkmpc.export.c_export`: ``integral``); this
 Python code is its reference.
 """
@@ -37,6 +48,9 @@ import numpy as np
 
 from dkmpc.control.base import Controller, ControllerWrapper, ControlResult, ObstacleWindow, Status
 from dkmpc.errors import ConfigError
+
+#: Below this reference speed [m/s] the path-turned integral turns less (module docstring).
+TURN_SPEED_M_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -53,6 +67,8 @@ class IntegralGains:
         axes: the position axes integrated (``(0, 1, 2)``: x, y, z).
         turn_rate_rad_s: the reference turn rate at which the integral moves at half speed [rad/s]
             (module docstring); ``None``: always at full speed.
+        path_share: the share of the shift given by the integral that turns with the path (module
+            docstring): 0 (the world-frame integral alone) to 1. Needs the x and y axes.
     """
 
     k_i_per_s: float = 1.0
@@ -61,6 +77,7 @@ class IntegralGains:
     max_shift_m: float = 0.5
     axes: tuple[int, ...] = (0, 1, 2)
     turn_rate_rad_s: float | None = None
+    path_share: float = 0.0
 
     def __post_init__(self) -> None:
         names = ("k_i_per_s", "error_band_m", "speed_band_m_s", "max_shift_m")
@@ -70,6 +87,25 @@ class IntegralGains:
                 raise ConfigError(f"IntegralGains.{name} = {v!r}; expected a finite value > 0")
         if not self.axes or any(a not in (0, 1, 2) for a in self.axes) or len(set(self.axes)) != len(self.axes):
             raise ConfigError(f"IntegralGains.axes = {self.axes!r}; expected distinct axes among 0, 1, 2")
+        if not (isinstance(self.path_share, (int, float)) and 0.0 <= self.path_share <= 1.0):
+            raise ConfigError(f"IntegralGains.path_share = {self.path_share!r}; expected a share in [0, 1]")
+        if self.path_share > 0 and not {0, 1} <= set(self.axes):
+            raise ConfigError(
+                f"IntegralGains.path_share = {self.path_share} turns x and y together; axes {self.axes!r} lack one"
+            )
+
+
+def path_turn_rad(ref: np.ndarray) -> float:
+    """The angle [rad] the path-turned integral turns by on the ``(H+1, >=8)`` window ``ref`` (module
+    docstring): the turn of the horizontal velocity from row 0 to row 1, times ``min(1, |v|^2 / TURN_SPEED^2)``
+    (0 on a window of one row or at rest)."""
+    if len(ref) < 2:
+        return 0.0
+    (vx, vy), (wx, wy) = ref[0, 6:8].tolist(), ref[1, 6:8].tolist()
+    vv = vx * vx + vy * vy
+    if vv < 1e-12:
+        return 0.0
+    return math.atan2(vx * wy - vy * wx, vx * wx + vy * wy) * min(1.0, vv / (TURN_SPEED_M_S * TURN_SPEED_M_S))
 
 
 def near_reference(
@@ -107,6 +143,7 @@ class IntegralAction(ControllerWrapper):
         self._lo_tol, self._hi_tol = (self._lo + tol).tolist(), (self._hi - tol).tolist()
         self._axes = list(gains.axes)
         self._integral = np.zeros(3)
+        self._turned = np.zeros(3)  # J, the path-turned integral (module docstring)
         self._paused = False
 
     @property
@@ -122,8 +159,9 @@ class IntegralAction(ControllerWrapper):
 
     @property
     def shift_m(self) -> np.ndarray:
-        """``(3,)`` the reference shift applied now [m] (``-k_i I``)."""
-        return -self.gains.k_i_per_s * self._integral
+        """``(3,)`` the reference shift applied now [m] (``-k_i ((1 - s) I + s J)``, ``s`` the path share)."""
+        s = self.gains.path_share
+        return -self.gains.k_i_per_s * ((1.0 - s) * self._integral + s * self._turned)
 
     def turn_fade(self, ref: np.ndarray) -> float:
         """The share of its increment the integral moves by on the ``(H+1, 12)`` window ``ref`` (module
@@ -137,9 +175,19 @@ class IntegralAction(ControllerWrapper):
         w = abs(vx * ay - vy * ax) / vv if vv > 1e-6 else 0.0
         return 1.0 / (1.0 + (w / w0) ** 2)
 
+    def _turn(self, angle_rad: float) -> None:
+        """Turn ``J`` by ``angle_rad`` about the vertical, each axis clamped to the limit again."""
+        if angle_rad == 0.0:
+            return
+        c, s, lim = math.cos(angle_rad), math.sin(angle_rad), self._limit
+        jx, jy = float(self._turned[0]), float(self._turned[1])
+        self._turned[0] = min(lim, max(-lim, c * jx - s * jy))
+        self._turned[1] = min(lim, max(-lim, s * jx + c * jy))
+
     def reset(self) -> None:
         """Forget the integral and reset the inner controller."""
         self._integral[:] = 0.0
+        self._turned[:] = 0.0
         self._paused = False
         self.inner.reset()
 
@@ -148,13 +196,18 @@ class IntegralAction(ControllerWrapper):
         g = self.gains
         x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
         xs, r0 = x[:9].tolist(), ref[0, :9].tolist()
+        lim = self._limit
+        if g.path_share > 0:
+            self._turn(path_turn_rad(ref))
         if not self._paused and near_reference(xs, r0, self._axes, g.error_band_m, g.speed_band_m_s):
-            k, lim, integral = self._dt * self.turn_fade(ref), self._limit, self._integral.tolist()
-            for a in self._axes:
-                integral[a] = min(lim, max(-lim, integral[a] + k * (xs[a] - r0[a])))
-            self._integral[:] = integral
+            k = self._dt * self.turn_fade(ref)
+            for store in (self._integral, self._turned) if g.path_share > 0 else (self._integral,):
+                integral = store.tolist()
+                for a in self._axes:
+                    integral[a] = min(lim, max(-lim, integral[a] + k * (xs[a] - r0[a])))
+                store[:] = integral
         shifted = np.array(ref, dtype=float)
-        shifted[:, :3] -= g.k_i_per_s * self._integral
+        shifted[:, :3] += self.shift_m
         res = self.inner.compute(x, shifted, obstacles)
         u = np.asarray(res.u, dtype=float).tolist()
         saturated = any(a <= b for a, b in zip(u, self._lo_tol)) or any(a >= b for a, b in zip(u, self._hi_tol))

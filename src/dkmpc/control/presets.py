@@ -85,11 +85,14 @@ R_INPUT = 3.0
 #: turns inwards; docs/CONTROL.md, 5).
 Q_STATE: dict[str, float] = {**DEFAULT_Q_STATE, "roll": 0.0, "pitch": 0.0, "p": 0.01, "q": 0.01}
 #: Integral action of the ``default`` and ``obstacles`` presets (docs/CONTROL.md, 4.3: the gain
-#: against wind and mismatch, the turn-rate fade for fast turns).
-INTEGRAL = IntegralGains(k_i_per_s=3.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5, turn_rate_rad_s=2.0)
+#: against wind and mismatch, the turn-rate fade for fast turns, half the shift turning with the path).
+INTEGRAL = IntegralGains(
+    k_i_per_s=3.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5, turn_rate_rad_s=2.0, path_share=0.5
+)
 #: The same integral action around NMPC in the experiments (a gain of 3 / s, DK-MPC's, left NMPC a larger
-#: periodic offset on a figure-eight in wind than 1 / s did; docs/CONTROL.md).
-NMPC_INTEGRAL = IntegralGains(k_i_per_s=1.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5)
+#: periodic offset on a figure-eight in wind than 1 / s did; docs/CONTROL.md), half of it turning with the path
+#: as DK-MPC's.
+NMPC_INTEGRAL = IntegralGains(k_i_per_s=1.0, error_band_m=0.25, speed_band_m_s=0.2, max_shift_m=0.5, path_share=0.5)
 #: The disturbance observer of the ``default`` and ``obstacles`` presets as flown (docs/CONTROL.md,
 #: "Disturbance observer").
 OBSERVER = ObserverGains(time_constant_s=0.2, max_accel_m_s2=5.0)

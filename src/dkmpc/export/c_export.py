@@ -29,6 +29,7 @@ import numpy as np
 
 from dkmpc.control.base import Controller
 from dkmpc.control.dkmpc.qp import FixedHessianQP
+from dkmpc.control.offset_free import TURN_SPEED_M_S
 from dkmpc.control.presets import PilotLayers, pilot_layers
 from dkmpc.errors import ConfigError
 from dkmpc.export.daqp_source import DAQP_VERSION, ExportError
@@ -295,6 +296,7 @@ def _pilot_consts(parts: PilotLayers, nd: int) -> dict[str, float | int]:
         out.update(DKMPC_KI=float(g.k_i_per_s), DKMPC_I_EBAND=float(g.error_band_m))
         out.update(DKMPC_I_VBAND=float(g.speed_band_m_s), DKMPC_I_LIMIT=float(ia.limit_m_s))
         out["DKMPC_I_W0"] = 0.0 if w0 is None else float(w0)
+        out.update(DKMPC_I_PATH=float(g.path_share), DKMPC_I_TURN_SPEED=float(TURN_SPEED_M_S))
     if dr is not None:
         o = dr.observer.gains
         out.update(DKMPC_OBS_RATE=1.0 / float(o.time_constant_s), DKMPC_OBS_MAX=float(o.max_accel_m_s2))

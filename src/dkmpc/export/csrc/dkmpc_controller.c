@@ -564,29 +564,49 @@ static int near_row(const dk_real *s, const dk_real *r0, const int *axes, dk_rea
     return 1;
 }
 
-/* Integral action: the integral of the position error moves (near the reference, not paused, faded on
- * turns), then the window's positions shift by -k_i I into c->wref. */
+/* Integral action: the path-turned integral turns with the reference's velocity, then both integrals move
+ * (near the reference, not paused, faded on turns), then the window's positions shift by
+ * -k_i ((1 - s) I + s J) into c->wref (dkmpc.control.offset_free). */
+#if DKMPC_INTEGRAL
+static dk_real clamp_i(dk_real v) { return v > DKMPC_I_LIMIT ? DKMPC_I_LIMIT : (v < -DKMPC_I_LIMIT ? -DKMPC_I_LIMIT : v); }
+
+static void integrate(dk_real *store, const dk_real *s, const dk_real *ref, dk_real kk) {
+    int a;
+    for (a = 0; a < 3; a++)
+        if (dk_i_axes[a]) store[a] = clamp_i(store[a] + kk * (s[a] - ref[a]));
+}
+#endif
+
 static void integral_window(dkmpc_t *c, const dk_real *s, const dk_real *ref) {
     int k, a;
     memcpy(c->wref, ref, sizeof(dk_real) * (DKMPC_H + 1) * 12);
 #if DKMPC_INTEGRAL
-    if (!c->paused && near_row(s, ref, dk_i_axes, DKMPC_I_EBAND, DKMPC_I_VBAND)) {
-        dk_real fade = 1.0, kk;
-        if (DKMPC_I_W0 > 0.0) {
-            dk_real vx = ref[6], vy = ref[7], ax = (ref[12 + 6] - vx) / DKMPC_DT, ay = (ref[12 + 7] - vy) / DKMPC_DT;
-            dk_real vv = vx * vx + vy * vy, w = vv > 1e-6 ? dk_fabs(vx * ay - vy * ax) / vv : 0.0;
-            fade = 1.0 / (1.0 + (w / DKMPC_I_W0) * (w / DKMPC_I_W0));
+    {
+        dk_real vx = ref[6], vy = ref[7], wx = ref[12 + 6], wy = ref[12 + 7], vv = vx * vx + vy * vy, shift[3];
+        if (DKMPC_I_PATH > 0.0 && vv >= 1e-12) {
+            dk_real g = vv / (DKMPC_I_TURN_SPEED * DKMPC_I_TURN_SPEED);
+            dk_real ang = dk_atan2(vx * wy - vy * wx, vx * wx + vy * wy) * (g < 1.0 ? g : 1.0);
+            if (ang != 0.0) {
+                dk_real cs = dk_cos(ang), sn = dk_sin(ang), jx = c->turned[0], jy = c->turned[1];
+                c->turned[0] = clamp_i(cs * jx - sn * jy);
+                c->turned[1] = clamp_i(sn * jx + cs * jy);
+            }
         }
-        kk = DKMPC_DT * fade;
-        for (a = 0; a < 3; a++) {
-            dk_real i1;
-            if (!dk_i_axes[a]) continue;
-            i1 = c->integral[a] + kk * (s[a] - ref[a]);
-            c->integral[a] = i1 > DKMPC_I_LIMIT ? DKMPC_I_LIMIT : (i1 < -DKMPC_I_LIMIT ? -DKMPC_I_LIMIT : i1);
+        if (!c->paused && near_row(s, ref, dk_i_axes, DKMPC_I_EBAND, DKMPC_I_VBAND)) {
+            dk_real fade = 1.0, kk;
+            if (DKMPC_I_W0 > 0.0) {
+                dk_real ax = (wx - vx) / DKMPC_DT, ay = (wy - vy) / DKMPC_DT;
+                dk_real w = vv > 1e-6 ? dk_fabs(vx * ay - vy * ax) / vv : 0.0;
+                fade = 1.0 / (1.0 + (w / DKMPC_I_W0) * (w / DKMPC_I_W0));
+            }
+            kk = DKMPC_DT * fade;
+            integrate(c->integral, s, ref, kk);
+            if (DKMPC_I_PATH > 0.0) integrate(c->turned, s, ref, kk);
         }
+        for (a = 0; a < 3; a++) shift[a] = -DKMPC_KI * ((1.0 - DKMPC_I_PATH) * c->integral[a] + DKMPC_I_PATH * c->turned[a]);
+        for (k = 0; k <= DKMPC_H; k++)
+            for (a = 0; a < 3; a++) c->wref[12 * k + a] += shift[a];
     }
-    for (k = 0; k <= DKMPC_H; k++)
-        for (a = 0; a < 3; a++) c->wref[12 * k + a] -= c->integral[a] * DKMPC_KI;
 #else
     (void)k;
     (void)a;
@@ -715,7 +735,7 @@ void dkmpc_reset(dkmpc_t *c) {
     c->plan_age = 0;
     c->z0_ok = 0;
     for (i = 0; i < 3; i++) {
-        c->integral[i] = 0.0;
+        c->integral[i] = c->turned[i] = 0.0;
         c->dist[i] = 0.0;
         c->d_frame[i] = 0.0;
         c->v_next[i] = 0.0;

@@ -37,6 +37,7 @@ typedef struct {
     int has_plan;
     int plan_age;
     dk_real integral[3];          /* integral action: the integrated position error [m s], world frame */
+    dk_real turned[3];            /* the same integral turned with the path (DKMPC_I_PATH of the shift) */
     int paused;                   /* the last command saturated or the step fell back: the integral holds */
     dk_real dist[3];              /* disturbance observer: the acceleration estimate [m/s^2], world frame */
     dk_real v_next[3];            /* the velocity the last plan predicted for this step [m/s], world frame */
