@@ -83,6 +83,11 @@ def test_what_the_c_step_does_not_cover_stays_in_python(model, can_build):
     assert same is avoid and backend.name == "python" and "obstacle" in backend.reason
     with pytest.raises(ExportError, match="the C backend cannot fly this pilot: the pilot flies obstacle rows"):
         compiled_pilot(avoid, PELICAN.motor_tau_s, "c")
+    # no QP set up for spheres (max_obstacles 0), but given them in flight: still Python (the closed-loop benchmark's
+    # baseline)
+    bare = preset_pilot(model, H, "obstacles", PELICAN, {"max_obstacles": 0}, motor_tau_s=PELICAN.motor_tau_s)
+    same, backend = compiled_pilot(bare, PELICAN.motor_tau_s, "auto", obstacles=True)
+    assert same is bare and backend.name == "python" and "obstacle" in backend.reason
 
 
 def test_the_backend_is_chosen_by_name_or_environment(model, monkeypatch):

@@ -277,6 +277,8 @@ def test_c_controller_through_ctypes_flies_as_a_pilot(model, built, states):
     pilot.controller.reset()
     pilot.estimator.reset()
     compared, previous = 0, None
+    mpc = pilot_layers(pilot.controller).mpc
+    c0, p0 = ctrl.solve_counts, dict(mpc.solve_counts)
     for k in range(120):
         res = pilot.controller.compute(pilot.estimator.estimate(Measurement(xs[k])), refs[k])
         pilot.estimator.update(res.u)
@@ -290,6 +292,9 @@ def test_c_controller_through_ctypes_flies_as_a_pilot(model, built, states):
             compared += 1
         previous = pred
     assert compared >= 100
+    # the same steps ran DAQP in C and in Python
+    dc, dp = ({k: n[k] - n0[k] for k in n0} for n, n0 in ((ctrl.solve_counts, c0), (mpc.solve_counts, p0)))
+    assert dc == dp and dc["qp"] + dc["unconstrained"] == 120
     ctrl.reset()
     a = ctrl.compute(xs[0], refs[0]).u
     ctrl.reset()

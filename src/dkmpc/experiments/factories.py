@@ -117,7 +117,8 @@ class DkmpcFactory:
             observer=self.observer,
             tilt_rad=self.tilt_rad,
         )
-        return compiled_pilot(pilot, pilot_motor_tau_s(self.model, self.vehicle), self.backend)
+        tau = pilot_motor_tau_s(self.model, self.vehicle)
+        return compiled_pilot(pilot, tau, self.backend, obstacles=self.preset == "obstacles")
 
 
 class NmpcFactory:

@@ -182,13 +182,17 @@ def prune_pilots(folder: Path, keep: int) -> list[Path]:
     return removed
 
 
-def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) -> tuple[Pilot, Backend]:
+def compiled_pilot(
+    pilot: Pilot, motor_tau_s: float, mode: str | None = None, *, obstacles: bool = False
+) -> tuple[Pilot, Backend]:
     """``pilot`` with its controller in C where the backend is C (module docstring), else ``pilot`` itself.
 
     Args:
         pilot: a DK-MPC pilot (:func:`~dkmpc.control.presets.preset_pilot`); used as it is, not changed.
         motor_tau_s: its rotor observer's motor time constant [s] (the C step runs the observer itself).
         mode: ``"auto"``, ``"c"`` or ``"python"`` (default: ``$DKMPC_BACKEND``, else ``"auto"``).
+        obstacles: the pilot will be given obstacles (whatever its ``max_obstacles``), which the C step does not
+            cover.
 
     Returns:
         The pilot flown, and which backend and why.
@@ -201,7 +205,7 @@ def compiled_pilot(pilot: Pilot, motor_tau_s: float, mode: str | None = None) ->
     if mode == "python":
         return pilot, Backend("python", f"{BACKEND_ENV}=python")
     try:
-        why = _not_covered(pilot)
+        why = "the pilot flies obstacle rows, which the C step does not cover" if obstacles else _not_covered(pilot)
         if why is not None:
             raise ExportError(why)
         flags = _host_flags(os.environ.get("CFLAGS"), compiler())

@@ -63,6 +63,8 @@ class CController:
         self._args = (self._ptr, self._x.ctypes.data, self._ref.ctypes.data, self._u.ctypes.data)
         self._step = lib.dkmpc_step
         lib.dkmpc_predict.argtypes = [ctypes.c_void_p] * 2
+        lib.dkmpc_qp_solves.restype = ctypes.c_long
+        lib.dkmpc_qp_solves.argtypes = [ctypes.c_void_p]
         self._pred = np.zeros((self._h + 1, NX))
         self._steps = 0  # steps taken: a result's prediction is read before the next one (_Prediction)
 
@@ -78,6 +80,13 @@ class CController:
     def steps_taken(self) -> int:
         """How many steps this controller has computed (a result's prediction is valid until the next)."""
         return self._steps
+
+    @property
+    def solve_counts(self) -> dict[str, int]:
+        """``{"unconstrained": steps without DAQP, "qp": steps with it}`` since the controller was loaded (as
+        :attr:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC.solve_counts`)."""
+        qp = int(self._lib.dkmpc_qp_solves(ctypes.c_void_p(self._ptr)))
+        return {"unconstrained": self._steps - qp, "qp": qp}
 
     def reset(self) -> None:
         """Forget the plan; the observer back at hover."""

@@ -756,6 +756,8 @@ unsigned long dkmpc_sizeof(void) { return (unsigned long)sizeof(dkmpc_t); }
 
 int dkmpc_horizon(void) { return DKMPC_H; }
 
+long dkmpc_qp_solves(const dkmpc_t *c) { return c->solves_qp; }
+
 /* DAQP on f = M v with the limit rows at z0; 1 with the solution in U (clipped to the bounds), else 0. */
 static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
     int i;

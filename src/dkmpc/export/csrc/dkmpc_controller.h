@@ -86,6 +86,8 @@ void dkmpc_free(dkmpc_t *c);
 unsigned long dkmpc_sizeof(void);
 /* The horizon H the controller was exported for. */
 int dkmpc_horizon(void);
+/* How many steps since dkmpc_init ran DAQP (the others took the unconstrained shortcut or fell back). */
+long dkmpc_qp_solves(const dkmpc_t *c);
 
 #ifdef __cplusplus
 }
