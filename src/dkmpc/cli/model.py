@@ -151,7 +151,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     vehicle = vehicle_profile(args.vehicle) if args.vehicle else None
     if vehicle is not None and not fs.meta.get("vehicle"):
         fs.meta["vehicle_check"] = vehicle_mismatch(fs, vehicle, source=str(args.data))
-    warn_vehicle(fs)
+    warn_vehicle(fs, str(args.data), vehicle)
     fit = fit_from_flights(
         fs,
         cfg,

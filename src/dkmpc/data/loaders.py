@@ -160,7 +160,7 @@ def load_flights(
         fs = read_flight_csv_dir(path)
     stored = fs.meta.get("vehicle")
     # the file's own vehicle is checked whether or not one is given (``data info`` reads it as ``train`` does)
-    named = None if stored is None else _stored_vehicle(stored, path)
+    named = None if stored is None else stored_vehicle(stored, path)
     given = None if vehicle is None else vehicle_profile(vehicle)
     if given is not None and fmt not in CLEANED_FORMATS:
         differ = [] if named is None else vehicle_differences(named, given)
@@ -177,7 +177,7 @@ def load_flights(
     return fs
 
 
-def _stored_vehicle(stored: Any, path: str | os.PathLike) -> Vehicle:
+def stored_vehicle(stored: Any, path: str | os.PathLike) -> Vehicle:
     """The vehicle a file names (a profile name or a vehicle's facts), checked."""
     if isinstance(stored, str):
         return vehicle_profile(stored)

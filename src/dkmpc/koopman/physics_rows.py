@@ -50,11 +50,13 @@ import numpy as np
 
 from dkmpc.koopman.config import N_THRUST_FEATURES, ModelConfig
 from dkmpc.koopman.spec import VehicleFacts
+from dkmpc.plant.vehicle import Vehicle
 
 
-def moment_matrix(vehicle: VehicleFacts, hover_w: np.ndarray) -> np.ndarray:
-    """``(3, 4)`` body angular acceleration per rotor-speed deviation at hover [rad/s^2 per rad/s]."""
-    v = vehicle.vehicle
+def moment_matrix(vehicle: VehicleFacts | Vehicle, hover_w: np.ndarray) -> np.ndarray:
+    """``(3, 4)`` body angular acceleration per rotor-speed deviation at the hover ``hover_w`` [rad/s^2 per rad/s]
+    (module docstring: the thrust coefficient rescaled so ``hover_w`` carries the weight)."""
+    v = vehicle.vehicle if isinstance(vehicle, VehicleFacts) else vehicle
     w = np.asarray(hover_w, dtype=float)
     g = v.allocation_matrix()
     scale = v.mass_kg * v.g_m_s2 / (v.k_thrust * float(np.sum(w * w)))  # the data's thrust level

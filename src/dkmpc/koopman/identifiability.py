@@ -1,0 +1,81 @@
+"""What a flight set says of its vehicle's moments: the body rates' answer to the rotor speeds, against the profile's.
+
+A model learned from logs takes its input paths from them, and a controller inverts those paths. Logs can
+fail to carry them: an onboard controller that makes the rotor-speed differences follow the rate errors
+(a fit then learns part of its reaction), rotor speeds that lag or differ from the true ones, a vehicle
+unlike its profile. A model that inherits a moment a few times too small commands a few times the
+differential thrust a vehicle with the profile's moments needs, and the vehicle flips
+(docs/REAL_FLIGHTS.md, "Flying it"). :func:`moment_gains` measures it before any training: a
+least-squares fit of the body rates' one-step change over ``dt`` (what a model's rate rows learn) on the
+body rates, the rotor speeds' deviation from their medians and a constant, over every flight, and each
+axis' fitted row projected on the profile's moment row at the data's hover
+(:func:`~dkmpc.koopman.physics_rows.moment_matrix`). Simulated flights of the profile's own vehicle under
+SE3 with rotor dither give 0.91-0.98 (docs/REAL_FLIGHTS.md); outside :data:`GAIN_RANGE`
+:func:`moment_mismatch` says so.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dkmpc.data.flight import FlightSet
+from dkmpc.koopman.physics_rows import moment_matrix
+from dkmpc.koopman.rotors import lagged_commands
+from dkmpc.plant.vehicle import Vehicle
+
+#: The gains (the logs' moment over the profile's, per axis) within which the logs agree with the profile.
+GAIN_RANGE = (0.5, 2.0)
+#: Fewer samples than this are not judged.
+MIN_SAMPLES = 200
+AXES = ("roll", "pitch", "yaw")
+
+
+def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
+    """``(3,)`` the logs' roll, pitch and yaw moment per rotor-speed difference over ``vehicle``'s (module
+    docstring), or ``None`` for fewer than :data:`MIN_SAMPLES` samples, inputs that are not rotor speeds, a
+    rotor speed that never changes or body rates that never do.
+    The rotor speeds are the measured ones where every flight has them, else the commands through the
+    vehicle's motor lag."""
+    if not len(fs) or str(fs.meta.get("input_unit", "")).startswith("normalised"):
+        return None
+    measured = all(f.rotor_speeds is not None for f in fs)
+    rows, targets = [], []
+    for f in fs:
+        if len(f) < 4:
+            continue
+        w = f.rotor_speeds if measured and f.rotor_speeds is not None else None
+        if w is None:
+            w = lagged_commands(f.u, f.dt_s, vehicle.motor_tau_s)
+        rates = f.x[:, 9:12]
+        rows.append(np.hstack([rates[:-1], w[:-1]]))
+        targets.append((rates[1:] - rates[:-1]) / f.dt_s)
+    if not rows:
+        return None
+    X, Y = np.vstack(rows), np.vstack(targets)
+    ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
+    X, Y = X[ok], Y[ok]
+    if X.shape[0] < MIN_SAMPLES:
+        return None
+    hover = np.median(X[:, 3:], axis=0)
+    if not np.all(hover > 0) or np.any(np.std(X[:, 3:], axis=0) < 1e-6 * hover) or np.all(np.std(Y, axis=0) == 0):
+        return None  # rotor speeds or body rates that never change: not a flight to judge the moments on
+    X = np.hstack([X[:, :3], X[:, 3:] - hover, np.ones((X.shape[0], 1))])
+    coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
+    fitted, profile = coef[3:7].T, moment_matrix(vehicle, hover)
+    return np.einsum("ij,ij->i", fitted, profile) / np.einsum("ij,ij->i", profile, profile)
+
+
+def moment_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = None) -> list[str]:
+    """One line where :func:`moment_gains` lies outside :data:`GAIN_RANGE` on an axis, else none."""
+    gains = moment_gains(fs, vehicle)
+    lo, hi = GAIN_RANGE
+    if gains is None or np.all((gains >= lo) & (gains <= hi)):
+        return []
+    said = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
+    where = f"{source}: " if source else ""
+    return [
+        f"{where}the body rates answer the rotor speeds with {said} of {vehicle.name}'s moments (a least-squares "
+        f"fit of the angular accelerations; {lo:g}-{hi:g}x agrees): feedback in the logs hides the moments, or "
+        "the vehicle's geometry, inertia or command map differ; a model learned from them may command the wrong "
+        f"differential thrust on a vehicle with {vehicle.name}'s moments (docs/REAL_FLIGHTS.md, 'Flying it')"
+    ]

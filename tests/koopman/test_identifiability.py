@@ -1,0 +1,68 @@
+"""The moments a flight set identifies, against its vehicle's (known answers on synthetic rate dynamics)."""
+
+import numpy as np
+import pytest
+
+from dkmpc.data.flight import Flight, FlightSet
+from dkmpc.koopman.identifiability import moment_gains, moment_mismatch
+from dkmpc.koopman.physics_rows import moment_matrix
+from dkmpc.plant.profiles import PELICAN
+
+DT = 0.01
+
+
+def _flights(gain, n_flights=3, steps=1500, measured=True, seed=0):
+    """Flights whose body rates obey ``d omega = dt (gain M (w - w_h) - 2 omega)`` exactly, ``M`` the Pelican's
+    moments: the rotor speeds a random walk about hover (measured), or commands behind the motor lag."""
+    rng = np.random.default_rng(seed)
+    wh = np.full(4, PELICAN.hover_speed_rad_s)
+    M = gain * moment_matrix(PELICAN, wh)
+    alpha = 1.0 - np.exp(-DT / PELICAN.motor_tau_s)
+    out = []
+    for _ in range(n_flights):
+        u = wh + np.cumsum(rng.normal(0.0, 3.0, (steps, 4)), axis=0) * 0.2 + rng.normal(0.0, 10.0, (steps, 4))
+        w = np.empty_like(u)
+        w[0] = u[0]
+        for k in range(steps - 1):  # the motor lag (the commands' rotor speeds)
+            w[k + 1] = w[k] + alpha * (u[k] - w[k])
+        x = np.zeros((steps, 12))
+        x[:, 2] = 1.0
+        for k in range(steps - 1):
+            x[k + 1, 9:12] = x[k, 9:12] + DT * (M @ (w[k] - wh) - 2.0 * x[k, 9:12])
+        out.append(Flight(DT * np.arange(steps), x, u, w if measured else None, {"name": f"f{len(out)}"}))
+    return FlightSet(out, {})
+
+
+@pytest.mark.parametrize("measured", [True, False])
+def test_moment_gains_are_the_moments_the_rates_answer_with(measured):
+    for gain in (1.0, 0.2):
+        g = moment_gains(_flights(gain, measured=measured), PELICAN)
+        assert g is not None
+        np.testing.assert_allclose(g, gain, rtol=0.03, atol=0.005)  # central differences of a first-order step
+
+
+def test_moment_mismatch_names_the_axes_that_disagree():
+    assert moment_mismatch(_flights(1.0), PELICAN) == []  # the negative control: the profile's own moments
+    (line,) = moment_mismatch(_flights(0.2), PELICAN, source="logs.npz")
+    assert line.startswith("logs.npz: the body rates answer the rotor speeds with roll 20 %, pitch 20 %, yaw 20 %")
+    assert "pelican's moments" in line
+    assert moment_gains(_flights(1.0, steps=50, n_flights=2), PELICAN) is None  # too few samples to judge
+    assert moment_gains(FlightSet([], {}), PELICAN) is None
+    still = _flights(1.0)
+    for f in still:
+        f.u[:] = f.rotor_speeds[:] = PELICAN.hover_speed_rad_s  # a hover without a rotor-speed change: not judged
+    assert moment_gains(still, PELICAN) is None and moment_mismatch(still, PELICAN) == []
+
+
+def test_data_info_warns_of_moments_the_logs_do_not_identify(tmp_path, capsys):
+    from dkmpc.cli import main
+
+    fs = _flights(0.2)
+    fs.meta["vehicle"] = PELICAN.to_dict()
+    path = fs.save(tmp_path / "weak.npz")
+    assert main(["data", "info", str(path)]) == 0
+    assert "roll 20 %, pitch 20 %, yaw 20 % of pelican's moments" in capsys.readouterr().err
+    good = _flights(1.0)
+    good.meta["vehicle"] = PELICAN.to_dict()
+    assert main(["data", "info", str(good.save(tmp_path / "good.npz"))]) == 0
+    assert "moments" not in capsys.readouterr().err
