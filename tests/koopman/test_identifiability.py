@@ -66,3 +66,31 @@ def test_data_info_warns_of_moments_the_logs_do_not_identify(tmp_path, capsys):
     good.meta["vehicle"] = PELICAN.to_dict()
     assert main(["data", "info", str(good.save(tmp_path / "good.npz"))]) == 0
     assert "moments" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("rotor_states", [True, False])
+def test_a_models_moments_are_read_one_step_from_hover(rotor_states):
+    import dataclasses
+
+    from dkmpc.koopman.identifiability import model_moment_gains, model_moment_mismatch
+    from dkmpc.koopman.linearized import linearized_koopman
+
+    physics = linearized_koopman(PELICAN, rotor_states=rotor_states)  # the vehicle's own linearisation
+    np.testing.assert_allclose(model_moment_gains(physics), 1.0, atol=1e-3)
+    assert model_moment_mismatch(physics) == []  # the negative control
+    A, B = physics.A.copy(), physics.B.copy()
+    if rotor_states:  # the rate rows' rotor-state columns (latent = scaled state first)
+        A[9:12, 12:16] *= 0.2
+    else:
+        B[9:12] *= 0.2
+    weak = dataclasses.replace(physics, A=A, B=B)
+    np.testing.assert_allclose(model_moment_gains(weak), 0.2, atol=1e-3)
+    (line,) = model_moment_mismatch(weak, "m.dkm")
+    assert line.startswith("m.dkm: the model answers a rotor-speed difference with roll 20 %, pitch 20 %, yaw 20 %")
+    if rotor_states:
+        A2 = physics.A.copy()
+        A2[9:12, 12:16] *= -1.0
+        flipped = dataclasses.replace(physics, A=A2)
+        np.testing.assert_allclose(model_moment_gains(flipped), -1.0, atol=1e-3)  # the wrong sign
+        assert model_moment_mismatch(flipped)
+    assert model_moment_gains(dataclasses.replace(physics, vehicle=None)) is None

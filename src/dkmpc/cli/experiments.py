@@ -21,6 +21,7 @@ from dkmpc.cli.pilots import (
     controller_names,
     controller_spec,
     ray_address,
+    warn_model_moments,
 )
 from dkmpc.cli.world import add_conditions_flag, add_horizons_flag, add_plant_flag, add_world_flags, plant_spec
 from dkmpc.errors import ConfigError
@@ -104,6 +105,8 @@ def cmd_task(args: argparse.Namespace) -> int:
     )
     if len(spec.names) > 1:
         print(f"note: {spec.envelope_note()}", file=sys.stderr)
+    if "dkmpc" in spec.names:
+        warn_model_moments(spec.model_path)
     common = {"seed": args.seed, "progress": not getattr(args, "json", False)}
     # --duration-s overrides each task's own default length
     dur = {"duration_s": args.duration_s} if args.duration_s else {}
@@ -177,6 +180,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     out = claim_output(args.out, inputs=inputs, force=args.force, folder_patterns=ROBUSTNESS_PATTERNS)
     if len(names) > 1:
         print(f"note: {spec.envelope_note()}", file=sys.stderr)
+    if "dkmpc" in names:
+        warn_model_moments(spec.model_path)
     m = robustness(
         out,
         conditions=args.conditions,

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import sys
 from typing import Any
 
 from dkmpc.cli import args as a
@@ -88,6 +89,18 @@ def _check_fields(part: str, config: type, values: dict[str, Any]) -> None:
         config(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
     except (ConfigError, TypeError, ValueError) as exc:
         raise ConfigError(f"--set {part}.*: {exc}") from None
+
+
+def warn_model_moments(model_path: str | None) -> None:
+    """A warning on stderr where the DK-MPC model's own moments disagree with its vehicle's
+    (:func:`~dkmpc.koopman.identifiability.model_moment_mismatch`): said before a task flies it."""
+    from dkmpc.experiments.setup import shipped_model_path
+    from dkmpc.koopman.identifiability import model_moment_mismatch
+    from dkmpc.koopman.io import load_numpy_model
+
+    path = str(model_path or shipped_model_path())
+    for line in model_moment_mismatch(load_numpy_model(path), path):
+        print(f"warning: {line}", file=sys.stderr)
 
 
 def believed_vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:

@@ -9,6 +9,7 @@ import sys
 from dkmpc.cli import args as a
 from dkmpc.cli.data import add_force
 from dkmpc.cli.outputs import claim_output
+from dkmpc.cli.pilots import warn_model_moments
 
 #: What the command writes into its output folder.
 PATTERNS = ("metrics.json", "*.png")
@@ -22,6 +23,7 @@ def _realflight(args: argparse.Namespace) -> int:
     from dkmpc.experiments.realflights import fly_real_model
 
     out = claim_output(args.out, inputs=[args.model], force=args.force, folder_patterns=PATTERNS)
+    warn_model_moments(args.model)
     m = fly_real_model(
         args.model,
         out,

@@ -11,7 +11,8 @@ body rates, the rotor speeds' deviation from their medians and a constant, over 
 axis' fitted row projected on the profile's moment row at the data's hover
 (:func:`~dkmpc.koopman.physics_rows.moment_matrix`). Simulated flights of the profile's own vehicle under
 SE3 with rotor dither give 0.91-0.98 (docs/REAL_FLIGHTS.md); outside :data:`GAIN_RANGE`
-:func:`moment_mismatch` says so.
+:func:`moment_mismatch` says so. :func:`model_moment_gains` asks the same of a trained model, one predicted
+step from hover: what DK-MPC will invert (`dkmpc model info` prints it, the tasks warn before flying).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from dkmpc.data.flight import FlightSet
+from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.koopman.physics_rows import moment_matrix
 from dkmpc.koopman.rotors import lagged_commands
 from dkmpc.plant.vehicle import Vehicle
@@ -78,4 +80,46 @@ def moment_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = None) 
         f"fit of the angular accelerations; {lo:g}-{hi:g}x agrees): feedback in the logs hides the moments, or "
         "the vehicle's geometry, inertia or command map differ; a model learned from them may command the wrong "
         f"differential thrust on a vehicle with {vehicle.name}'s moments (docs/REAL_FLIGHTS.md, 'Flying it')"
+    ]
+
+
+def model_moment_gains(model: NumpyKoopman) -> np.ndarray | None:
+    """``(3,)`` the model's own roll, pitch and yaw moment per rotor-speed difference over its vehicle's: one
+    predicted step from hover at the origin with one rotor 1 % faster (its input, and a rotor-state model's
+    rotor state too: a rotor held at that speed), projected per axis as :func:`moment_gains` projects the
+    logs'. ``None`` for a model without vehicle facts or without the quadrotor's state."""
+    vf = model.vehicle
+    names = tuple(model.state_names)
+    if vf is None or names[9:12] != ("p", "q", "r"):
+        return None
+    hover = np.asarray(vf.hover_input_rad_s, dtype=float)
+    s0 = np.zeros(model.state_dim)
+    if model.rotor_states:
+        s0[12:16] = hover
+    u = hover[None, None, :]
+    base = model.rollout(s0[None], u)[0, 1, 9:12]
+    cols = []
+    for j in range(4):
+        s, uj, dw = s0.copy(), u.copy(), 0.01 * hover[j]
+        uj[0, 0, j] += dw
+        if model.rotor_states:
+            s[12 + j] += dw  # a rotor already at the faster speed, and held there
+        cols.append((model.rollout(s[None], uj)[0, 1, 9:12] - base) / (model.dt_s * dw))
+    fitted, profile = np.array(cols).T, moment_matrix(vf.vehicle, hover)
+    return np.einsum("ij,ij->i", fitted, profile) / np.einsum("ij,ij->i", profile, profile)
+
+
+def model_moment_mismatch(model: NumpyKoopman, source: str | None = None) -> list[str]:
+    """One line where :func:`model_moment_gains` lies outside :data:`GAIN_RANGE` on an axis, else none."""
+    gains = model_moment_gains(model)
+    lo, hi = GAIN_RANGE
+    if gains is None or np.all((gains >= lo) & (gains <= hi)):
+        return []
+    said = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
+    where = f"{source}: " if source else ""
+    name = model.vehicle.vehicle.name if model.vehicle is not None else "its vehicle"
+    return [
+        f"{where}the model answers a rotor-speed difference with {said} of {name}'s moments (one step from "
+        f"hover; {lo:g}-{hi:g}x agrees): DK-MPC inverts that, and a vehicle with {name}'s moments may flip "
+        "(were its logs flown under feedback that hides the moments? `dkmpc data info` says so)"
     ]
