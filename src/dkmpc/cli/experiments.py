@@ -21,7 +21,7 @@ from dkmpc.cli.pilots import (
     controller_names,
     controller_spec,
     ray_address,
-    warn_model_moments,
+    warn_flown_model_moments,
 )
 from dkmpc.cli.world import add_conditions_flag, add_horizons_flag, add_plant_flag, add_world_flags, plant_spec
 from dkmpc.errors import ConfigError
@@ -105,8 +105,7 @@ def cmd_task(args: argparse.Namespace) -> int:
     )
     if len(spec.names) > 1:
         print(f"note: {spec.envelope_note()}", file=sys.stderr)
-    if "dkmpc" in spec.names:
-        warn_model_moments(spec.model_path)
+    warn_flown_model_moments(ctrl)
     common = {"seed": args.seed, "progress": not getattr(args, "json", False)}
     # --duration-s overrides each task's own default length
     dur = {"duration_s": args.duration_s} if args.duration_s else {}
@@ -175,13 +174,12 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
     names = controller_names(args)
     spec = controller_spec(args, believed_vehicle(args, names))  # refused here: no output left behind
-    spec.factories()  # the model files read and checked against the vehicles before any output
+    factories = spec.factories()  # the model files read and checked against the vehicles before any output
     inputs = [args.model, args.residual_model]
     out = claim_output(args.out, inputs=inputs, force=args.force, folder_patterns=ROBUSTNESS_PATTERNS)
     if len(names) > 1:
         print(f"note: {spec.envelope_note()}", file=sys.stderr)
-    if "dkmpc" in names:
-        warn_model_moments(spec.model_path)
+    warn_flown_model_moments(factories)
     m = robustness(
         out,
         conditions=args.conditions,

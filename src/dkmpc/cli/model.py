@@ -234,13 +234,6 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     from dkmpc.koopman.io import model_info
 
     info = model_info(args.model)
-    from dkmpc.koopman.identifiability import model_moment_gains, model_moment_mismatch
-    from dkmpc.koopman.io import load_numpy_model
-
-    model = load_numpy_model(args.model)
-    gains = model_moment_gains(model)
-    info["moment_gains"] = None if gains is None else [float(g) for g in gains]
-    info["moment_warnings"] = model_moment_mismatch(model, str(args.model))
     if args.json:
         print(json.dumps(info))
         return 0
@@ -275,6 +268,7 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     if "kinematics_selection" in meta:
         sel = meta["kinematics_selection"]
         print(f"  position rows: {sel['chosen']}, chosen on validation loss {sel['best_val']}")
+    gains = info["moment_gains"]
     if gains is not None:
         said = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(("roll", "pitch", "yaw"), gains))
         print(f"  moments: {said} of {v['name']}'s (one step from hover)")

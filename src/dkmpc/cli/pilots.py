@@ -91,16 +91,22 @@ def _check_fields(part: str, config: type, values: dict[str, Any]) -> None:
         raise ConfigError(f"--set {part}.*: {exc}") from None
 
 
-def warn_model_moments(model_path: str | None) -> None:
-    """A warning on stderr where the DK-MPC model's own moments disagree with its vehicle's
+def warn_model_moments(model: Any, path: str) -> None:
+    """A warning on stderr where a DK-MPC model's own moments disagree with its vehicle's
     (:func:`~dkmpc.koopman.identifiability.model_moment_mismatch`): said before a task flies it."""
-    from dkmpc.experiments.setup import shipped_model_path
     from dkmpc.koopman.identifiability import model_moment_mismatch
-    from dkmpc.koopman.io import load_numpy_model
 
-    path = str(model_path or shipped_model_path())
-    for line in model_moment_mismatch(load_numpy_model(path), path):
+    for line in model_moment_mismatch(model, path):
         print(f"warning: {line}", file=sys.stderr)
+
+
+def warn_flown_model_moments(factories: dict[str, Any]) -> None:
+    """:func:`warn_model_moments` for the model the DK-MPC factory among ``factories`` has loaded (if any)."""
+    from dkmpc.experiments.factories import DkmpcFactory
+
+    f = factories.get("dkmpc")
+    if isinstance(f, DkmpcFactory):
+        warn_model_moments(f.model, f.model_path)
 
 
 def believed_vehicle(args: argparse.Namespace, names: list[str]) -> Vehicle:

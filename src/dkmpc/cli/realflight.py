@@ -21,9 +21,10 @@ def _realflight(args: argparse.Namespace) -> int:
     from dkmpc.cli.experiments import warn_range
     from dkmpc.experiments.common import jsonable
     from dkmpc.experiments.realflights import fly_real_model
+    from dkmpc.koopman.io import load_numpy_model
 
     out = claim_output(args.out, inputs=[args.model], force=args.force, folder_patterns=PATTERNS)
-    warn_model_moments(args.model)
+    warn_model_moments(load_numpy_model(args.model), str(args.model))
     m = fly_real_model(
         args.model,
         out,

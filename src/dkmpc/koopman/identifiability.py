@@ -45,9 +45,11 @@ def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
     for f in fs:
         if len(f) < 4:
             continue
-        w = f.rotor_speeds if measured and f.rotor_speeds is not None else None
-        if w is None:
-            w = lagged_commands(f.u, f.dt_s, vehicle.motor_tau_s)
+        w = (
+            f.rotor_speeds
+            if measured and f.rotor_speeds is not None
+            else lagged_commands(f.u, f.dt_s, vehicle.motor_tau_s)
+        )
         rates = f.x[:, 9:12]
         rows.append(np.hstack([rates[:-1], w[:-1]]))
         targets.append((rates[1:] - rates[:-1]) / f.dt_s)
@@ -63,17 +65,29 @@ def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
         return None  # rotor speeds or body rates that never change: not a flight to judge the moments on
     X = np.hstack([X[:, :3], X[:, 3:] - hover, np.ones((X.shape[0], 1))])
     coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
-    fitted, profile = coef[3:7].T, moment_matrix(vehicle, hover)
+    return _per_axis(coef[3:7].T, moment_matrix(vehicle, hover))
+
+
+def _per_axis(fitted: np.ndarray, profile: np.ndarray) -> np.ndarray:
+    """``(3,)`` each row of the ``(3, 4)`` ``fitted`` moments projected on the same row of ``profile``'s."""
     return np.einsum("ij,ij->i", fitted, profile) / np.einsum("ij,ij->i", profile, profile)
+
+
+def _outside(gains: np.ndarray | None) -> str | None:
+    """``"roll 16 %, pitch 2 %, yaw 10 %"`` where an axis of ``gains`` lies outside :data:`GAIN_RANGE`, else
+    ``None`` (also for no gains)."""
+    lo, hi = GAIN_RANGE
+    if gains is None or np.all((gains >= lo) & (gains <= hi)):
+        return None
+    return ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
 
 
 def moment_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = None) -> list[str]:
     """One line where :func:`moment_gains` lies outside :data:`GAIN_RANGE` on an axis, else none."""
-    gains = moment_gains(fs, vehicle)
-    lo, hi = GAIN_RANGE
-    if gains is None or np.all((gains >= lo) & (gains <= hi)):
+    said = _outside(moment_gains(fs, vehicle))
+    if said is None:
         return []
-    said = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
+    lo, hi = GAIN_RANGE
     where = f"{source}: " if source else ""
     return [
         f"{where}the body rates answer the rotor speeds with {said} of {vehicle.name}'s moments (a least-squares "
@@ -105,21 +119,24 @@ def model_moment_gains(model: NumpyKoopman) -> np.ndarray | None:
         if model.rotor_states:
             s[12 + j] += dw  # a rotor already at the faster speed, and held there
         cols.append((model.rollout(s[None], uj)[0, 1, 9:12] - base) / (model.dt_s * dw))
-    fitted, profile = np.array(cols).T, moment_matrix(vf.vehicle, hover)
-    return np.einsum("ij,ij->i", fitted, profile) / np.einsum("ij,ij->i", profile, profile)
+    return _per_axis(np.array(cols).T, moment_matrix(vf.vehicle, hover))
 
 
 def model_moment_mismatch(model: NumpyKoopman, source: str | None = None) -> list[str]:
     """One line where :func:`model_moment_gains` lies outside :data:`GAIN_RANGE` on an axis, else none."""
-    gains = model_moment_gains(model)
-    lo, hi = GAIN_RANGE
-    if gains is None or np.all((gains >= lo) & (gains <= hi)):
-        return []
-    said = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
-    where = f"{source}: " if source else ""
     name = model.vehicle.vehicle.name if model.vehicle is not None else "its vehicle"
+    return model_moment_warning(model_moment_gains(model), name, source)
+
+
+def model_moment_warning(gains: np.ndarray | None, vehicle_name: str, source: str | None = None) -> list[str]:
+    """:func:`model_moment_mismatch`'s line for gains already computed (``None``: none)."""
+    said = _outside(gains)
+    if said is None:
+        return []
+    lo, hi = GAIN_RANGE
+    where = f"{source}: " if source else ""
     return [
-        f"{where}the model answers a rotor-speed difference with {said} of {name}'s moments (one step from "
-        f"hover; {lo:g}-{hi:g}x agrees): DK-MPC inverts that, and a vehicle with {name}'s moments may flip "
+        f"{where}the model answers a rotor-speed difference with {said} of {vehicle_name}'s moments (one step from "
+        f"hover; {lo:g}-{hi:g}x agrees): DK-MPC inverts that, and a vehicle with {vehicle_name}'s moments may flip "
         "(were its logs flown under feedback that hides the moments? `dkmpc data info` says so)"
     ]

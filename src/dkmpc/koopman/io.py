@@ -37,6 +37,7 @@ from safetensors.torch import save_file
 from dkmpc.errors import ConfigError, ModelFileError
 from dkmpc.fileio import atomic_output
 from dkmpc.koopman.config import ModelConfig, TrainConfig
+from dkmpc.koopman.identifiability import model_moment_gains, model_moment_warning
 from dkmpc.koopman.model import DeepKoopman
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.koopman.spec import ModelSpec, VehicleFacts
@@ -224,12 +225,15 @@ def load_numpy_model(path: str | os.PathLike) -> NumpyKoopman:
 
 
 def model_info(path: str | os.PathLike) -> dict[str, Any]:
-    """A JSON-able summary of a model file: the spec, the vehicle facts, sizes, spectral radius, provenance."""
+    """A JSON-able summary of a model file: the spec, the vehicle facts, sizes, spectral radius, provenance, and the
+    model's own moments against its vehicle's (:func:`~dkmpc.koopman.identifiability.model_moment_gains`, with
+    the warning where they disagree)."""
     mf = read_model_file(path)
     model = load_model(path)
     eig = model.eigenvalues()
     n_params = int(sum(p.numel() for p in model.parameters()))
     spec = mf.spec
+    gains = model_moment_gains(model.to_numpy())
     return {
         "path": str(path),
         "format": FORMAT_NAME,
@@ -248,4 +252,6 @@ def model_info(path: str | os.PathLike) -> dict[str, Any]:
         "config": {"model": spec.model.to_dict(), "train": mf.training},
         "meta": mf.info.get("meta", {}),
         "scaler": mf.info.get("scaler"),
+        "moment_gains": None if gains is None else [float(g) for g in gains],
+        "moment_warnings": model_moment_warning(gains, spec.vehicle.vehicle.name, str(path)),
     }
