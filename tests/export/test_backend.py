@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from dkmpc.control.base import Measurement
+from dkmpc.control.base import Measurement, ObstacleWindow
 from dkmpc.control.presets import pilot_motor_tau_s, preset_pilot
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.factories import DkmpcFactory
@@ -16,7 +16,7 @@ from dkmpc.export.backend import backend_mode, compiled_pilot
 from dkmpc.export.c_controller import CController
 from dkmpc.export.daqp_source import ExportError, daqp_sources
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import _stack, compiler, replay_python
+from dkmpc.export.verify import compiler, replay_python, stack_flights, stack_obstacles
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -49,7 +49,7 @@ def test_the_c_pilot_flies_the_python_pilots_commands(model, can_build):
     assert second.reason.startswith("loaded") and second.library == backend.library  # built once, then reused
     rec = _python(model)
     flights = [record_flight("raw_steps", rec, PELICAN, max_steps=300), record_flight("wind_circle", rec, PELICAN)]
-    xs, refs = _stack(flights, H)
+    xs, refs = stack_flights(flights, H)
     c, py = replay_python(flown, xs, refs), replay_python(_python(model), xs, refs)
     assert c["status"] == py["status"]
     np.testing.assert_allclose(c["u"], py["u"], rtol=0, atol=1e-6)
@@ -61,7 +61,7 @@ def test_the_c_pilot_flies_the_python_pilots_commands(model, can_build):
 def test_a_c_steps_prediction_is_the_pythons_until_the_next_step(model, can_build):
     flown, _ = compiled_pilot(_python(model), PELICAN.motor_tau_s, "c")
     ref = _python(model)
-    xs, refs = _stack([record_flight("fast_circle", ref, PELICAN, max_steps=60)], H)
+    xs, refs = stack_flights([record_flight("fast_circle", ref, PELICAN, max_steps=60)], H)
     for pilot in (flown, ref):
         pilot.controller.reset()
         pilot.estimator.reset()
@@ -77,17 +77,40 @@ def test_a_c_steps_prediction_is_the_pythons_until_the_next_step(model, can_buil
         _ = stale.predicted_x
 
 
-def test_what_the_c_step_does_not_cover_stays_in_python(model, can_build):
-    avoid = preset_pilot(model, H, "obstacles", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
-    same, backend = compiled_pilot(avoid, PELICAN.motor_tau_s, "auto")
-    assert same is avoid and backend.name == "python" and "obstacle" in backend.reason
-    with pytest.raises(ExportError, match="the C backend cannot fly this pilot: the pilot flies obstacle rows"):
-        compiled_pilot(avoid, PELICAN.motor_tau_s, "c")
-    # no QP set up for spheres (max_obstacles 0), but given them in flight: still Python (the closed-loop benchmark's
-    # baseline)
-    bare = preset_pilot(model, H, "obstacles", PELICAN, {"max_obstacles": 0}, motor_tau_s=PELICAN.motor_tau_s)
+def _avoid(model, **overrides):
+    return preset_pilot(model, H, "obstacles", PELICAN, overrides or None, motor_tau_s=PELICAN.motor_tau_s)
+
+
+def test_the_c_pilot_flies_the_python_pilots_keep_out(model, can_build):
+    flown, backend = compiled_pilot(_avoid(model), PELICAN.motor_tau_s, "c", obstacles=True)
+    assert backend.name == "c" and flown.controller.obstacle_slots == 3
+    rec = _avoid(model)
+    flights = [
+        record_flight("avoid_crossing", rec, PELICAN, max_steps=400),
+        record_flight("avoid_head_on", rec, PELICAN),
+    ]
+    xs, refs = stack_flights(flights, H)
+    obstacles = stack_obstacles(flights, H)
+    c, py = replay_python(flown, xs, refs, obstacles), replay_python(_avoid(model), xs, refs, obstacles)
+    assert c["status"] == py["status"]
+    np.testing.assert_allclose(c["u"], py["u"], rtol=0, atol=1e-6)
+    blind = replay_python(_avoid(model), xs, refs)  # negative controls: no spheres, a wider margin
+    wide = replay_python(_avoid(model, obstacle_margin_m=0.8), xs, refs, obstacles)
+    assert np.abs(blind["u"] - c["u"]).max() > 1.0 and np.abs(wide["u"] - c["u"]).max() > 1.0
+    too_many = ObstacleWindow(np.zeros((H + 1, 4, 3)), np.ones(4))
+    with pytest.raises(ConfigError, match="at most 3 obstacles"):
+        flown.controller.compute(xs[0], refs[0], too_many)
+
+
+def test_obstacles_for_a_pilot_without_slots_stay_in_python(model, can_build):
+    # no QP set up for spheres (max_obstacles 0), but given them in flight: Python, which builds QPs for any count
+    bare = _avoid(model, max_obstacles=0)
     same, backend = compiled_pilot(bare, PELICAN.motor_tau_s, "auto", obstacles=True)
-    assert same is bare and backend.name == "python" and "obstacle" in backend.reason
+    assert same is bare and backend.name == "python" and "no obstacle slots" in backend.reason
+    with pytest.raises(ExportError, match="the C backend cannot fly this pilot: the pilot will be given obstacles"):
+        compiled_pilot(bare, PELICAN.motor_tau_s, "c", obstacles=True)
+    flown, backend = compiled_pilot(bare, PELICAN.motor_tau_s, "auto")  # without spheres it flies in C
+    assert backend.name == "c" and flown.controller.obstacle_slots == 0
 
 
 def test_the_backend_is_chosen_by_name_or_environment(model, monkeypatch):

@@ -25,10 +25,11 @@ from dkmpc.control.dkmpc.qp import FixedHessianQP
 from dkmpc.control.presets import dkmpc_config, dkmpc_pilot, pilot_layers, preset_pilot
 from dkmpc.experiments.setup import shipped_model_path
 from dkmpc.export import daqp_source
-from dkmpc.export.c_export import PANEL_BLOCKS, PARTS, controller_arrays, export_c, panels, row_starts
+from dkmpc.export.c_export import PARTS, controller_arrays, export_c
+from dkmpc.export.c_layout import PANEL_BLOCKS, panels, row_starts
 from dkmpc.export.daqp_source import ExportError, daqp_sources
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import _stack, build, compare, compiler, over_rounds, replay_c, replay_python
+from dkmpc.export.verify import build, compare, compiler, over_rounds, replay_c, replay_python, stack_flights
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -67,7 +68,7 @@ def built(tmp_path_factory, daqp_root, model):
         pytest.skip("no C compiler or make on this machine")
     out = tmp_path_factory.mktemp("export")
     exported = export_c(_flown(model).controller, PELICAN.motor_tau_s, out, daqp_root)
-    assert exported.covers == list(PARTS)  # everything but obstacles
+    assert exported.covers == [p for p in PARTS if p != "obstacles"]  # the default preset has no obstacle slots
     return out, build(out, "replay")
 
 
@@ -76,7 +77,7 @@ def states(model, built):
     pilot = _flown(model)
     flights = [record_flight("raw_steps", pilot, PELICAN, max_steps=450), record_flight("fast_circle", pilot, PELICAN)]
     flights.append(record_flight("wind_circle", pilot, PELICAN, max_steps=500))
-    return _stack(flights, H)
+    return stack_flights(flights, H)
 
 
 def test_c_pilot_equals_the_python_pilot_on_recorded_states(model, built, states):
@@ -321,7 +322,7 @@ def test_a_world_frame_12_state_model_exports_too(tmp_path, daqp_root, activatio
     export_c(LatentMPC(small, cfg), PELICAN.motor_tau_s, tmp_path, daqp_root)
     lib = build(tmp_path, "replay")
     pilot = dkmpc_pilot(small, cfg, PELICAN.motor_tau_s)
-    xs, refs = _stack([record_flight("raw_steps", pilot, PELICAN, max_steps=300)], 4)
+    xs, refs = stack_flights([record_flight("raw_steps", pilot, PELICAN, max_steps=300)], 4)
     c, py = replay_c(lib, xs, refs), replay_python(dkmpc_pilot(small, cfg, PELICAN.motor_tau_s), xs, refs)
     report = compare(c, py, pilot.controller.u_min, pilot.controller.u_max)  # type: ignore[attr-defined]
     assert report["status_mismatches"] == 0 and report["max_rel_diff"] <= 1e-9
@@ -408,6 +409,6 @@ def test_a_pilot_without_soft_limits_exports_too(model, daqp_root, tmp_path):
     pilot = preset_pilot(model, 4, "plain", PELICAN, motor_tau_s=PELICAN.motor_tau_s)
     exported = export_c(pilot.controller, PELICAN.motor_tau_s, tmp_path, daqp_root)
     assert "soft_constraints" not in exported.covers and exported.sizes["m"] == 0
-    xs, refs = _stack([record_flight("raw_steps", pilot, PELICAN, max_steps=200)], 4)
+    xs, refs = stack_flights([record_flight("raw_steps", pilot, PELICAN, max_steps=200)], 4)
     c = replay_c(build(tmp_path, "replay"), xs, refs)
     assert _rel_diff(c, preset_pilot(model, 4, "plain", PELICAN, motor_tau_s=PELICAN.motor_tau_s), xs, refs) <= 1e-9

@@ -37,7 +37,7 @@ from dkmpc.export.mcu import (
 )
 from dkmpc.export.mcu_job import mcu_compare, mcu_disagreements, short_of_goals
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import _stack, replay_python
+from dkmpc.export.verify import replay_python, stack_flights
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -183,7 +183,7 @@ def mcu_replay(mcu_build):
     pilot = _flown(model)
     flights = [record_flight("raw_steps", pilot, PELICAN, max_steps=300)]
     flights.append(record_flight("wind_circle", pilot, PELICAN, max_steps=200))  # the observer and integral move
-    xs, refs = _stack(flights, H)
+    xs, refs = stack_flights(flights, H)
     py = replay_python(_flown(model), xs, refs)
     return replay_mcu(elf, xs, refs), py, pilot_layers(pilot.controller).mpc
 

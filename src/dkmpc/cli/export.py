@@ -43,7 +43,8 @@ def _export(args: argparse.Namespace) -> int:
         return status
     print(f"wrote the C controller (H = {report['horizon']}, preset {report['preset']!r}) to {report['out']}/")
     print(f"  build: make -C {report['out']}   (a C99 compiler and libm; DAQP {report['daqp_version']} inside)")
-    print(f"  covers: {', '.join(report['covers'])}; not: {', '.join(report.get('not_covered', [])) or 'nothing'}")
+    absent = ", ".join(report.get("not_covered", [])) or "-"
+    print(f"  covers: {', '.join(report['covers'])}; this pilot has no: {absent}")
     v = report.get("verify")
     if mcu:
         _print_mcu(report)

@@ -13,9 +13,10 @@ compiled once per compiler and reused by every build (its flags do not depend on
 costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS` most recently used pilots.
 
 ``DKMPC_BACKEND`` picks: ``auto`` (default: C where it can be built and covers the pilot, else Python),
-``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: obstacles (the
-``obstacles`` preset), an estimator other than the rotor observer (measured rotor speeds), and what the
-export refuses (:func:`~dkmpc.export.c_export.controller_arrays`).
+``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: an estimator other than
+the rotor observer (measured rotor speeds), obstacles given to a pilot without obstacle slots, and what the
+export refuses (:func:`~dkmpc.export.c_export.controller_arrays`). The C step takes at most the slots of
+its pilot's ``max_obstacles`` (the ``obstacles`` preset's 3) and refuses more.
 """
 
 from __future__ import annotations
@@ -86,11 +87,9 @@ def _host_flags(cflags_env: str | None, cc: str | None) -> str | None:
 def _not_covered(pilot: Pilot) -> str | None:
     """Why the C step cannot fly ``pilot`` (``None``: it can, as far as the pilot's parts go)."""
     try:
-        mpc = pilot_layers(pilot.controller).mpc
+        pilot_layers(pilot.controller)
     except ConfigError as exc:
         return str(exc)
-    if mpc.config.max_obstacles > 0:
-        return "the pilot flies obstacle rows, which the C step does not cover"
     if not isinstance(pilot.estimator, (RotorObserver, StateOnly)):
         return f"the C step runs its own rotor observer; this pilot's estimator is {type(pilot.estimator).__name__}"
     return None
@@ -191,8 +190,8 @@ def compiled_pilot(
         pilot: a DK-MPC pilot (:func:`~dkmpc.control.presets.preset_pilot`); used as it is, not changed.
         motor_tau_s: its rotor observer's motor time constant [s] (the C step runs the observer itself).
         mode: ``"auto"``, ``"c"`` or ``"python"`` (default: ``$DKMPC_BACKEND``, else ``"auto"``).
-        obstacles: the pilot will be given obstacles (whatever its ``max_obstacles``), which the C step does not
-            cover.
+        obstacles: the pilot will be given obstacles: the C step takes them in the slots of the pilot's
+            ``max_obstacles`` (a pilot without slots stays in Python, which builds its QPs for any count).
 
     Returns:
         The pilot flown, and which backend and why.
@@ -205,7 +204,9 @@ def compiled_pilot(
     if mode == "python":
         return pilot, Backend("python", f"{BACKEND_ENV}=python")
     try:
-        why = "the pilot flies obstacle rows, which the C step does not cover" if obstacles else _not_covered(pilot)
+        why = _not_covered(pilot)
+        if why is None and obstacles and pilot_layers(pilot.controller).mpc.config.max_obstacles == 0:
+            why = "the pilot will be given obstacles but has no obstacle slots (the obstacles preset has them)"
         if why is not None:
             raise ExportError(why)
         flags = _host_flags(os.environ.get("CFLAGS"), compiler())

@@ -66,6 +66,15 @@ class CController:
         lib.dkmpc_qp_solves.restype = ctypes.c_long
         lib.dkmpc_qp_solves.argtypes = [ctypes.c_void_p]
         self._pred = np.zeros((self._h + 1, NX))
+        lib.dkmpc_obstacle_slots.restype = ctypes.c_int
+        self.obstacle_slots = int(lib.dkmpc_obstacle_slots())
+        if self.obstacle_slots:
+            lib.dkmpc_step_obstacles.restype = ctypes.c_int
+            vp = ctypes.c_void_p
+            lib.dkmpc_step_obstacles.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp]
+            self._centers = np.zeros((self._h + 1) * self.obstacle_slots * 3)
+            self._radii = np.zeros(self.obstacle_slots)
+            self._step_obs = lib.dkmpc_step_obstacles
         self._steps = 0  # steps taken: a result's prediction is read before the next one (_Prediction)
 
     @property
@@ -93,15 +102,30 @@ class CController:
         self._lib.dkmpc_reset(ctypes.c_void_p(self._ptr))
 
     def compute(self, x: np.ndarray, ref: np.ndarray, obstacles: ObstacleWindow | None = None) -> ControlResult:
-        """One C step on the 12-state ``x`` and the ``(H+1, 12)`` window (obstacles are not covered)."""
+        """One C step on the 12-state ``x``, the ``(H+1, 12)`` window and the keep-out spheres (at most
+        :attr:`obstacle_slots`: those of the export's preset).
+
+        Raises:
+            ConfigError: a window or obstacles of other shapes, or more spheres than the export's slots.
+        """
         t0 = time.perf_counter()
-        if obstacles is not None:
-            raise ConfigError("the exported C controller takes no obstacles")
         if np.shape(ref) != self._ref.shape:
             raise ConfigError(f"compute got ref {np.shape(ref)}; expected ({self._h + 1}, {NX})")
         self._x[:] = x
         self._ref[:] = ref
-        status = self._step(*self._args)
+        m = 0 if obstacles is None else obstacles.count
+        if obstacles is not None and m:
+            if m > self.obstacle_slots or obstacles.steps != self._h + 1:
+                raise ConfigError(
+                    f"the exported C controller takes at most {self.obstacle_slots} obstacles over {self._h + 1} "
+                    f"rows; got {m} over {obstacles.steps} (export a preset with more slots, or DKMPC_BACKEND=python)"
+                )
+            self._centers[: (self._h + 1) * m * 3] = obstacles.centers_m.reshape(-1)
+            self._radii[:m] = obstacles.radii_m
+            p, xa, ra, ua = self._args
+            status = self._step_obs(p, xa, ra, m, self._centers.ctypes.data, self._radii.ctypes.data, ua)
+        else:
+            status = self._step(*self._args)
         self._steps += 1
         res = ControlResult(self._u.copy(), _STATUS[int(status)], time.perf_counter() - t0, None, _Prediction(self))
         return res

@@ -13,8 +13,8 @@ An export of a model and a preset at a horizon is a folder::
 The numbers are read off the Python controller itself (its condensed problem,
 its step data (:mod:`dkmpc.control.dkmpc.step_data`), its QP layout), so the C step computes what
 :class:`~dkmpc.control.dkmpc.latent_mpc.LatentMPC` does, with the pilot's integral action, disturbance
-observer and rotor feed-forward where the exported pilot has them; what an export holds is :func:`covers`
-(of :data:`PARTS`; obstacles are not covered).
+observer and rotor feed-forward where the exported pilot has them, and the keep-out rows of a preset with
+obstacle slots (:mod:`dkmpc.export.c_obstacles`); what an export holds is :func:`covers` (of :data:`PARTS`).
 """
 
 from __future__ import annotations
@@ -32,23 +32,25 @@ from dkmpc.control.dkmpc.qp import FixedHessianQP
 from dkmpc.control.offset_free import TURN_SPEED_M_S
 from dkmpc.control.presets import PilotLayers, pilot_layers
 from dkmpc.errors import ConfigError
+from dkmpc.export.c_layout import panels, row_starts
+from dkmpc.export.c_obstacles import keep_out_arrays
 from dkmpc.export.daqp_source import DAQP_VERSION, ExportError
 from dkmpc.fileio import copy_file, write_text
 from dkmpc.state import NU, NX
 
 #: The parts of the pilot the C step can hold, by name (``export.json``'s and ``--verify``'s ``covers`` list those
-#: an export holds); :data:`NOT_COVERED`: what it leaves to the Python pilot.
+#: an export holds: the parts its pilot has).
 PARTS = (
     "encoder",
     "governor",
     "qp",
     "soft_constraints",
+    "obstacles",
     "feedforward",
     "disturbance_observer",
     "integral",
     "fallbacks",
 )
-NOT_COVERED = ("obstacles",)
 #: The files an export writes into its folder (what a build made there is left alone unless ``--verify`` built it).
 EXPORT_PATTERNS = (
     "dkmpc_controller.h",
@@ -107,35 +109,6 @@ def _array(name: str, a, ctype: str = "double") -> str:
     return f"{align}const {ctype} {name}[{flat.size}] = {{\n  " + "\n  ".join(lines) + "\n};\n"
 
 
-#: Blocks of 8 rows per panel (``DK_PB`` in the C step).
-PANEL_BLOCKS = 4
-
-
-def panels(a: np.ndarray) -> np.ndarray:
-    """``a (rows, cols)`` as the C step's panels (``matvec_p``), flat: the rows padded with zeros to a multiple
-    of 8, cut into panels of up to :data:`PANEL_BLOCKS` blocks of 8 rows; each panel holds its columns one
-    after the other. Size ``ceil(rows / 8) * 8 * cols``."""
-    a = np.asarray(a, float)
-    rows, cols = a.shape
-    nvec = -(-rows // 8)
-    padded = np.zeros((nvec * 8, cols))
-    padded[:rows] = a
-    parts = [padded[8 * p : 8 * min(p + PANEL_BLOCKS, nvec)].T.reshape(-1) for p in range(0, nvec, PANEL_BLOCKS)]
-    return np.concatenate(parts) if parts else np.zeros(0)
-
-
-def row_starts(a: np.ndarray) -> np.ndarray:
-    """For the C step's ``matvec_from_t``: of each group of four columns of ``a`` (rows x cols; the last group
-    the columns left), the first row that is not zero in any of them (``rows`` where all are zero)."""
-    a = np.asarray(a)
-    rows, cols = a.shape
-    starts = []
-    for j in range(0, max(cols, 1), 4):
-        nz = np.flatnonzero(np.any(a[:, j : j + 4] != 0.0, axis=1))
-        starts.append(int(nz[0]) if nz.size else rows)
-    return np.array(starts, int)
-
-
 def controller_arrays(
     controller: Controller, motor_tau_s: float
 ) -> tuple[dict[str, float | int | str], dict[str, tuple]]:
@@ -147,7 +120,7 @@ def controller_arrays(
         motor_tau_s: the rotor observer's motor time constant [s].
 
     Raises:
-        ExportError: a controller the C export does not cover (:data:`NOT_COVERED`, or not DK-MPC's step data).
+        ExportError: a controller the C export does not cover (not DK-MPC's step data, another solver).
     """
     try:
         parts = pilot_layers(controller)
@@ -201,6 +174,7 @@ def controller_arrays(
     if sd.dist is not None and not nd:
         live[sd.dist] = False
     vcols = np.flatnonzero(live) if live.any() else np.zeros(1, int)  # C99 has no empty arrays
+    ko_consts, ko_arrays = keep_out_arrays(ctrl, nd)
     consts: dict[str, float | int | str] = {
         "DKMPC_H": H,
         "DKMPC_N": n,
@@ -229,6 +203,7 @@ def controller_arrays(
         "DKMPC_DT": float(ctrl.dt_s),
         "DKMPC_NDIST": nd,
         **_pilot_consts(parts, nd),
+        **ko_consts,
         # X(layer, in, out, weight offset, bias offset, activation?) for each layer of the encoder
         "DKMPC_ENC_LAYERS(X)": " ".join(calls),
     }
@@ -279,6 +254,7 @@ def controller_arrays(
     lo_tol, hi_tol = ia.saturation_rad_s if ia is not None else (np.zeros(NU), np.zeros(NU))
     arrays.update({"dk_i_axes": (np.array(axes), "int"), "dk_u_lo_tol": (lo_tol, "double")})
     arrays["dk_u_hi_tol"] = (hi_tol, "double")
+    arrays.update(ko_arrays)
     return consts, arrays
 
 
@@ -311,6 +287,7 @@ def covers(consts: dict) -> list[str]:
     absent = {
         "governor": not consts["DKMPC_GOVERNOR"],
         "soft_constraints": not consts["DKMPC_NBOX"],
+        "obstacles": not consts.get("DKMPC_KO_SLOTS"),
         "feedforward": not consts["DKMPC_FEEDFORWARD"],
         "disturbance_observer": not consts["DKMPC_DISTURBANCE"],
         "integral": not consts["DKMPC_INTEGRAL"],

@@ -10,15 +10,13 @@ from threadpoolctl import threadpool_limits
 
 from dkmpc.control.base import Pilot
 from dkmpc.control.presets import pilot_layers, preset_pilot
-from dkmpc.export.c_export import NOT_COVERED, export_c
+from dkmpc.export.c_export import PARTS, export_c
 from dkmpc.export.daqp_source import DAQP_VERSION, daqp_sources
 from dkmpc.export.mcu import MCU_TARGET
 from dkmpc.export.mcu_job import mcu_export
 from dkmpc.export.replay import record_flight
 from dkmpc.export.verify import (
     VERIFY_ROUNDS,
-    VERIFY_SCENARIOS,
-    _stack,
     build,
     compare,
     compiler,
@@ -26,6 +24,9 @@ from dkmpc.export.verify import (
     over_rounds,
     replay_c,
     replay_python,
+    stack_flights,
+    stack_obstacles,
+    verify_scenarios,
 )
 from dkmpc.fileio import adopt_new_files
 from dkmpc.koopman.io import load_numpy_model
@@ -72,7 +73,7 @@ def run_export(
         "preset": preset,
         "daqp_version": DAQP_VERSION,
         "covers": exported.covers,
-        "not_covered": list(NOT_COVERED),
+        "not_covered": [p for p in PARTS if p not in exported.covers],  # parts this pilot does not have
         "sizes": exported.sizes,
     }
     if target == MCU_TARGET:
@@ -85,17 +86,19 @@ def run_export(
     adopt_new_files(out_dir, started_s)  # the objects and library the build made are this run's files
     recorder = flown()
     with threadpool_limits(limits=1):  # one BLAS thread: what the control hot path runs with
-        flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]
-        xs, refs = _stack(flights, horizon)
+        scenarios = verify_scenarios(int(exported.sizes.get("ko_slots", 0)))
+        flights = [record_flight(s, recorder, vehicle) for s in scenarios]
+        xs, refs = stack_flights(flights, horizon)
+        obstacles = stack_obstacles(flights, horizon)
         pilot = flown()
         numpy_pilot = flown(compiled=False)  # the NumPy reference of the Python pilot, timed on the same states
         ctrl = pilot_layers(recorder.controller).mpc
         rounds, ref_rounds = [], []
         for _ in range(VERIFY_ROUNDS):  # in turn, so that a slow phase of the machine falls on all three
-            c = replay_c(lib, xs, refs)
-            rounds.append(compare(c, replay_python(pilot, xs, refs), ctrl.u_min, ctrl.u_max))
-            ref_rounds.append(compare(c, replay_python(numpy_pilot, xs, refs), ctrl.u_min, ctrl.u_max))
-    report["verify"] = {"scenarios": list(VERIFY_SCENARIOS), "compiler": compiler(), "cflags": make_cflags(out_dir)}
+            c = replay_c(lib, xs, refs, obstacles)
+            rounds.append(compare(c, replay_python(pilot, xs, refs, obstacles), ctrl.u_min, ctrl.u_max))
+            ref_rounds.append(compare(c, replay_python(numpy_pilot, xs, refs, obstacles), ctrl.u_min, ctrl.u_max))
+    report["verify"] = {"scenarios": list(scenarios), "compiler": compiler(), "cflags": make_cflags(out_dir)}
     report["verify"].update(over_rounds(rounds))
     ref = over_rounds(ref_rounds)
     report["verify"]["python_numpy_median_us"] = ref["python_median_us"]

@@ -35,7 +35,7 @@ from dkmpc.export.mcu import (
     write_mcu_files,
 )
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import C_STATUS, VERIFY_SCENARIOS, _stack, replay_python
+from dkmpc.export.verify import C_STATUS, VERIFY_SCENARIOS, replay_python, stack_flights
 from dkmpc.fileio import adopt_new_files
 from dkmpc.plant.vehicle import Vehicle
 
@@ -154,7 +154,7 @@ def mcu_export(
     ctrl = pilot_layers(recorder.controller).mpc
     with threadpool_limits(limits=1):
         flights = [record_flight(s, recorder, vehicle) for s in VERIFY_SCENARIOS]
-        xs, refs = _stack(flights, ctrl.horizon)
+        xs, refs = stack_flights(flights, ctrl.horizon)
         py = replay_python(make_pilot(), xs, refs)
     run = replay_mcu(elf, xs, refs)
     v = mcu_compare(run, py, ctrl.u_min, ctrl.u_max, report["static_ram_bytes"])

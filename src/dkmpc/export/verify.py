@@ -20,16 +20,19 @@ import os
 import shutil
 import subprocess
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from dkmpc.control.base import Measurement, Pilot
+from dkmpc.control.base import Measurement, ObstacleWindow, Pilot
 from dkmpc.export.daqp_source import ExportError
 from dkmpc.export.replay import RecordedFlight
 
-#: The scenarios ``--verify`` replays (:data:`dkmpc.export.replay.SCENARIOS`).
+#: The scenarios ``--verify`` replays (:data:`dkmpc.export.replay.SCENARIOS`); an export with obstacle slots (the
+#: ``obstacles`` preset) replays :data:`OBSTACLE_SCENARIOS` after them.
 VERIFY_SCENARIOS = ("raw_steps", "fast_circle", "fast_figure_eight", "moving_target", "wind_circle")
+OBSTACLE_SCENARIOS = ("avoid_crossing", "avoid_head_on")
 #: Rounds of the timed replays (C, Python, the NumPy reference, in turn): each time the report gives is
 #: the median over the rounds of that round's number, so a slow phase of a shared machine moves one
 #: round, not the ratio.
@@ -140,16 +143,65 @@ def run_make(cmd: list[str], what: str, timeout_s: float) -> None:
         raise ExportError(f"{what} failed: {tail}")
 
 
-def _stack(flights: list[RecordedFlight], horizon: int) -> tuple[np.ndarray, np.ndarray]:
+def stack_flights(flights: list[RecordedFlight], horizon: int) -> tuple[np.ndarray, np.ndarray]:
     xs = np.concatenate([f.x for f in flights])
     refs = np.concatenate([f.refs[:, : horizon + 1] for f in flights])
     return np.ascontiguousarray(xs), np.ascontiguousarray(refs)
 
 
-def replay_c(library: str | Path, xs: np.ndarray, refs: np.ndarray) -> dict[str, np.ndarray | int]:
-    """Fly ``xs (T, 12)``, ``refs (T, H+1, 12)`` through the built controller; commands, statuses, times, iterations.
+def verify_scenarios(obstacle_slots: int) -> tuple[str, ...]:
+    """The scenarios ``--verify`` replays for an export with ``obstacle_slots`` keep-out slots."""
+    return VERIFY_SCENARIOS + (OBSTACLE_SCENARIOS if obstacle_slots > 0 else ())
+
+
+@dataclass(frozen=True)
+class StepObstacles:
+    """The keep-out spheres of stacked replay steps, padded to ``S`` slots.
+
+    Attributes:
+        counts: ``(T,)`` the spheres of each step (0: none).
+        centers_m: ``(T, H+1, S, 3)`` their centres [m] (a step's first ``counts[k]`` slots).
+        radii_m: ``(T, S)`` their radii [m].
+    """
+
+    counts: np.ndarray
+    centers_m: np.ndarray
+    radii_m: np.ndarray
+
+    def window(self, k: int) -> ObstacleWindow | None:
+        """Step ``k``'s obstacle window, or ``None`` without spheres."""
+        m = int(self.counts[k])
+        return ObstacleWindow(self.centers_m[k, :, :m], self.radii_m[k, :m]) if m else None
+
+
+def stack_obstacles(flights: list[RecordedFlight], horizon: int) -> StepObstacles | None:
+    """The obstacles of :func:`stack_flights`'s steps (``None`` where no flight has any)."""
+    if all(f.centers_m is None for f in flights):
+        return None
+    slots = max(1, *(0 if f.radii_m is None else f.radii_m.size for f in flights))
+    T = sum(f.steps for f in flights)
+    counts, centers, radii = np.zeros(T, np.intc), np.zeros((T, horizon + 1, slots, 3)), np.zeros((T, slots))
+    k = 0
+    for f in flights:
+        if f.centers_m is not None and f.radii_m is not None:
+            m = f.radii_m.size
+            counts[k : k + f.steps] = m
+            centers[k : k + f.steps, :, :m] = f.centers_m[:, : horizon + 1]
+            radii[k : k + f.steps, :m] = f.radii_m
+        k += f.steps
+    return StepObstacles(counts, centers, radii)
+
+
+def replay_c(
+    library: str | Path, xs: np.ndarray, refs: np.ndarray, obstacles: StepObstacles | None = None
+) -> dict[str, np.ndarray | int]:
+    """Fly ``xs (T, 12)``, ``refs (T, H+1, 12)`` (and ``obstacles``) through the built controller; commands,
+    statuses, times, iterations.
 
     The flights are replayed back to back through one controller (one plan, one observer), as Python does.
+
+    Raises:
+        ExportError: a library of another horizon, a failed set-up, or more spheres than its slots.
     """
     lib = ctypes.CDLL(str(Path(library).resolve()))
     H = int(lib.dkmpc_horizon())
@@ -160,11 +212,26 @@ def replay_c(library: str | Path, xs: np.ndarray, refs: np.ndarray) -> dict[str,
     status, iters = np.zeros(T, dtype=np.intc), np.zeros(T, dtype=np.intc)
     allocs = ctypes.c_long(0)
     dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
-    lib.dkmpc_replay.argtypes = [ctypes.c_int, dp, dp, dp, ip, dp, dp, ip, ctypes.POINTER(ctypes.c_long)]
+    lib.dkmpc_replay.argtypes = [ctypes.c_int, dp, dp, ip, dp, dp, dp, ip, dp, dp, ip, ctypes.POINTER(ctypes.c_long)]
+    counts = centers = radii = None
+    if obstacles is not None:
+        lib.dkmpc_obstacle_slots.restype = ctypes.c_int
+        slots = max(1, int(lib.dkmpc_obstacle_slots()))
+        if int(obstacles.counts.max()) > int(lib.dkmpc_obstacle_slots()):
+            raise ExportError(f"the replay has up to {int(obstacles.counts.max())} obstacles; the export takes {slots}")
+        counts = np.ascontiguousarray(obstacles.counts, dtype=np.intc)
+        centers, radii = np.zeros((T, (H + 1) * slots * 3)), np.zeros((T, slots))
+        for k in np.flatnonzero(counts):  # each step's spheres packed: (H+1) x m x 3 at the start of its stride
+            m = int(counts[k])
+            centers[k, : (H + 1) * m * 3] = obstacles.centers_m[k, : H + 1, :m].reshape(-1)
+            radii[k, :m] = obstacles.radii_m[k, :m]
     flag = lib.dkmpc_replay(
         T,
         xs.ctypes.data_as(dp),
         refs.ctypes.data_as(dp),
+        None if counts is None else counts.ctypes.data_as(ip),
+        None if centers is None else centers.ctypes.data_as(dp),
+        None if radii is None else radii.ctypes.data_as(dp),
         us.ctypes.data_as(dp),
         status.ctypes.data_as(ip),
         times.ctypes.data_as(dp),
@@ -184,16 +251,19 @@ def replay_c(library: str | Path, xs: np.ndarray, refs: np.ndarray) -> dict[str,
     }
 
 
-def replay_python(pilot: Pilot, xs: np.ndarray, refs: np.ndarray) -> dict[str, np.ndarray | list]:
+def replay_python(
+    pilot: Pilot, xs: np.ndarray, refs: np.ndarray, obstacles: StepObstacles | None = None
+) -> dict[str, np.ndarray | list]:
     """The same replay through the Python pilot: commands, statuses and times (estimator + compute + update)."""
     ctrl, est = pilot.controller, pilot.estimator
     ctrl.reset()
     est.reset()
     us, times, cpu, status = np.zeros((xs.shape[0], 4)), np.zeros(xs.shape[0]), np.zeros(xs.shape[0]), []
     for k in range(xs.shape[0]):
+        win = None if obstacles is None else obstacles.window(k)
         c0 = time.thread_time()
         t0 = time.perf_counter()
-        res = ctrl.compute(est.estimate(Measurement(xs[k])), refs[k])
+        res = ctrl.compute(est.estimate(Measurement(xs[k])), refs[k], win)
         est.update(res.u)
         times[k] = time.perf_counter() - t0
         cpu[k] = time.thread_time() - c0

@@ -696,6 +696,10 @@ static void next_velocity(dkmpc_t *c, const dk_real *zu) {
     c->v_next[2] = v[2];
 }
 
+#if DKMPC_KO_SLOTS > 0
+static void keep_out_init(dkmpc_t *c); /* the keep-out's QP data (below, with the keep-out) */
+#endif
+
 int dkmpc_init(dkmpc_t *c) {
     int i, flag;
     dk_real t = 0.0;
@@ -721,6 +725,16 @@ int dkmpc_init(dkmpc_t *c) {
     if (flag < 0) return flag;
     c->work.settings->iter_limit = DKMPC_ITER_LIMIT;
     c->ready = 1;
+#if DKMPC_KO_SLOTS > 0
+    keep_out_init(c);
+    flag = setup_daqp_main(&c->ko_qp, &c->ko_work, &t, 0);
+    if (flag < 0) {
+        dkmpc_free(c);
+        return flag;
+    }
+    c->ko_work.settings->iter_limit = DKMPC_ITER_LIMIT;
+    c->ko_ready = 1;
+#endif
     dkmpc_reset(c);
     return 0;
 }
@@ -742,6 +756,10 @@ void dkmpc_reset(dkmpc_t *c) {
     }
     c->paused = 0;
     c->has_v_next = 0;
+    c->finite = 1;
+#if DKMPC_KO_SLOTS > 0
+    c->has_path = 0;
+#endif
 }
 
 void dkmpc_free(dkmpc_t *c) {
@@ -750,6 +768,13 @@ void dkmpc_free(dkmpc_t *c) {
         free_daqp_ldp(&c->work);
         c->ready = 0;
     }
+#if DKMPC_KO_SLOTS > 0
+    if (c->ko_ready) {
+        free_daqp_workspace(&c->ko_work);
+        free_daqp_ldp(&c->ko_work);
+        c->ko_ready = 0;
+    }
+#endif
 }
 
 unsigned long dkmpc_sizeof(void) { return (unsigned long)sizeof(dkmpc_t); }
@@ -777,9 +802,9 @@ static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
 #endif
     for (i = 0; i < DKMPC_M; i++) {
         c->bu[DKMPC_NV + i] = dk_b0[i] - c->rowval[i];
-        if (!isfinite(c->bu[DKMPC_NV + i])) return 0;
+        if (!isfinite(c->bu[DKMPC_NV + i])) return c->finite = 0;
     }
-    if (!isfinite(ff)) return 0;
+    if (!isfinite(ff)) return c->finite = 0;
     for (i = DKMPC_NU; i < DKMPC_NV; i++) c->f[i] = dk_f_slack[i - DKMPC_NU];
     c->solves_qp++;
     if (daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d, &c->work, &c->qp) < 0) return 0;
@@ -797,11 +822,215 @@ static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
     return 1;
 }
 
-int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
+/*
+ * Keep-out spheres (an export with obstacle slots), as dkmpc.control.dkmpc.latent_mpc flies them: the
+ * (governed) window pushed out of each ball (shaping.deflect_reference), the balls' tangent halfspaces at the
+ * last plan's path shifted one step (constraints.ObstacleKeepOut.normals; a look-ahead row at the plan's end
+ * extrapolated by DKMPC_KO_TAU), the unconstrained minimiser kept when it meets them, else DAQP on the QP in
+ * whitened coordinates, whose keep-out rows are written each step (obstacle_qp.WhitenedQP).
+ */
+#if DKMPC_KO_SLOTS > 0
+#define KO_NT (DKMPC_KO_K + DKMPC_KO_LOOK) /* rows of one sphere: its steps, then the look-ahead */
+
+static void keep_out_init(dkmpc_t *c) {
+    int i, r;
+    memcpy(c->ko_A, dk_ko_A0, sizeof(dk_real) * DKMPC_KO_M * DKMPC_KO_NV);
+    for (i = 0; i < DKMPC_KO_NV; i++) {
+        c->ko_bu[i] = dk_ko_ub[i];
+        c->ko_bl[i] = dk_ko_lb[i];
+    }
+    for (i = 0; i < DKMPC_NU; i++) { /* the input bounds, as general rows R^-1 y */
+        c->ko_bu[DKMPC_KO_NV + i] = dk_ub_sc[i % 4];
+        c->ko_bl[DKMPC_KO_NV + i] = dk_lb_sc[i % 4];
+    }
+    for (r = DKMPC_NU; r < DKMPC_KO_M; r++) {
+        c->ko_bu[DKMPC_KO_NV + r] = DAQP_INF;
+        c->ko_bl[DKMPC_KO_NV + r] = -DAQP_INF;
+    }
+    for (i = DKMPC_NU; i < DKMPC_KO_NV; i++) c->ko_f[i] = dk_ko_f_slack[i - DKMPC_NU];
+    c->ko_qp.n = DKMPC_KO_NV;
+    c->ko_qp.m = DKMPC_KO_NV + DKMPC_KO_M;
+    c->ko_qp.ms = DKMPC_KO_NV;
+    c->ko_qp.H = (dk_real *)dk_ko_hess;
+    c->ko_qp.f = c->ko_f;
+    c->ko_qp.A = c->ko_A;
+    c->ko_qp.bupper = c->ko_bu;
+    c->ko_qp.blower = c->ko_bl;
+    c->ko_qp.sense = c->ko_sense;
+}
+
+/* the window's positions pushed out of each ball's radius + margin, the balls one after another */
+static void deflect(dk_real *gref, int m, const dk_real *centers, const dk_real *radii) {
+    int j, k, i;
+    for (j = 0; j < m; j++) {
+        dk_real reach = radii[j] + DKMPC_KO_MARGIN;
+        for (k = 0; k <= DKMPC_H; k++) {
+            dk_real *r = gref + 12 * k, d[3], n, s[3];
+            const dk_real *cc = centers + 3 * ((long)k * m + j);
+            for (i = 0; i < 3; i++) d[i] = r[i] - cc[i];
+            n = dk_sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            if (n < reach) {
+                if (n > 1e-9) {
+                    for (i = 0; i < 3; i++) s[i] = d[i] / n;
+                } else {
+                    s[0] = s[1] = 0.0;
+                    s[2] = 1.0;
+                }
+                for (i = 0; i < 3; i++) r[i] = cc[i] + reach * s[i];
+            }
+        }
+    }
+}
+
+/* p (3) from the world into the heading frame of the step (cs, sn, tx, ty: the frame's turn and shift) */
+static void into_frame(const dk_real *p, dk_real cs, dk_real sn, dk_real tx, dk_real ty, dk_real *out) {
+    dk_real px = p[0], py = p[1];
+    out[0] = cs * px + sn * py + tx;
+    out[1] = -sn * px + cs * py + ty;
+    out[2] = p[2];
+}
+
+/* The keep-out halfspaces at z0 (and the step's disturbance): c->ko_n, c->ko_rhs for rows k m + j; the centres
+ * c->ko_c and the path (c->ko_pred, world) go into the frame by cs, sn, tx, ty; pos: the position, in it. */
+static void keep_out_rows(dkmpc_t *c, int m, const dk_real *radii, const dk_real *z0, const dk_real *pos,
+                          dk_real cs, dk_real sn, dk_real tx, dk_real ty) {
+    dk_real zd[DKMPC_N + DKMPC_NDIST + 1], fr[3 * KO_NT], pf[3 * KO_NT], lin[3 * KO_NT], cl[3 * DKMPC_KO_SLOTS];
+    int k, j, i;
+    memcpy(zd, z0, sizeof(dk_real) * DKMPC_N);
+    for (i = 0; i < DKMPC_NDIST; i++) zd[DKMPC_N + i] = c->d_frame[i];
+    matvec_p(dk_ko_P, zd, 3 * KO_NT, DKMPC_N + DKMPC_NDIST, fr); /* the free response at the rows' steps */
+    for (i = 0; i < 3 * KO_NT; i++) fr[i] += dk_ko_off[i];
+    for (i = 0; i < 3 * DKMPC_KO_K; i++) pf[i] = fr[i];
+    for (k = 0; k < DKMPC_KO_K; k++) {
+        if (c->has_path) into_frame(c->ko_pred + 12 * dk_ko_lin[k], cs, sn, tx, ty, lin + 3 * k);
+        else for (i = 0; i < 3; i++) lin[3 * k + i] = pos[i];
+    }
+#if DKMPC_KO_LOOK
+    {
+        dk_real p1[3], p0[3];
+        const dk_real *cH = c->ko_c + 3 * (long)DKMPC_H * m, *cP = c->ko_c + 3 * (long)(DKMPC_H - 1) * m;
+        for (i = 0; i < 3; i++) pf[3 * DKMPC_KO_K + i] = pf[3 * (DKMPC_KO_K - 1) + i] + DKMPC_KO_TAU * fr[3 * DKMPC_KO_K + i];
+        for (j = 0; j < m; j++)
+            for (i = 0; i < 3; i++)
+                cl[3 * j + i] = cH[3 * j + i] + DKMPC_KO_TAU * (cH[3 * j + i] - cP[3 * j + i]) / DKMPC_DT;
+        if (c->has_path) {
+            into_frame(c->ko_pred + 12 * DKMPC_H, cs, sn, tx, ty, p1);
+            into_frame(c->ko_pred + 12 * (DKMPC_H - 1), cs, sn, tx, ty, p0);
+        }
+        for (i = 0; i < 3; i++) {
+            dk_real v = c->has_path ? (p1[i] - p0[i]) / DKMPC_DT : 0.0;
+            lin[3 * DKMPC_KO_K + i] = lin[3 * (DKMPC_KO_K - 1) + i] + DKMPC_KO_TAU * v;
+        }
+    }
+#else
+    (void)cl;
+#endif
+    for (k = 0; k < KO_NT; k++) {
+        for (j = 0; j < m; j++) {
+            const dk_real *cc = k < DKMPC_KO_K ? c->ko_c + 3 * ((long)dk_ko_steps[k] * m + j) : cl + 3 * j;
+            dk_real d[3], norm, *n = c->ko_n + 3 * (k * m + j);
+            for (i = 0; i < 3; i++) d[i] = lin[3 * k + i] - cc[i];
+            norm = dk_sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            if (norm <= 1e-9) {
+                n[0] = 1.0;
+                n[1] = n[2] = 0.0;
+            } else {
+                for (i = 0; i < 3; i++) n[i] = d[i] / norm;
+            }
+            c->ko_rhs[k * m + j] = n[0] * (pf[3 * k] - cc[0]) + n[1] * (pf[3 * k + 1] - cc[1]) +
+                                   n[2] * (pf[3 * k + 2] - cc[2]) - (radii[j] + DKMPC_KO_MARGIN);
+        }
+    }
+}
+
+/* whether the plan U keeps every keep-out row (-n' p(U) <= rhs, p(U) the rows' positions along U) */
+static int keeps_out(const dkmpc_t *c, int m, const dk_real *U) {
+    dk_real pu[3 * KO_NT];
+    int k, j;
+    matvec_p(dk_ko_pos, U, 3 * KO_NT, DKMPC_NU, pu);
+    for (k = 0; k < KO_NT; k++)
+        for (j = 0; j < m; j++) {
+            const dk_real *n = c->ko_n + 3 * (k * m + j);
+            if (-(n[0] * pu[3 * k] + n[1] * pu[3 * k + 1] + n[2] * pu[3 * k + 2]) > c->ko_rhs[k * m + j]) return 0;
+        }
+    return 1;
+}
+
+/* DAQP on the whitened QP with this step's keep-out rows; 1 with the solution in U (clipped), else 0 */
+static int solve_keep_out(dkmpc_t *c, int m, const dk_real *z0, dk_real *U) {
+    int i, k, j, r, u;
+    dk_real ff = 0.0, y[DKMPC_NU];
+    DAQPResult res;
+    matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
+    for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
+    if (!isfinite(ff)) return c->finite = 0;
+    matvec_p(dk_ko_rinvt, c->f, DKMPC_NU, DKMPC_NU, c->ko_f); /* f in y: R^-T f */
+    if (DKMPC_M > 0) {
+#if DKMPC_DISTURBANCE
+        dk_real zd[DKMPC_N + 3];
+        memcpy(zd, z0, sizeof(dk_real) * DKMPC_N);
+        memcpy(zd + DKMPC_N, c->d_frame, sizeof(dk_real) * 3);
+        matvec_p(dk_E, zd, DKMPC_M, DKMPC_N + 3, c->rowval);
+#else
+        matvec_p(dk_E, z0, DKMPC_M, DKMPC_N, c->rowval);
+#endif
+    }
+    for (i = 0; i < DKMPC_M; i++) {
+        dk_real b = dk_b0[i] - c->rowval[i];
+        if (!isfinite(b)) return c->finite = 0;
+        c->ko_bu[DKMPC_KO_NV + DKMPC_NU + i] = b;
+    }
+    r = DKMPC_NU + DKMPC_M; /* the first keep-out row */
+    for (k = 0; k < KO_NT; k++) {
+        const dk_real *p0 = dk_ko_posw + (long)3 * k * DKMPC_NU, *p1 = p0 + DKMPC_NU, *p2 = p1 + DKMPC_NU;
+        for (j = 0; j < m; j++, r++) {
+            const dk_real *n = c->ko_n + 3 * (k * m + j);
+            dk_real *a = c->ko_A + (long)r * DKMPC_KO_NV;
+            if (!isfinite(c->ko_rhs[k * m + j])) return c->finite = 0;
+            for (u = 0; u < DKMPC_NU; u++) a[u] = -(n[0] * p0[u] + n[1] * p1[u] + n[2] * p2[u]);
+            c->ko_bu[DKMPC_KO_NV + r] = c->ko_rhs[k * m + j];
+        }
+    }
+    for (; r < DKMPC_KO_M; r++) { /* the slots no sphere takes this step: no row */
+        memset(c->ko_A + (long)r * DKMPC_KO_NV, 0, sizeof(dk_real) * DKMPC_NU);
+        c->ko_bu[DKMPC_KO_NV + r] = DAQP_INF;
+    }
+    c->solves_qp++;
+    if (daqp_update_ldp(DAQP_UPDATE_M | DAQP_UPDATE_v | DAQP_UPDATE_d, &c->ko_work, &c->ko_qp) < 0) return 0;
+    res.x = c->ko_x;
+    res.lam = c->ko_lam;
+    daqp_solve(&res, &c->ko_work);
+    c->qp_iterations = res.iter;
+    if (res.exitflag <= 0) return 0;
+    for (i = 0; i < DKMPC_KO_NV; i++)
+        if (!isfinite(c->ko_x[i])) return 0;
+    memcpy(y, c->ko_x, sizeof(dk_real) * DKMPC_NU);
+    matvec_p(dk_ko_rinv, y, DKMPC_NU, DKMPC_NU, U); /* U = R^-1 y */
+    for (i = 0; i < DKMPC_NU; i++) {
+        dk_real lo = dk_lb_sc[i % 4], hi = dk_ub_sc[i % 4], x = U[i];
+        if (!isfinite(x)) return 0;
+        U[i] = x > lo ? (x < hi ? x : hi) : lo;
+    }
+    return 1;
+}
+#endif
+
+int dkmpc_obstacle_slots(void) { return DKMPC_KO_SLOTS; }
+
+static int step(dkmpc_t *c, const dk_real *x, const dk_real *ref, int m, const dk_real *centers,
+                const dk_real *radii, dk_real *u) {
     dk_real *v = c->v, *z0 = c->zu, *U = c->zu + DKMPC_N;
     dk_real rows[2][DKMPC_DS], tx = 0.0, ty = 0.0, tyaw = 0.0, cs = 1.0, sn = 0.0;
     const dk_real *last;
     int i, k, feasible, status, have;
+    if (m < 0 || m > DKMPC_KO_SLOTS) return DKMPC_ERR_OBSTACLES;
+#if DKMPC_KO_SLOTS > 0
+    if (m > 0 && c->has_path) dkmpc_predict(c, c->ko_pred); /* the last plan's path, before this step's data */
+#else
+    (void)centers;
+    (void)radii;
+#endif
+    c->finite = 1;
     memcpy(c->s, x, sizeof(dk_real) * 12);
 #if DKMPC_OBSERVER
     for (i = 0; i < 4; i++) c->s[12 + i] = c->w[i];
@@ -810,6 +1039,9 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
     observe(c, c->s);
     feedforward(c);
     governor(c, c->s, c->wref);
+#if DKMPC_KO_SLOTS > 0 && DKMPC_KO_DEFLECT
+    if (m > 0) deflect(c->gref, m, centers, radii);
+#endif
     last = c->gref + 12 * DKMPC_H;
     memcpy(rows[0], c->s, sizeof(dk_real) * DKMPC_DS);
     memcpy(rows[1], last, sizeof(dk_real) * 12);
@@ -832,6 +1064,9 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
     c->origin[0] = c->s[0];
     c->origin[1] = c->s[1];
     c->origin[2] = c->s[5];
+#if DKMPC_KO_SLOTS > 0
+    for (i = 0; i < (DKMPC_H + 1) * m; i++) into_frame(centers + 3 * i, cs, sn, tx, ty, c->ko_c + 3 * i);
+#endif
     encode2(c, rows[0], rows[1], v, v + DKMPC_N);
     for (k = 1; k < DKMPC_H; k++) {
         const dk_real *r = c->gref + 12 * k;
@@ -874,12 +1109,22 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
         dk_real acc = c->rowval[i] + dk_pbox_off[i];
         feasible = acc <= dk_box_hi[i] && acc >= dk_box_lo[i];
     }
+#if DKMPC_KO_SLOTS > 0
+    if (m > 0) {
+        keep_out_rows(c, m, radii, z0, rows[0], cs, sn, tx, ty);
+        if (feasible) feasible = keeps_out(c, m, U);
+    }
+#endif
     c->qp_iterations = 0;
     if (feasible) {
         c->solves_unconstrained++;
         have = 1;
     } else {
+#if DKMPC_KO_SLOTS > 0
+        have = m > 0 ? solve_keep_out(c, m, z0, U) : solve_qp(c, z0, U);
+#else
         have = solve_qp(c, z0, U);
+#endif
     }
     if (have) {
         memcpy(c->plan, U, sizeof(dk_real) * DKMPC_NU);
@@ -918,7 +1163,19 @@ int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
     for (i = 0; i < 4; i++)
         if (u[i] <= dk_u_lo_tol[i] || u[i] >= dk_u_hi_tol[i]) c->paused = 1;
 #endif
+#if DKMPC_KO_SLOTS > 0
+    c->has_path = c->finite; /* a step whose QP data were not finite leaves no path (Python keeps the one before) */
+#endif
     return status;
+}
+
+int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u) {
+    return step(c, x, ref, 0, NULL, NULL, u);
+}
+
+int dkmpc_step_obstacles(dkmpc_t *c, const dk_real *x, const dk_real *ref, int m, const dk_real *centers,
+                         const dk_real *radii, dk_real *u) {
+    return step(c, x, ref, m, centers, radii, u);
 }
 
 void dkmpc_predict(const dkmpc_t *c, dk_real *pred) {

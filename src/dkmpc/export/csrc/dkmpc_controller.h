@@ -5,8 +5,9 @@
  * vx vy vz (m/s, world), p q r (rad/s, body)] and the reference window ((H+1) x 12, row-major,
  * row 0 = now) and gives the four rotor-speed commands [rad/s]. It runs the rotor observer of a
  * rotor-state model, the reference governor, the heading frame, the encoder, the condensed QP
- * (the unconstrained minimiser when it meets every limit, else DAQP) and the fallbacks (the
- * shifted previous plan, then hover), as the Python pilot does.
+ * (the unconstrained minimiser when it meets every limit, else DAQP), the keep-out rows of obstacles
+ * (an export of a preset with obstacle slots, DKMPC_KO_SLOTS > 0: dkmpc_step_obstacles) and the fallbacks
+ * (the shifted previous plan, then hover), as the Python pilot does.
  *
  * Memory: everything lives in a dkmpc_t the caller owns (static or on the stack, about
  * sizeof(dkmpc_t) bytes); dkmpc_init asks DAQP for its workspace once (malloc), dkmpc_step
@@ -29,6 +30,8 @@ extern "C" {
 #define DKMPC_OK 0
 #define DKMPC_FALLBACK_PLAN 1
 #define DKMPC_FALLBACK_HOVER 2
+/* dkmpc_step_obstacles given more spheres than the export's slots (DKMPC_KO_SLOTS): no command */
+#define DKMPC_ERR_OBSTACLES (-1)
 
 typedef struct {
     dk_real w[4];                 /* rotor observer: estimated rotor speeds [rad/s] */
@@ -70,6 +73,26 @@ typedef struct {
     DAQPProblem qp;
     DAQPWorkspace work;
     int ready;
+#if DKMPC_KO_SLOTS > 0
+    /* keep-out spheres (dkmpc.control.dkmpc.constraints.ObstacleKeepOut): the QP in whitened coordinates
+     * y = R U (dkmpc.control.dkmpc.obstacle_qp.WhitenedQP), its rows [R^-1; box rows; keep-out rows] */
+    int has_path;                 /* the last step left a prediction: the keep-out is linearised about it */
+    dk_real ko_pred[(DKMPC_H + 1) * 12];             /* that prediction (world frame) */
+    dk_real ko_c[(DKMPC_H + 1) * DKMPC_KO_SLOTS * 3]; /* this step's centres, in the model's frame */
+    dk_real ko_n[DKMPC_KO_ROWS * 3];                 /* the rows' unit normals, row k m + j */
+    dk_real ko_rhs[DKMPC_KO_ROWS];                   /* and right-hand sides */
+    dk_real ko_A[DKMPC_KO_M * DKMPC_KO_NV];
+    dk_real ko_f[DKMPC_KO_NV];
+    dk_real ko_bu[DKMPC_KO_NV + DKMPC_KO_M];
+    dk_real ko_bl[DKMPC_KO_NV + DKMPC_KO_M];
+    dk_real ko_x[DKMPC_KO_NV];
+    dk_real ko_lam[DKMPC_KO_NV + DKMPC_KO_M];
+    int ko_sense[DKMPC_KO_NV + DKMPC_KO_M];
+    DAQPProblem ko_qp;
+    DAQPWorkspace ko_work;
+    int ko_ready;
+#endif
+    int finite;                   /* the last step's QP data were finite (else it left no prediction) */
 } dkmpc_t;
 
 /* Set up (DAQP's workspace is allocated here, once). Returns 0, or DAQP's negative exit flag. */
@@ -78,6 +101,12 @@ int dkmpc_init(dkmpc_t *c);
 void dkmpc_reset(dkmpc_t *c);
 /* One step: x (12), ref ((H+1) x 12, row-major) -> u (4) [rad/s], inside the bounds. Returns a status. */
 int dkmpc_step(dkmpc_t *c, const dk_real *x, const dk_real *ref, dk_real *u);
+/* One step among m keep-out spheres: centres ((H+1) x m x 3, row-major, world frame, row 0 = now) [m] and
+ * radii (m, the vehicle's own included) [m]. m = 0 is dkmpc_step; m > DKMPC_KO_SLOTS returns DKMPC_ERR_OBSTACLES. */
+int dkmpc_step_obstacles(dkmpc_t *c, const dk_real *x, const dk_real *ref, int m, const dk_real *centers,
+                         const dk_real *radii, dk_real *u);
+/* The spheres an obstacle step takes at most (DKMPC_KO_SLOTS; 0: an export without keep-out rows). */
+int dkmpc_obstacle_slots(void);
 /* The predicted states ((H+1) x 12, world frame) along the current plan from the last step's state. */
 void dkmpc_predict(const dkmpc_t *c, dk_real *pred);
 /* Give DAQP's workspace back. */
