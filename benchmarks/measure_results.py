@@ -83,6 +83,12 @@ MEASUREMENTS = {
         ["dkmpc", "export", "--model", MODEL, "--horizon", "25", "--out", "{work}/export", "--verify", "--json"]
         + ["--force"],
     ),
+    "export_verify_obstacles": Measurement(
+        "export_verify_obstacles",
+        "C export with keep-out spheres",
+        ["dkmpc", "export", "--model", MODEL, "--horizon", "25", "--preset", "obstacles", "--out"]
+        + ["{work}/export-obstacles", "--verify", "--json", "--force"],
+    ),
     "batch_plant_step": Measurement(
         "batch_plant_step", "Batched plant", ["python", "benchmarks/batch_plant_step.py", "--json"]
     ),

@@ -359,7 +359,7 @@ def test_host_flags_come_from_cflags_where_it_is_set(monkeypatch):
     assert host_cflags() in (HOST_CFLAGS, None)
 
 
-def test_cli_export_verify_reports_the_differences_and_both_python_steps(tmp_path, daqp_root):
+def test_cli_export_verify_reports_the_differences_and_the_step_times(tmp_path, daqp_root):
     if compiler() is None or shutil.which("make") is None:
         pytest.skip("no C compiler or make on this machine")
     argv = ["export", "--model", str(shipped_model_path()), "--horizon", "3", "--out", str(tmp_path / "c")]
@@ -369,10 +369,9 @@ def test_cli_export_verify_reports_the_differences_and_both_python_steps(tmp_pat
     rep = json.loads(buf.getvalue())
     assert rep["states"] >= 1000 and rep["qp_steps"] > 0 and rep["status_mismatches"] == 0
     assert rep["max_rel_diff"] <= 1e-6
-    for key in ("c_median_us", "c_p99_us", "python_median_us", "python_numpy_median_us"):
+    for key in ("c_median_us", "c_p99_us", "python_median_us"):
         assert rep[key] > 0
     assert rep["python_over_c"] == pytest.approx(rep["python_median_us"] / rep["c_median_us"])
-    assert rep["python_numpy_over_c"] == pytest.approx(rep["python_numpy_median_us"] / rep["c_median_us"])
 
 
 def test_verify_says_where_the_c_step_disagrees_and_the_command_exits_3(monkeypatch, tmp_path, capsys):

@@ -56,8 +56,7 @@ def _export(args: argparse.Namespace) -> int:
         )
         print(
             f"  step time: C median {v['c_median_us']:.1f} us, p99 {v['c_p99_us']:.1f} us; Python median "
-            f"{v['python_median_us']:.1f} us, p99 {v['python_p99_us']:.1f} us (Python/C {v['python_over_c']:.1f}x; "
-            f"the NumPy reference step {v['python_numpy_median_us']:.1f} us, {v['python_numpy_over_c']:.1f}x); "
+            f"{v['python_median_us']:.1f} us, p99 {v['python_p99_us']:.1f} us (Python/C {v['python_over_c']:.1f}x); "
             f"{v['step_heap_allocations']} heap allocations in the C steps",
             file=sys.stdout,
         )

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -275,19 +275,15 @@ def preset_pilot(
     integral: bool = True,
     observer: bool = True,
     tilt_rad: float | None = None,
-    compiled: bool = True,
 ) -> Pilot:
     """DK-MPC as the experiments fly it: ``preset``'s config at ``horizon``, the estimator, the rotor
     feed-forward, the disturbance observer and the integral action (none of them for ``plain`` and
     ``paper``; no integral action with ``integral=False``, no observer with ``observer=False``).
     ``motor_tau_s`` defaults to the model's vehicle facts, else the vehicle's; ``tilt_rad``: the
-    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`); ``compiled=False``: NumPy
-    throughout (the step's ``compiled_step`` off)."""
+    envelope's tilt instead of the vehicle's own (:func:`dkmpc_settings`)."""
     if motor_tau_s is None:
         motor_tau_s = pilot_motor_tau_s(model, vehicle)
     cfg = dkmpc_config(model, horizon, preset, vehicle, overrides, tilt_rad)
-    if not compiled:
-        cfg = replace(cfg, compiled_step=False)
     if preset in ("plain", "paper"):
         return dkmpc_pilot(model, cfg, motor_tau_s)
     tilt = float(cfg.state_abs_max.get("roll", tilt_limit_rad(vehicle)))

@@ -152,8 +152,6 @@ def export_verify(r: Result, sf: Shortfalls) -> list[str]:
         ("Python step median / p99 / max [µs]", triple(v, ("python_median_us", "python_p99_us", "python_max_us"))),
         ("CPU p99, C / Python [µs]", _pair(v, "c_cpu_p99_us", "python_cpu_p99_us")),
         ("Python / C (medians)", ratio(v.get("python_over_c"))),
-        ("NumPy reference step median [µs]", us(v.get("python_numpy_median_us"))),
-        ("NumPy reference / C (medians)", ratio(v.get("python_numpy_over_c"))),
         ("heap allocations in the C steps", num(v.get("step_heap_allocations"), 0)),
         ("compiler, flags", f"{v.get('compiler')}, `{v.get('cflags')}`"),
         ("timed rounds (medians over them)", num(v.get("rounds"), 0)),

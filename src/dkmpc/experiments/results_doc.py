@@ -31,6 +31,7 @@ RENDER: dict[str, Callable[[Result, Shortfalls], list[str]]] = {
     "control_step": results_bench.control_step,
     "closed_loop_step": results_bench.closed_loop_step,
     "export_verify": results_bench.export_verify,
+    "export_verify_obstacles": results_bench.export_verify,
     "batch_plant_step": results_bench.batch_plant_step,
     "plant_step": results_bench.plant_step,
     "datagen": results_bench.datagen,

@@ -59,9 +59,9 @@ def run_export(
     vehicle = model.vehicle.vehicle if model.vehicle is not None else PELICAN
     tau = model.vehicle.motor_tau_s if model.vehicle is not None else vehicle.motor_tau_s
 
-    def flown(compiled: bool = True) -> Pilot:
-        """A new pilot as the experiments fly ``preset`` (``compiled=False``: its NumPy reference)."""
-        return preset_pilot(model, horizon, preset, vehicle, motor_tau_s=tau, compiled=compiled)
+    def flown() -> Pilot:
+        """A new pilot as the experiments fly ``preset``: the Python reference."""
+        return preset_pilot(model, horizon, preset, vehicle, motor_tau_s=tau)
 
     root = daqp_sources(daqp_src)
     desc = {"model": str(model_path), "preset": preset, "vehicle": vehicle.name}
@@ -91,16 +91,11 @@ def run_export(
         xs, refs = stack_flights(flights, horizon)
         obstacles = stack_obstacles(flights, horizon)
         pilot = flown()
-        numpy_pilot = flown(compiled=False)  # the NumPy reference of the Python pilot, timed on the same states
         ctrl = pilot_layers(recorder.controller).mpc
-        rounds, ref_rounds = [], []
-        for _ in range(VERIFY_ROUNDS):  # in turn, so that a slow phase of the machine falls on all three
+        rounds = []
+        for _ in range(VERIFY_ROUNDS):  # in turn, so that a slow phase of the machine falls on both
             c = replay_c(lib, xs, refs, obstacles)
             rounds.append(compare(c, replay_python(pilot, xs, refs, obstacles), ctrl.u_min, ctrl.u_max))
-            ref_rounds.append(compare(c, replay_python(numpy_pilot, xs, refs, obstacles), ctrl.u_min, ctrl.u_max))
     report["verify"] = {"scenarios": list(scenarios), "compiler": compiler(), "cflags": make_cflags(out_dir)}
     report["verify"].update(over_rounds(rounds))
-    ref = over_rounds(ref_rounds)
-    report["verify"]["python_numpy_median_us"] = ref["python_median_us"]
-    report["verify"]["python_numpy_over_c"] = ref["python_over_c"]
     return report

@@ -5,5 +5,5 @@
 (soft state limits, the governor, the envelope), ``qp`` (DAQP and OSQP), ``obstacle_qp`` (keep-out
 rows), ``feedforward`` (the rotor feed-forward), ``latent_mpc`` (the controller, the reference of the
 exported C step), ``step_data`` (its step without obstacles as maps of one vector: what the C export
-reads), ``general_kernels`` and ``encoder_kernel`` (its compiled calls), ``info`` (``control info``).
+reads), ``info`` (``control info``).
 """

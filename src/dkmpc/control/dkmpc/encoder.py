@@ -37,7 +37,7 @@ class FastEncoder:
         model: the latent model.
         max_rows: largest batch :meth:`encode` is called with.
 
-    Attributes (read by the compiled two-row encoder, :mod:`dkmpc.control.dkmpc.encoder_kernel`; not to be written):
+    Attributes (not to be written):
         trig: the state columns whose sin and cos the encoder input appends; trig_columns: the same as a slice
             where they are contiguous.
         hidden: the hidden layers as ``[W'; b']`` (bias row last; the input scaling folded into the first).

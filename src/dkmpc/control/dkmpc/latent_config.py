@@ -103,10 +103,9 @@ class LatentMPCConfig:
         max_obstacles: the QP for steps with 1..max_obstacles keep-out spheres is
             set up at construction, so the first step with obstacles sets nothing
             up (more spheres than that still fly: their QP is set up in that step).
-        compiled_step: the step's governor, deflection, keep-out normals and two-row encoding as
-            compiled calls (:mod:`dkmpc.control.dkmpc.general_kernels`, numba); ``False``: NumPy
-            throughout (the reference). The fast backend is the exported C step
-            (:mod:`dkmpc.export.backend`), not this class.
+
+    This class's controller is the NumPy reference; the fast backend is the exported C step
+    (:mod:`dkmpc.export.backend`).
     """
 
     horizon: int = 10
@@ -138,7 +137,6 @@ class LatentMPCConfig:
     limit_steps: int | None = None
     qp_iter_limit: int = 10000
     max_obstacles: int = 0
-    compiled_step: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:

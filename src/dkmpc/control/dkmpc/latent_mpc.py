@@ -47,11 +47,10 @@ from dkmpc.control.dkmpc.condensed import CondensedProblem, StageCost, accelerat
 from dkmpc.control.dkmpc.constraints import BoxRows, ObstacleKeepOut, StateBox, spread_steps
 from dkmpc.control.dkmpc.encoder import FastEncoder, WindowEncodings
 from dkmpc.control.dkmpc.frame import HeadingFrame, yaw_vector
-from dkmpc.control.dkmpc.general_kernels import StepKernels
 from dkmpc.control.dkmpc.info import qp_info
 from dkmpc.control.dkmpc.latent_config import LatentMPCConfig, resolve_model_constants
 from dkmpc.control.dkmpc.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
-from dkmpc.control.dkmpc.shaping import ReferenceGovernor
+from dkmpc.control.dkmpc.shaping import ReferenceGovernor, deflect_reference, govern_reference
 from dkmpc.control.dkmpc.step_data import StepData, step_data
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
@@ -126,7 +125,6 @@ class LatentMPC:
         #: the encoder on the hot path
         self.encoder = FastEncoder(model, max_rows=H + 2)
         self._ref_codes = WindowEncodings(self.encoder)
-        self._kernels = StepKernels(self.encoder, cfg.compiled_step)  # the general path's calls, compiled or NumPy
         self._z2, self._s2 = np.empty((2, n)), np.empty((2, ds))
         nU = NU * H
         self._zu = np.empty(n + nU)
@@ -143,7 +141,6 @@ class LatentMPC:
         self.reset()  # before the QPs are set up: nothing of a solve to forget yet
         for m in range(cfg.max_obstacles + 1):  # set up now, not in the first step a limit or a sphere binds
             self.layout(self.keep_out.row_count(m) if quad else 0)
-        self._kernels.warm_up(self.keep_out if quad else None, self.problem, self._vel)  # and the general path's
 
     # ---------------------------------------------------------------- set-up
     def layout(self, n_obstacle_rows: int) -> QPLayout:
@@ -244,9 +241,9 @@ class LatentMPC:
             )
         self._d = self._disturbance_in_frame(x)
         if self._gov_limits is not None:
-            ref = self._kernels.govern(x, ref, self._gov_limits)
+            ref = govern_reference(x, ref, self._gov_limits)
         if obstacles is not None and self.config.deflect_reference:
-            ref = self._kernels.deflect(ref, obstacles.centers_m, obstacles.radii_m, self.config.obstacle_margin_m)
+            ref = deflect_reference(ref, obstacles.centers_m, obstacles.radii_m, self.config.obstacle_margin_m)
         ref = ref[:, :ds]  # a 12-state model takes the 12 states of a 16-column reference
         path = self._path if obstacles is not None else None
         if path is not None and not isinstance(path, np.ndarray):  # the last plan's positions, computed now
@@ -278,7 +275,7 @@ class LatentMPC:
             s2[1, : sr.shape[1]] = sr[-1]
             if sr.shape[1] < self.state_dim:  # 12-column references of a rotor-state model: rotors at hover
                 s2[1, sr.shape[1] :] = self.u_hover
-            z2 = self._kernels.encode(s2, self._z2)
+            z2 = self.encoder.encode(s2, self._z2)
             m = pb.linear_map(sr.shape[1], self.u_hover)
             v = np.empty(m.shape[1])
             v[: 2 * n] = z2.reshape(-1)
@@ -324,9 +321,9 @@ class LatentMPC:
             if self._box is not None:
                 self._box.bounds(z0, lay.ub[: lay.n_box], self._d)
             if obstacles is not None and n_obs and s0 is not None:
-                ko, free, kd, kn = self.keep_out, self._keep_out_free, self._keep_out_dist, self._kernels.normals
+                ko, free, kd = self.keep_out, self._keep_out_free, self._keep_out_dist
                 shift = None if self._d is None or kd is None else kd @ self._d
-                nrm, lay.ub[lay.n_box :] = kn(ko, self.problem, self._vel, z0, obstacles, path, s0[:3], free, shift)
+                nrm, lay.ub[lay.n_box :] = ko.normals(self.problem, self._vel, z0, obstacles, path, s0[:3], free, shift)
         ok = math.isfinite(float(f @ f)) and (lay.m == 0 or bool(np.isfinite(lay.ub).all()))
         U = self._solve(lay, f, shortcut, nrm) if ok else None
         return self._finish(U, z0, ok)
