@@ -33,6 +33,7 @@ KINDS = {
     "control_step": "Time per control step",
     "closed_loop_step": "Step time in the closed loop",
     "export_verify": "C export",
+    "export_verify_obstacles": "C export with keep-out spheres",
     "batch_plant_step": "Batched plant",
     "plant_step": "Plant step",
     "datagen": "Data generation",
