@@ -213,6 +213,23 @@ def test_another_build_of_the_c_step_gives_the_same_commands(cflags, built, stat
     np.testing.assert_array_equal(other["status"], vector["status"])
 
 
+def test_daqp_is_compiled_for_the_controllers_target(built):
+    import subprocess
+
+    out, _ = built
+
+    def daqp_line(*args: str) -> str:
+        run = subprocess.run(
+            ["make", "-n", "-B", "-C", str(out), *args, "daqp/src/api.o"], capture_output=True, text=True
+        )
+        return run.stdout
+
+    assert "-mcpu=cortex-a72" in daqp_line("CFLAGS=-std=c99 -O2 -mcpu=cortex-a72")  # a cross build's target
+    assert "-march" not in daqp_line("CFLAGS=-std=c99 -O2")  # none named: the compiler's own
+    assert "-fassociative-math" in daqp_line()  # DAQP's own flags stay
+    assert "-march=x86-64" in daqp_line("DAQP_FLAGS=-O1 -march=x86-64")  # and can be given
+
+
 def test_example_program_builds_and_runs(built):
     import subprocess
 

@@ -9,8 +9,8 @@ in C (:class:`~dkmpc.export.c_controller.CController`, which runs the rotor obse
 The cache folder is ``<cache>/pilots/<hash>``, the hash of the numbers, the sources, the flags, the compiler
 and the CPU: a second pilot with the same numbers on the same kind of CPU loads the library built before, and
 a home shared by a cluster of other CPUs gets one build per CPU kind (``-march=native``). DAQP's objects are
-compiled once per compiler and reused by every build (its flags do not depend on the pilot), so a new pilot
-costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS` most recently used pilots.
+compiled once per compiler, target and CPU kind and reused by every build (its flags do not depend on the
+pilot), so a new pilot costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS` most recently used pilots.
 
 ``DKMPC_BACKEND`` picks: ``auto`` (default: C where it can be built and covers the pilot, else Python),
 ``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: an estimator other than
@@ -129,9 +129,11 @@ def _daqp_root() -> Path:
         raise
 
 
-def _daqp_objects() -> Path:
-    """Where DAQP's compiled objects are kept for reuse (per DAQP release and compiler)."""
-    tag = hashlib.sha256(f"{DAQP_VERSION}|{compiler()}".encode()).hexdigest()[:12]
+def _daqp_objects(flags: str) -> Path:
+    """Where DAQP's compiled objects are kept for reuse: per DAQP release, compiler, the target ``flags`` name
+    (the Makefile compiles DAQP for the controller's ``-march``) and CPU (``-march=native``: this kind's)."""
+    arch = " ".join(f for f in flags.split() if f.startswith(("-march=", "-mcpu=", "-mtune=")))
+    tag = hashlib.sha256(f"{DAQP_VERSION}|{compiler()}|{arch}|{cpu_identity()}".encode()).hexdigest()[:12]
     return cache_dir() / "daqp-objects" / tag
 
 
@@ -141,7 +143,7 @@ def _build(controller, motor_tau_s: float, folder: Path, flags: str) -> Path:
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".build-"))
     try:
         export_c(controller, motor_tau_s, tmp, _daqp_root())
-        objects = _daqp_objects()
+        objects = _daqp_objects(flags)
         if objects.is_dir():  # copied after the sources: newer, so make leaves them
             for o in objects.glob("*.o"):
                 shutil.copy(o, tmp / "daqp" / "src" / o.name)

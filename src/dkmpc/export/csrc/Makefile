@@ -6,8 +6,10 @@ CC ?= cc
 TUNE = -march=native -ffp-contract=fast
 NATIVE := $(shell $(CC) $(TUNE) -E -x c /dev/null >/dev/null 2>&1 && echo $(TUNE))
 CFLAGS ?= -std=c99 -O3 $(NATIVE) -Wall
-# DAQP's own build flags (as its Python package is compiled: the same arithmetic)
-DAQP_FLAGS = -O3 -fassociative-math -fno-signed-zeros -fno-trapping-math
+# DAQP's own build flags (as its Python package is compiled: the same arithmetic, no contraction), for the target
+# the controller's CFLAGS name (-march, -mcpu, -mtune: the host by default; a cross build's CFLAGS carry theirs)
+DAQP_ARCH = $(filter -march=% -mcpu=% -mtune=%,$(CFLAGS))
+DAQP_FLAGS ?= -O3 $(DAQP_ARCH) -fassociative-math -fno-signed-zeros -fno-trapping-math
 INC = -I. -Idaqp/include
 DAQP_OBJ = $(patsubst daqp/src/%.c,daqp/src/%.o,$(wildcard daqp/src/*.c))
 OBJ = dkmpc_controller.o dkmpc_data.o
