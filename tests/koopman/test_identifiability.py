@@ -41,6 +41,42 @@ def test_moment_gains_are_the_moments_the_rates_answer_with(measured):
         np.testing.assert_allclose(g, gain, rtol=0.03, atol=0.005)  # central differences of a first-order step
 
 
+def _trimmed_flights(n_flights=4, steps=2000, seed=1):
+    """Flights whose rates obey ``d omega = dt (M (w - trim_f) + D v - 2 omega)``: each flight holds its
+    attitude with its own rotor trim (motors of unequal efficiency), and forward flight's aerodynamic moment
+    ``D v`` is answered by rotor-speed differences ``K v`` that leave the rates alone on average."""
+    rng = np.random.default_rng(seed)
+    wh = np.full(4, PELICAN.hover_speed_rad_s)
+    M = moment_matrix(PELICAN, wh)
+    D = rng.normal(0.0, 2.0, (3, 3))
+    K = -np.linalg.pinv(M) @ D  # the onboard controller's answer to the aerodynamic moment
+    out = []
+    for i in range(n_flights):
+        trim = wh + rng.normal(0.0, 15.0, 4)
+        t = DT * np.arange(steps)
+        v = np.column_stack([np.sin(0.7 * t + i), np.cos(0.5 * t + 2 * i), 0.3 * np.sin(0.9 * t)])
+        w = trim + v @ K.T + rng.normal(0.0, 8.0, (steps, 4))
+        x = np.zeros((steps, 12))
+        x[:, 2], x[:, 6:9] = 1.0, v
+        for k in range(steps - 1):
+            x[k + 1, 9:12] = x[k, 9:12] + DT * (M @ (w[k] - trim) + D @ v[k] - 2.0 * x[k, 9:12])
+        out.append(Flight(t, x, w, w, {"name": f"f{i}"}))
+    return FlightSet(out, {})
+
+
+def test_moment_gains_see_past_each_flights_trim_and_the_aerodynamic_moments():
+    fs = _trimmed_flights()
+    np.testing.assert_allclose(moment_gains(fs, PELICAN), 1.0, rtol=0.03)
+    # the negative control: one hover for all flights and no velocity, the fit the gains were first read with
+    X = np.vstack([np.hstack([f.x[:-1, 9:12], f.rotor_speeds[:-1], np.ones((len(f) - 1, 1))]) for f in fs])
+    Y = np.vstack([np.diff(f.x[:, 9:12], axis=0) / DT for f in fs])
+    X[:, 3:7] -= np.median(X[:, 3:7], axis=0)
+    coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
+    P = moment_matrix(PELICAN, np.full(4, PELICAN.hover_speed_rad_s))
+    naive = np.einsum("ij,ij->i", coef[3:7].T, P) / np.einsum("ij,ij->i", P, P)
+    assert np.all(np.abs(naive - 1.0) > 0.2)
+
+
 def test_moment_mismatch_names_the_axes_that_disagree():
     assert moment_mismatch(_flights(1.0), PELICAN) == []  # the negative control: the profile's own moments
     (line,) = moment_mismatch(_flights(0.2), PELICAN, source="logs.npz")

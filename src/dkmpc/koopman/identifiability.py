@@ -7,10 +7,14 @@ unlike its profile. A model that inherits a moment a few times too small command
 differential thrust a vehicle with the profile's moments needs, and the vehicle flips
 (docs/REAL_FLIGHTS.md, "Flying it"). :func:`moment_gains` measures it before any training: a
 least-squares fit of the body rates' one-step change over ``dt`` (what a model's rate rows learn) on the
-body rates, the rotor speeds' deviation from their medians and a constant, over every flight, and each
-axis' fitted row projected on the profile's moment row at the data's hover
-(:func:`~dkmpc.koopman.physics_rows.moment_matrix`). Simulated flights of the profile's own vehicle under
-SE3 with rotor dither give 0.91-0.98 (docs/REAL_FLIGHTS.md); outside :data:`GAIN_RANGE`
+body rates, the rotor speeds, the velocity in the heading frame (the aerodynamic moments of forward
+flight, which the onboard controller answers with rotor-speed differences that turn nothing) and one
+constant per flight (its trim: motors of unequal efficiency hold the attitude with unequal speeds, a
+different trim per battery or payload; the moments are read off each flight's own variation); each axis'
+fitted row projected on the profile's moment row at the data's hover
+(:func:`~dkmpc.koopman.physics_rows.moment_matrix`). Without the trims and the velocity the Crazyflie
+logs' moments came out at a fifth (brushed) and half (payload) of what they give with them
+(docs/REAL_FLIGHTS.md). Outside :data:`GAIN_RANGE`
 :func:`moment_mismatch` says so. :func:`model_moment_gains` asks the same of a trained model, one predicted
 step from hover: what DK-MPC will invert (`dkmpc model info` prints it, the tasks warn before flying).
 """
@@ -34,14 +38,15 @@ AXES = ("roll", "pitch", "yaw")
 
 def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
     """``(3,)`` the logs' roll, pitch and yaw moment per rotor-speed difference over ``vehicle``'s (module
-    docstring), or ``None`` for fewer than :data:`MIN_SAMPLES` samples, inputs that are not rotor speeds, a
-    rotor speed that never changes or body rates that never do.
+    docstring: their trims and the velocity's aerodynamic moments apart), or ``None`` for fewer than
+    :data:`MIN_SAMPLES` samples, inputs that are not rotor speeds, a rotor speed that never changes or body
+    rates that never do.
     The rotor speeds are the measured ones where every flight has them, else the commands through the
     vehicle's motor lag."""
     if not len(fs) or str(fs.meta.get("input_unit", "")).startswith("normalised"):
         return None
     measured = all(f.rotor_speeds is not None for f in fs)
-    rows, targets = [], []
+    rows, targets, speeds = [], [], []
     for f in fs:
         if len(f) < 4:
             continue
@@ -50,20 +55,32 @@ def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
             if measured and f.rotor_speeds is not None
             else lagged_commands(f.u, f.dt_s, vehicle.motor_tau_s)
         )
+        x = f.x[:-1]
+        ok = np.all(np.isfinite(w), axis=1)
+        if ok.sum() < 2:
+            continue
         rates = f.x[:, 9:12]
-        rows.append(np.hstack([rates[:-1], w[:-1]]))
+        cy, sy = np.cos(x[:, 5]), np.sin(x[:, 5])
+        v_head = np.column_stack([cy * x[:, 6] + sy * x[:, 7], cy * x[:, 7] - sy * x[:, 6], x[:, 8]])
+        rows.append(np.hstack([x[:, 9:12], w[:-1], v_head]))
         targets.append((rates[1:] - rates[:-1]) / f.dt_s)
+        speeds.append(w[ok])
     if not rows:
         return None
-    X, Y = np.vstack(rows), np.vstack(targets)
+    # one constant per flight (its trim: the fit reads the moments off each flight's own variation)
+    own = np.zeros((sum(r.shape[0] for r in rows), len(rows)))
+    at = np.cumsum([0] + [r.shape[0] for r in rows])
+    for i in range(len(rows)):
+        own[at[i] : at[i + 1], i] = 1.0
+    X, Y = np.hstack([np.vstack(rows), own]), np.vstack(targets)
     ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
     X, Y = X[ok], Y[ok]
     if X.shape[0] < MIN_SAMPLES:
         return None
-    hover = np.median(X[:, 3:], axis=0)
-    if not np.all(hover > 0) or np.any(np.std(X[:, 3:], axis=0) < 1e-6 * hover) or np.all(np.std(Y, axis=0) == 0):
+    hover = np.median(np.vstack(speeds), axis=0)
+    if not np.all(hover > 0) or np.any(np.std(X[:, 3:7], axis=0) < 1e-6 * hover) or np.all(np.std(Y, axis=0) == 0):
         return None  # rotor speeds or body rates that never change: not a flight to judge the moments on
-    X = np.hstack([X[:, :3], X[:, 3:] - hover, np.ones((X.shape[0], 1))])
+    X[:, 3:7] -= hover
     coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
     return _per_axis(coef[3:7].T, moment_matrix(vehicle, hover))
 
