@@ -120,3 +120,34 @@ def test_pilot_layers_take_dkmpc_pilots_order_only(model):
     with pytest.raises(ConfigError, match="not dkmpc_pilot's"):
         pilot_layers(swapped)
     assert pilot_layers(mpc).integral is None
+
+
+def test_the_keep_out_rows_are_the_controllers_own(model):
+    from dkmpc.control.base import ObstacleWindow
+
+    assert LatentMPC(model, dkmpc_config(model, H, "default")).step_data.keep_out is None  # no obstacle slots
+    c = LatentMPC(model, dkmpc_config(model, H, "obstacles"))
+    ko = c.step_data.keep_out
+    assert ko is not None and ko.slots == 3 and ko.look == 1 and ko.deflect
+    rng = np.random.default_rng(2)
+    z0, U = rng.normal(size=c.n) * 0.1, rng.normal(size=4 * H) * 0.1
+    obs = ObstacleWindow(rng.normal(size=(H + 1, 2, 3)), np.array([0.3, 0.5]))
+    pos = np.array([0.1, -0.2, 1.0])
+    nrm, rhs = c.keep_out.normals(c.problem, [6, 7, 8], z0, obs, None, pos)
+    # the rows from the step data: free response, then the halfspace at the current position (no path yet)
+    fr = ko.free @ z0 + ko.free_offset
+    K = ko.steps.size
+    p_free = np.vstack([fr[: 3 * K].reshape(K, 3), fr[3 * (K - 1) : 3 * K] + ko.tau_s * fr[3 * K :]])
+    centres = np.vstack(
+        [obs.centers_m[ko.steps], (obs.centers_m[-1] + ko.tau_s * np.diff(obs.centers_m[-2:], axis=0) / c.dt_s)]
+    )
+    d = pos - centres
+    n = d / np.linalg.norm(d, axis=2, keepdims=True)
+    np.testing.assert_allclose(n, nrm, atol=1e-12)
+    mine = (np.einsum("kmi,kmi->km", n, p_free[:, None] - centres) - (obs.radii_m + ko.margin_m)).reshape(-1)
+    np.testing.assert_allclose(mine, rhs, atol=1e-10)
+    # the whitened rows give the same predicted positions as the plain ones
+    y = np.linalg.solve(ko.rinv, U)
+    np.testing.assert_allclose(ko.positions_white @ y, ko.positions @ U, atol=1e-9)
+    with pytest.raises(ValueError):
+        ko.rows[0, 0] = 1.0

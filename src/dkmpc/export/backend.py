@@ -10,7 +10,8 @@ The cache folder is ``<cache>/pilots/<hash>``, the hash of the numbers, the sour
 and the CPU: a second pilot with the same numbers on the same kind of CPU loads the library built before, and
 a home shared by a cluster of other CPUs gets one build per CPU kind (``-march=native``). DAQP's objects are
 compiled once per compiler, target and CPU kind and reused by every build (its flags do not depend on the
-pilot), so a new pilot costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS` most recently used pilots.
+pilot), so a new pilot costs the compilation of its own two files. The cache keeps the :data:`KEEP_PILOTS`
+most recently used pilots.
 
 ``DKMPC_BACKEND`` picks: ``auto`` (default: C where it can be built and covers the pilot, else Python),
 ``c`` (C or an error), ``python`` (the reference). Not covered, so flown in Python: an estimator other than

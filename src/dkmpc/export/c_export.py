@@ -174,7 +174,7 @@ def controller_arrays(
     if sd.dist is not None and not nd:
         live[sd.dist] = False
     vcols = np.flatnonzero(live) if live.any() else np.zeros(1, int)  # C99 has no empty arrays
-    ko_consts, ko_arrays = keep_out_arrays(ctrl, nd)
+    ko_consts, ko_arrays = keep_out_arrays(sd, int(cfg.max_obstacles), nd, lay.m)
     consts: dict[str, float | int | str] = {
         "DKMPC_H": H,
         "DKMPC_N": n,

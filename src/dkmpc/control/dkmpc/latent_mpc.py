@@ -51,7 +51,7 @@ from dkmpc.control.dkmpc.info import qp_info
 from dkmpc.control.dkmpc.latent_config import LatentMPCConfig, resolve_model_constants
 from dkmpc.control.dkmpc.obstacle_qp import QPLayout, WhitenedQP, Whitening, build_layout
 from dkmpc.control.dkmpc.shaping import ReferenceGovernor, deflect_reference, govern_reference
-from dkmpc.control.dkmpc.step_data import StepData, step_data
+from dkmpc.control.dkmpc.step_data import StepData, keep_out_data, step_data
 from dkmpc.errors import ConfigError
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.state import NU, NX, STATE_NAMES
@@ -160,14 +160,19 @@ class LatentMPC:
 
     @functools.cached_property
     def step_data(self) -> StepData | None:
-        """The step without obstacles as maps of one vector (:mod:`dkmpc.control.dkmpc.step_data`; built when
-        first asked: the C export reads it, the step does not), or ``None`` where it has no such form (not the
-        quadrotor's states, a latent stage cost, no unconstrained shortcut)."""
+        """The step as maps of one vector and, with obstacle slots, the keep-out's rows and QP
+        (:mod:`dkmpc.control.dkmpc.step_data`; built when first asked: the C export reads it, the step does
+        not), or ``None`` where it has no such form (not the quadrotor's states, a latent stage cost, no
+        unconstrained shortcut)."""
         cfg, ds = self.config, self.state_dim
         if not (cfg.unconstrained_shortcut and self._quad and ds in (NX, NX + NU) and self.problem.stage.on_states):
             return None
-        gov, model = self._gov_limits, self.model
-        return step_data(self.problem, self._box, model.heading_frame, self.u_hover, self.lb_u, self.ub_u, gov)
+        gov, model, slots = self._gov_limits, self.model, cfg.max_obstacles
+        ko = None
+        if slots > 0:
+            lay = self.layout(self.keep_out.row_count(slots))
+            ko = keep_out_data(self.keep_out, self.problem, self._vel, lay, slots, cfg.deflect_reference)
+        return step_data(self.problem, self._box, model.heading_frame, self.u_hover, self.lb_u, self.ub_u, gov, ko)
 
     @property
     def box(self) -> BoxRows | None:
