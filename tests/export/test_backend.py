@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from dkmpc.control.base import Measurement, ObstacleWindow
+from dkmpc.control.base import Measurement, ObstacleWindow, Status
 from dkmpc.control.presets import pilot_motor_tau_s, preset_pilot
 from dkmpc.errors import ConfigError
 from dkmpc.experiments.factories import DkmpcFactory
@@ -97,6 +97,16 @@ def test_the_c_pilot_flies_the_python_pilots_keep_out(model, can_build):
     blind = replay_python(_avoid(model), xs, refs)  # negative controls: no spheres, a wider margin
     wide = replay_python(_avoid(model, obstacle_margin_m=0.8), xs, refs, obstacles)
     assert np.abs(blind["u"] - c["u"]).max() > 1.0 and np.abs(wide["u"] - c["u"]).max() > 1.0
+    py_pilot = _avoid(model)
+    replay_python(py_pilot, xs, refs, obstacles)  # both pilots now as the replay left them
+    replay_python(flown, xs, refs, obstacles)
+    lost = ObstacleWindow(np.full((H + 1, 1, 3), np.nan), np.ones(1))  # a sphere that is not a number
+    a = flown.controller.compute(xs[-1], refs[-1], lost)
+    b = py_pilot.controller.compute(
+        np.concatenate([xs[-1], py_pilot.estimator.estimate(Measurement(xs[-1]))[12:]]), refs[-1], lost
+    )
+    assert a.status == b.status != Status.OK
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-6)
     too_many = ObstacleWindow(np.zeros((H + 1, 4, 3)), np.ones(4))
     with pytest.raises(ConfigError, match="at most 3 obstacles"):
         flown.controller.compute(xs[0], refs[0], too_many)

@@ -1112,13 +1112,17 @@ static int step(dkmpc_t *c, const dk_real *x, const dk_real *ref, int m, const d
 #if DKMPC_KO_SLOTS > 0
     if (m > 0) {
         keep_out_rows(c, m, radii, z0, rows[0], cs, sn, tx, ty);
-        if (feasible) feasible = keeps_out(c, m, U);
+        for (i = 0; i < (DKMPC_KO_K + DKMPC_KO_LOOK) * m; i++)
+            if (!isfinite(c->ko_rhs[i])) c->finite = 0; /* spheres that are not numbers: no solve, the fallbacks */
+        if (feasible) feasible = c->finite && keeps_out(c, m, U);
     }
 #endif
     c->qp_iterations = 0;
     if (feasible) {
         c->solves_unconstrained++;
         have = 1;
+    } else if (!c->finite) {
+        have = 0;
     } else {
 #if DKMPC_KO_SLOTS > 0
         have = m > 0 ? solve_keep_out(c, m, z0, U) : solve_qp(c, z0, U);
