@@ -8,6 +8,7 @@ An export of a model and a preset at a horizon is a folder::
     daqp/                     DAQP's C solver (src/, include/, LICENSE) from its PyPI sources
     example.c, Makefile       a small program and the build (``make``: libdkmpc.a and ./example)
     dkmpc_replay.c            the replay driver ``--verify`` loads (``make replay``)
+    replay_main.c             the same replay as a program on the target, from a file (``make replay_main``)
     export.json               what was exported (model, preset, horizon, sizes, coverage)
 
 The numbers are read off the Python controller itself (its condensed problem,
@@ -58,6 +59,7 @@ EXPORT_PATTERNS = (
     "dkmpc_params.h",
     "dkmpc_data.c",
     "dkmpc_replay.c",
+    "replay_main.c",
     "example.c",
     "Makefile",
     "export.json",
@@ -67,7 +69,7 @@ EXPORT_PATTERNS = (
 )
 _ACTIVATIONS = {"tanh": 0, "relu": 1, "elu": 2, "gelu_tanh": 3}
 #: The hand-written files of an export (``csrc/``), copied as they are.
-TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "example.c", "Makefile")
+TEMPLATES = ("dkmpc_controller.h", "dkmpc_controller.c", "dkmpc_replay.c", "replay_main.c", "example.c", "Makefile")
 
 
 @dataclass(frozen=True)

@@ -251,6 +251,39 @@ def replay_c(
     }
 
 
+def write_replay_steps(path: str | Path, xs: np.ndarray, refs: np.ndarray, obstacles: StepObstacles | None) -> Path:
+    """Write the steps for ``replay_main`` (an export's program that replays them on the target; the format in
+    ``csrc/replay_main.c``), little-endian."""
+    T, H1 = xs.shape[0], refs.shape[1]
+    slots = 1 if obstacles is None else max(1, obstacles.radii_m.shape[1])
+    le = np.dtype("<f8")
+    with open(path, "wb") as f:
+        f.write(np.array([T, H1 - 1, slots], dtype="<i4").tobytes())
+        for k in range(T):
+            m = 0 if obstacles is None else int(obstacles.counts[k])
+            centers, radii = np.zeros(H1 * slots * 3), np.zeros(slots)
+            if m and obstacles is not None:
+                centers[: H1 * m * 3] = obstacles.centers_m[k, :H1, :m].reshape(-1)
+                radii[:m] = obstacles.radii_m[k, :m]
+            f.write(np.asarray(xs[k], le).tobytes() + np.asarray(refs[k], le).tobytes())
+            f.write(np.array([m], "<i4").tobytes() + centers.astype(le).tobytes() + radii.astype(le).tobytes())
+    return Path(path)
+
+
+def read_replay_commands(path: str | Path, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(commands (T, 4) [rad/s], statuses (T,))`` that ``replay_main`` wrote.
+
+    Raises:
+        ExportError: a file of another length.
+    """
+    raw = Path(path).read_bytes()
+    rec = np.dtype([("u", "<f8", (4,)), ("status", "<i4")])
+    if len(raw) != steps * rec.itemsize:
+        raise ExportError(f"{path}: {len(raw)} bytes; expected {steps} steps of {rec.itemsize}")
+    out = np.frombuffer(raw, dtype=rec)
+    return out["u"].astype(float), out["status"].astype(int)
+
+
 def replay_python(
     pilot: Pilot, xs: np.ndarray, refs: np.ndarray, obstacles: StepObstacles | None = None
 ) -> dict[str, np.ndarray | list]:

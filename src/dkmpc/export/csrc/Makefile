@@ -28,6 +28,10 @@ libdkmpc.a: $(OBJ) $(DAQP_OBJ)
 example: example.c libdkmpc.a
 	$(CC) $(CFLAGS) $(INC) example.c libdkmpc.a -lm -o $@
 
+# recorded steps from a file through the controller, on the target itself (a cross build: LDFLAGS=-static)
+replay_main: replay_main.c libdkmpc.a
+	$(CC) $(CFLAGS) $(INC) replay_main.c libdkmpc.a -lm $(LDFLAGS) -o $@
+
 libdkmpc.so: $(OBJ) $(DAQP_OBJ)
 	$(CC) -shared $^ -lm -o $@
 
@@ -42,6 +46,6 @@ flags:
 	@echo $(CFLAGS)
 
 clean:
-	rm -f $(OBJ) $(DAQP_OBJ) libdkmpc.a libdkmpc.so libdkmpc_replay.so example
+	rm -f $(OBJ) $(DAQP_OBJ) libdkmpc.a libdkmpc.so libdkmpc_replay.so example replay_main
 
 .PHONY: all clean replay flags
