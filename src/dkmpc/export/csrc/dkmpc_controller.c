@@ -784,27 +784,35 @@ int dkmpc_horizon(void) { return DKMPC_H; }
 long dkmpc_qp_solves(const dkmpc_t *c) { return c->solves_qp; }
 
 /* DAQP on f = M v with the limit rows at z0; 1 with the solution in U (clipped to the bounds), else 0. */
-static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
+/* f = M v into c->f and the soft limits' row bounds b0 - E [z0; d] into bu (DKMPC_M of them); 0 (and the step
+ * not finite) where either is not a number */
+static int linear_term_and_limits(dkmpc_t *c, const dk_real *z0, dk_real *bu) {
     int i;
     dk_real ff = 0.0;
-    DAQPResult res;
     matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
     for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
+    if (!isfinite(ff)) return c->finite = 0;
+    if (DKMPC_M > 0) {
 #if DKMPC_DISTURBANCE
-    {
         dk_real zd[DKMPC_N + 3]; /* the rows move with the disturbance too: [E D] [z0; d] */
         memcpy(zd, z0, sizeof(dk_real) * DKMPC_N);
         memcpy(zd + DKMPC_N, c->d_frame, sizeof(dk_real) * 3);
         matvec_p(dk_E, zd, DKMPC_M, DKMPC_N + 3, c->rowval);
-    }
 #else
-    matvec_p(dk_E, z0, DKMPC_M, DKMPC_N, c->rowval);
+        matvec_p(dk_E, z0, DKMPC_M, DKMPC_N, c->rowval);
 #endif
-    for (i = 0; i < DKMPC_M; i++) {
-        c->bu[DKMPC_NV + i] = dk_b0[i] - c->rowval[i];
-        if (!isfinite(c->bu[DKMPC_NV + i])) return c->finite = 0;
     }
-    if (!isfinite(ff)) return c->finite = 0;
+    for (i = 0; i < DKMPC_M; i++) {
+        bu[i] = dk_b0[i] - c->rowval[i];
+        if (!isfinite(bu[i])) return c->finite = 0;
+    }
+    return 1;
+}
+
+static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
+    int i;
+    DAQPResult res;
+    if (!linear_term_and_limits(c, z0, c->bu + DKMPC_NV)) return 0;
     for (i = DKMPC_NU; i < DKMPC_NV; i++) c->f[i] = dk_f_slack[i - DKMPC_NU];
     c->solves_qp++;
     if (daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d, &c->work, &c->qp) < 0) return 0;
@@ -959,27 +967,10 @@ static int keeps_out(const dkmpc_t *c, int m, const dk_real *U) {
 /* DAQP on the whitened QP with this step's keep-out rows; 1 with the solution in U (clipped), else 0 */
 static int solve_keep_out(dkmpc_t *c, int m, const dk_real *z0, dk_real *U) {
     int i, k, j, r, u;
-    dk_real ff = 0.0, y[DKMPC_NU];
+    dk_real y[DKMPC_NU];
     DAQPResult res;
-    matvec_p(dk_M, c->vc, DKMPC_NU, DKMPC_NVC, c->f);
-    for (i = 0; i < DKMPC_NU; i++) ff += c->f[i] * c->f[i];
-    if (!isfinite(ff)) return c->finite = 0;
+    if (!linear_term_and_limits(c, z0, c->ko_bu + DKMPC_KO_NV + DKMPC_NU)) return 0;
     matvec_p(dk_ko_rinvt, c->f, DKMPC_NU, DKMPC_NU, c->ko_f); /* f in y: R^-T f */
-    if (DKMPC_M > 0) {
-#if DKMPC_DISTURBANCE
-        dk_real zd[DKMPC_N + 3];
-        memcpy(zd, z0, sizeof(dk_real) * DKMPC_N);
-        memcpy(zd + DKMPC_N, c->d_frame, sizeof(dk_real) * 3);
-        matvec_p(dk_E, zd, DKMPC_M, DKMPC_N + 3, c->rowval);
-#else
-        matvec_p(dk_E, z0, DKMPC_M, DKMPC_N, c->rowval);
-#endif
-    }
-    for (i = 0; i < DKMPC_M; i++) {
-        dk_real b = dk_b0[i] - c->rowval[i];
-        if (!isfinite(b)) return c->finite = 0;
-        c->ko_bu[DKMPC_KO_NV + DKMPC_NU + i] = b;
-    }
     r = DKMPC_NU + DKMPC_M; /* the first keep-out row */
     for (k = 0; k < KO_NT; k++) {
         const dk_real *p0 = dk_ko_posw + (long)3 * k * DKMPC_NU, *p1 = p0 + DKMPC_NU, *p2 = p1 + DKMPC_NU;
