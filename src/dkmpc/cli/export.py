@@ -43,8 +43,8 @@ def _export(args: argparse.Namespace) -> int:
         return status
     print(f"wrote the C controller (H = {report['horizon']}, preset {report['preset']!r}) to {report['out']}/")
     print(f"  build: make -C {report['out']}   (a C99 compiler and libm; DAQP {report['daqp_version']} inside)")
-    absent = ", ".join(report.get("not_covered", [])) or "-"
-    print(f"  covers: {', '.join(report['covers'])}; this pilot has no: {absent}")
+    absent = ", ".join(report.get("not_covered", []))
+    print(f"  covers: {', '.join(report['covers'])}" + (f" (the pilot has no {absent})" if absent else ""))
     v = report.get("verify")
     if mcu:
         _print_mcu(report)
