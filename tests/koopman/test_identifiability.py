@@ -130,3 +130,42 @@ def test_a_models_moments_are_read_one_step_from_hover(rotor_states):
         np.testing.assert_allclose(model_moment_gains(flipped), -1.0, atol=1e-3)  # the wrong sign
         assert model_moment_mismatch(flipped)
     assert model_moment_gains(dataclasses.replace(physics, vehicle=None)) is None
+
+
+def _vertical_flights(command_scale=1.0, n_flights=3, steps=1500, seed=2):
+    """Flights whose climb obeys the hover linearisation's thrust exactly, ``dvz = dt g (mean(w^2) / w_h^2 - 1)``,
+    with ``w`` the commands behind the motor lag; the logged commands' deviation from hover is ``command_scale``
+    times the true one (a command map that is off), the measured rotor speeds the true ones."""
+    rng = np.random.default_rng(seed)
+    wh = PELICAN.hover_speed_rad_s
+    alpha = 1.0 - np.exp(-DT / PELICAN.motor_tau_s)
+    out = []
+    for i in range(n_flights):
+        u = wh + np.cumsum(rng.normal(0.0, 2.0, (steps, 4)), axis=0) * 0.1 + rng.normal(0.0, 8.0, (steps, 4))
+        w = np.empty_like(u)
+        w[0] = u[0]
+        for k in range(steps - 1):
+            w[k + 1] = w[k] + alpha * (u[k] - w[k])
+        x = np.zeros((steps, 12))
+        x[:, 2] = 1.0
+        for k in range(steps - 1):
+            x[k + 1, 8] = x[k, 8] + DT * PELICAN.g_m_s2 * (np.mean(w[k] ** 2) / wh**2 - 1.0)
+        logged = wh + command_scale * (u - wh)
+        out.append(Flight(DT * np.arange(steps), x, logged, w, {"name": f"v{i}"}))
+    return FlightSet(out, {})
+
+
+def test_the_collective_gain_reads_the_climb_per_thrust_and_says_when_the_commands_miss_it():
+    from dkmpc.koopman.identifiability import collective_gain, collective_mismatch
+
+    good = _vertical_flights()
+    assert collective_gain(good, PELICAN, measured=True) == pytest.approx(1.0, rel=0.03)
+    assert collective_gain(good, PELICAN, measured=False) == pytest.approx(1.0, rel=0.03)
+    assert collective_mismatch(good, PELICAN) == []  # the negative control
+    off = _vertical_flights(command_scale=5.0)  # the commands swing five times what the rotors do
+    assert collective_gain(off, PELICAN, measured=False) == pytest.approx(0.2, rel=0.05)
+    assert collective_gain(off, PELICAN, measured=True) == pytest.approx(1.0, rel=0.03)
+    (line,) = collective_mismatch(off, PELICAN, source="logs.npz")
+    assert line.startswith("logs.npz: the vertical acceleration answers the commands") and "20 %" in line
+    assert "measured rotor speeds: 100 %" in line and "rotor_source=measured" in line
+    assert collective_gain(FlightSet([], {}), PELICAN, measured=False) is None

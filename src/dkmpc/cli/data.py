@@ -71,16 +71,18 @@ def _read(args: argparse.Namespace, path: str, *, allow_empty: bool = False) -> 
 
 def warn_vehicle(fs: Any, source: str | None = None, vehicle: Any = None) -> None:
     """One line on stderr per sign that the flights are not their vehicle's: ``meta["vehicle_check"]``, and
-    the moments the logs identify against ``vehicle``'s, else the vehicle the set names
-    (:func:`~dkmpc.koopman.identifiability.moment_mismatch`, added to ``meta["vehicle_check"]``)."""
+    the moments and the collective thrust the logs identify against ``vehicle``'s, else the vehicle the set names
+    (:func:`~dkmpc.koopman.identifiability.moment_mismatch`, :func:`~dkmpc.koopman.identifiability.collective_mismatch`,
+    added to ``meta["vehicle_check"]``)."""
     from dkmpc.data.loaders import stored_vehicle
-    from dkmpc.koopman.identifiability import moment_mismatch
+    from dkmpc.koopman.identifiability import collective_mismatch, moment_mismatch
 
     stored = fs.meta.get("vehicle")
     if vehicle is None and stored is not None:
         vehicle = stored_vehicle(stored, source or "data")
     if vehicle is not None:
-        fs.meta["vehicle_check"] = list(fs.meta.get("vehicle_check") or []) + moment_mismatch(fs, vehicle, source)
+        checks = moment_mismatch(fs, vehicle, source) + collective_mismatch(fs, vehicle, source)
+        fs.meta["vehicle_check"] = list(fs.meta.get("vehicle_check") or []) + checks
     for line in fs.meta.get("vehicle_check") or []:
         print(f"warning: {line}", file=sys.stderr)
 

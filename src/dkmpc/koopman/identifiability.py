@@ -36,6 +36,38 @@ MIN_SAMPLES = 200
 AXES = ("roll", "pitch", "yaw")
 
 
+def _speeds(f, vehicle: Vehicle, measured: bool) -> np.ndarray:
+    """A flight's rotor speeds: the measured ones, or its commands through ``vehicle``'s motor lag."""
+    if measured and f.rotor_speeds is not None:
+        return f.rotor_speeds
+    return lagged_commands(f.u, f.dt_s, vehicle.motor_tau_s)
+
+
+def _heading_velocity(x: np.ndarray) -> np.ndarray:
+    """``(T, 3)`` the velocity of states ``x (T, 12)`` in their heading frame."""
+    cy, sy = np.cos(x[:, 5]), np.sin(x[:, 5])
+    return np.column_stack([cy * x[:, 6] + sy * x[:, 7], cy * x[:, 7] - sy * x[:, 6], x[:, 8]])
+
+
+def _per_flight_fit(rows: list[np.ndarray], targets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(coefficients of the rows' columns, the finite samples' regressors)`` of a least-squares fit of
+    ``targets`` on ``rows`` and one constant per flight (each flight's trim: the fit reads its coefficients
+    off each flight's own variation); ``None`` for fewer than :data:`MIN_SAMPLES` finite samples."""
+    if not rows:
+        return None
+    own = np.zeros((sum(r.shape[0] for r in rows), len(rows)))
+    at = np.cumsum([0] + [r.shape[0] for r in rows])
+    for i in range(len(rows)):
+        own[at[i] : at[i + 1], i] = 1.0
+    X, Y = np.hstack([np.vstack(rows), own]), np.vstack(targets)
+    ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
+    X, Y = X[ok], Y[ok]
+    if X.shape[0] < MIN_SAMPLES or np.all(np.std(Y, axis=0) == 0):
+        return None
+    coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
+    return coef[: rows[0].shape[1]], X[:, : rows[0].shape[1]]
+
+
 def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
     """``(3,)`` the logs' roll, pitch and yaw moment per rotor-speed difference over ``vehicle``'s (module
     docstring: their trims and the velocity's aerodynamic moments apart), or ``None`` for fewer than
@@ -48,41 +80,50 @@ def moment_gains(fs: FlightSet, vehicle: Vehicle) -> np.ndarray | None:
     measured = all(f.rotor_speeds is not None for f in fs)
     rows, targets, speeds = [], [], []
     for f in fs:
-        if len(f) < 4:
+        w = _speeds(f, vehicle, measured)
+        if len(f) < 4 or np.sum(np.all(np.isfinite(w), axis=1)) < 2:
             continue
-        w = (
-            f.rotor_speeds
-            if measured and f.rotor_speeds is not None
-            else lagged_commands(f.u, f.dt_s, vehicle.motor_tau_s)
-        )
         x = f.x[:-1]
-        ok = np.all(np.isfinite(w), axis=1)
-        if ok.sum() < 2:
-            continue
-        rates = f.x[:, 9:12]
-        cy, sy = np.cos(x[:, 5]), np.sin(x[:, 5])
-        v_head = np.column_stack([cy * x[:, 6] + sy * x[:, 7], cy * x[:, 7] - sy * x[:, 6], x[:, 8]])
-        rows.append(np.hstack([x[:, 9:12], w[:-1], v_head]))
-        targets.append((rates[1:] - rates[:-1]) / f.dt_s)
-        speeds.append(w[ok])
-    if not rows:
-        return None
-    # one constant per flight (its trim: the fit reads the moments off each flight's own variation)
-    own = np.zeros((sum(r.shape[0] for r in rows), len(rows)))
-    at = np.cumsum([0] + [r.shape[0] for r in rows])
-    for i in range(len(rows)):
-        own[at[i] : at[i + 1], i] = 1.0
-    X, Y = np.hstack([np.vstack(rows), own]), np.vstack(targets)
-    ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
-    X, Y = X[ok], Y[ok]
-    if X.shape[0] < MIN_SAMPLES:
+        rows.append(np.hstack([x[:, 9:12], w[:-1], _heading_velocity(x)]))
+        targets.append(np.diff(f.x[:, 9:12], axis=0) / f.dt_s)
+        speeds.append(w[np.all(np.isfinite(w), axis=1)])
+    if not speeds:
         return None
     hover = np.median(np.vstack(speeds), axis=0)
-    if not np.all(hover > 0) or np.any(np.std(X[:, 3:7], axis=0) < 1e-6 * hover) or np.all(np.std(Y, axis=0) == 0):
+    for r in rows:
+        r[:, 3:7] -= hover
+    fit = _per_flight_fit(rows, targets)
+    if fit is None or not np.all(hover > 0) or np.any(np.std(fit[1][:, 3:7], axis=0) < 1e-6 * hover):
         return None  # rotor speeds or body rates that never change: not a flight to judge the moments on
-    X[:, 3:7] -= hover
-    coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
-    return _per_axis(coef[3:7].T, moment_matrix(vehicle, hover))
+    return _per_axis(fit[0][3:7].T, moment_matrix(vehicle, hover))
+
+
+def collective_gain(fs: FlightSet, vehicle: Vehicle, measured: bool) -> float | None:
+    """The logs' vertical acceleration per collective thrust over the hover linearisation's: a least-squares
+    fit of ``vz``'s one-step change on ``mean(w^2) cos(roll) cos(pitch)``, the heading-frame velocity and one
+    constant per flight, over ``g / mean(w_h^2)`` (``w_h`` the rotor speeds' median, where they carry the
+    weight). ``measured``: the measured rotor speeds (``None`` where a flight has none), else the commands
+    through ``vehicle``'s motor lag, as a model trains on them. ``None`` for too few samples or normalised
+    inputs."""
+    if not len(fs) or str(fs.meta.get("input_unit", "")).startswith("normalised"):
+        return None
+    if measured and not all(f.rotor_speeds is not None for f in fs):
+        return None
+    rows, targets, speeds = [], [], []
+    for f in fs:
+        w = _speeds(f, vehicle, measured)
+        if len(f) < 4:
+            continue
+        x = f.x[:-1]
+        thrust = np.mean(w[:-1] ** 2, axis=1) * np.cos(x[:, 3]) * np.cos(x[:, 4])
+        rows.append(np.column_stack([thrust, _heading_velocity(x)]))
+        targets.append(np.diff(f.x[:, 8])[:, None] / f.dt_s)
+        speeds.append(w[np.all(np.isfinite(w), axis=1)])
+    fit = _per_flight_fit(rows, targets)
+    if fit is None or not speeds or np.std(fit[1][:, 0]) == 0:
+        return None
+    w2_hover = float(np.mean(np.median(np.vstack(speeds), axis=0) ** 2))
+    return float(fit[0][0, 0] / (vehicle.g_m_s2 / w2_hover))
 
 
 def _per_axis(fitted: np.ndarray, profile: np.ndarray) -> np.ndarray:
@@ -111,6 +152,24 @@ def moment_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = None) 
         f"fit of the angular accelerations; {lo:g}-{hi:g}x agrees): feedback in the logs hides the moments, or "
         "the vehicle's geometry, inertia or command map differ; a model learned from them may command the wrong "
         f"differential thrust on a vehicle with {vehicle.name}'s moments (docs/REAL_FLIGHTS.md, 'Flying it')"
+    ]
+
+
+def collective_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = None) -> list[str]:
+    """One line where :func:`collective_gain` of the commands (what a model trains on by default) lies outside
+    :data:`GAIN_RANGE`, with the measured rotor speeds' beside it where the logs have them; else none."""
+    cmd = collective_gain(fs, vehicle, measured=False)
+    lo, hi = GAIN_RANGE
+    if cmd is None or lo <= cmd <= hi:
+        return []
+    meas = collective_gain(fs, vehicle, measured=True)
+    where = f"{source}: " if source else ""
+    seen = "" if meas is None else f" (the measured rotor speeds: {100 * meas:.0f} %)"
+    hint = " `--set rotor_source=measured` trains on those." if meas is not None and lo <= meas <= hi else ""
+    return [
+        f"{where}the vertical acceleration answers the commands (through {vehicle.name}'s command map and motor "
+        f"lag) with {100 * cmd:.0f} % of the collective thrust of the hover linearisation{seen}; {lo:g}-{hi:g}x "
+        f"agrees: a model trained on the commands learns that collective, and DK-MPC inverts it.{hint}"
     ]
 
 
