@@ -16,7 +16,7 @@ from dkmpc.export.backend import backend_mode, compiled_pilot
 from dkmpc.export.c_controller import CController
 from dkmpc.export.daqp_source import ExportError, daqp_sources
 from dkmpc.export.replay import record_flight
-from dkmpc.export.verify import compiler, replay_python, stack_flights, stack_obstacles
+from dkmpc.export.verify import StepObstacles, compiler, replay_python, stack_flights, stack_obstacles
 from dkmpc.koopman.io import load_numpy_model
 from dkmpc.plant.profiles import PELICAN
 
@@ -110,6 +110,32 @@ def test_the_c_pilot_flies_the_python_pilots_keep_out(model, can_build):
     too_many = ObstacleWindow(np.zeros((H + 1, 4, 3)), np.ones(4))
     with pytest.raises(ConfigError, match="at most 3 obstacles"):
         flown.controller.compute(xs[0], refs[0], too_many)
+
+
+def test_the_c_keep_out_follows_the_python_one_as_the_spheres_come_and_go(model, can_build):
+    """Steps with 0, 1, 2 and 3 spheres in turn: the C step's empty slots and the Python step's layout per count
+    give the same commands."""
+    flown, _ = compiled_pilot(_avoid(model), PELICAN.motor_tau_s, "c", obstacles=True)
+    rec = _avoid(model)
+    fl = record_flight("avoid_crossing", rec, PELICAN, max_steps=500)
+    xs, refs = stack_flights([fl], H)
+    base = stack_obstacles([fl], H)
+    assert base is not None
+    rng = np.random.default_rng(3)
+    T, slots = xs.shape[0], 3
+    counts = np.repeat(rng.integers(0, slots + 1, T // 20 + 1), 20)[:T].astype(np.intc)
+    centers = np.zeros((T, H + 1, slots, 3))
+    radii = np.zeros((T, slots))
+    m0 = base.radii_m.shape[1]
+    for j in range(slots):  # the flight's own spheres, then copies of them moved aside
+        centers[:, :, j] = base.centers_m[:, :, j % m0] + np.array([0.0, 0.6 * (j // m0), 0.3 * (j // m0)])
+        radii[:, j] = base.radii_m[:, j % m0]
+    mixed = StepObstacles(counts, centers, radii)
+    c, py = replay_python(flown, xs, refs, mixed), replay_python(_avoid(model), xs, refs, mixed)
+    assert set(counts.tolist()) == {0, 1, 2, 3} and c["status"] == py["status"]
+    np.testing.assert_allclose(c["u"], py["u"], rtol=0, atol=1e-6)
+    same = replay_python(_avoid(model), xs, refs, base)  # negative control: the flight's own spheres only
+    assert np.abs(same["u"] - c["u"]).max() > 1.0
 
 
 def test_obstacles_for_a_pilot_without_slots_stay_in_python(model, can_build):
