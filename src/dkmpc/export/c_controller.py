@@ -66,14 +66,18 @@ class CController:
         lib.dkmpc_qp_solves.restype = ctypes.c_long
         lib.dkmpc_qp_solves.argtypes = [ctypes.c_void_p]
         self._pred = np.zeros((self._h + 1, NX))
-        lib.dkmpc_obstacle_slots.restype = ctypes.c_int
-        self.obstacle_slots = int(lib.dkmpc_obstacle_slots())
+        slots = getattr(lib, "dkmpc_obstacle_slots", None)  # an export from before the keep-out was in C: none
+        if slots is not None:
+            slots.restype = ctypes.c_int
+        #: the keep-out spheres a step takes at most (the export's preset's ``max_obstacles``; 0: none)
+        self.obstacle_slots = 0 if slots is None else int(slots())
         if self.obstacle_slots:
             lib.dkmpc_step_obstacles.restype = ctypes.c_int
             vp = ctypes.c_void_p
             lib.dkmpc_step_obstacles.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp]
             self._centers = np.zeros((self._h + 1) * self.obstacle_slots * 3)
             self._radii = np.zeros(self.obstacle_slots)
+            self._obs_args = (self._centers.ctypes.data, self._radii.ctypes.data)  # taken once, as _args
             self._step_obs = lib.dkmpc_step_obstacles
         self._steps = 0  # steps taken: a result's prediction is read before the next one (_Prediction)
 
@@ -123,7 +127,7 @@ class CController:
             self._centers[: (self._h + 1) * m * 3] = obstacles.centers_m.reshape(-1)
             self._radii[:m] = obstacles.radii_m
             p, xa, ra, ua = self._args
-            status = self._step_obs(p, xa, ra, m, self._centers.ctypes.data, self._radii.ctypes.data, ua)
+            status = self._step_obs(p, xa, ra, m, *self._obs_args, ua)
         else:
             status = self._step(*self._args)
         self._steps += 1
