@@ -33,7 +33,7 @@ from dkmpc.export.replay import RecordedFlight
 #: ``obstacles`` preset) replays :data:`OBSTACLE_SCENARIOS` after them.
 VERIFY_SCENARIOS = ("raw_steps", "fast_circle", "fast_figure_eight", "moving_target", "wind_circle")
 OBSTACLE_SCENARIOS = ("avoid_crossing", "avoid_head_on")
-#: Rounds of the timed replays (C, Python, the NumPy reference, in turn): each time the report gives is
+#: Rounds of the timed replays (C and Python, in turn): each time the report gives is
 #: the median over the rounds of that round's number, so a slow phase of a shared machine moves one
 #: round, not the ratio.
 VERIFY_ROUNDS = 5
@@ -144,6 +144,7 @@ def run_make(cmd: list[str], what: str, timeout_s: float) -> None:
 
 
 def stack_flights(flights: list[RecordedFlight], horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(xs (T, 12), refs (T, H+1, 12))``: the flights' steps back to back, their windows cut to ``horizon``."""
     xs = np.concatenate([f.x for f in flights])
     refs = np.concatenate([f.refs[:, : horizon + 1] for f in flights])
     return np.ascontiguousarray(xs), np.ascontiguousarray(refs)
