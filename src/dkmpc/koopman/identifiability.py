@@ -1,4 +1,4 @@
-"""What a flight set says of its vehicle's moments: the body rates' answer to the rotor speeds, against the profile's.
+"""What a flight set says of its vehicle's input paths: the moments and the collective thrust, against the profile's.
 
 A model learned from logs takes its input paths from them, and a controller inverts those paths. Logs can
 fail to carry them: an onboard controller that makes the rotor-speed differences follow the rate errors
@@ -15,15 +15,18 @@ fitted row projected on the profile's moment row at the data's hover
 (:func:`~dkmpc.koopman.physics_rows.moment_matrix`). Without the trims and the velocity the Crazyflie
 logs' moments came out at a fifth (brushed) and half (payload) of what they give with them
 (docs/REAL_FLIGHTS.md). Outside :data:`GAIN_RANGE`
-:func:`moment_mismatch` says so. :func:`model_moment_gains` asks the same of a trained model, one predicted
-step from hover: what DK-MPC will invert (`dkmpc model info` prints it, the tasks warn before flying).
+:func:`moment_mismatch` says so. :func:`collective_gain` reads the climb's answer to the collective thrust the
+same way, from the measured rotor speeds or from the commands a model trains on (:func:`collective_mismatch`:
+where the commands, through the vehicle's command map, miss it). :func:`model_moment_gains` asks the moments of
+a trained model, one predicted step from hover: what DK-MPC will invert (`dkmpc model info` prints it, the
+tasks warn before flying).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dkmpc.data.flight import FlightSet
+from dkmpc.data.flight import Flight, FlightSet
 from dkmpc.koopman.numpy_model import NumpyKoopman
 from dkmpc.koopman.physics_rows import moment_matrix
 from dkmpc.koopman.rotors import lagged_commands
@@ -36,7 +39,7 @@ MIN_SAMPLES = 200
 AXES = ("roll", "pitch", "yaw")
 
 
-def _speeds(f, vehicle: Vehicle, measured: bool) -> np.ndarray:
+def _speeds(f: Flight, vehicle: Vehicle, measured: bool) -> np.ndarray:
     """A flight's rotor speeds: the measured ones, or its commands through ``vehicle``'s motor lag."""
     if measured and f.rotor_speeds is not None:
         return f.rotor_speeds
