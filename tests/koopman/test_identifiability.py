@@ -136,16 +136,14 @@ def _vertical_flights(command_scale=1.0, n_flights=3, steps=1500, seed=2):
     """Flights whose climb obeys the hover linearisation's thrust exactly, ``dvz = dt g (mean(w^2) / w_h^2 - 1)``,
     with ``w`` the commands behind the motor lag; the logged commands' deviation from hover is ``command_scale``
     times the true one (a command map that is off), the measured rotor speeds the true ones."""
+    from dkmpc.koopman.rotors import lagged_commands
+
     rng = np.random.default_rng(seed)
     wh = PELICAN.hover_speed_rad_s
-    alpha = 1.0 - np.exp(-DT / PELICAN.motor_tau_s)
     out = []
     for i in range(n_flights):
         u = wh + np.cumsum(rng.normal(0.0, 2.0, (steps, 4)), axis=0) * 0.1 + rng.normal(0.0, 8.0, (steps, 4))
-        w = np.empty_like(u)
-        w[0] = u[0]
-        for k in range(steps - 1):
-            w[k + 1] = w[k] + alpha * (u[k] - w[k])
+        w = lagged_commands(u, DT, PELICAN.motor_tau_s)
         x = np.zeros((steps, 12))
         x[:, 2] = 1.0
         for k in range(steps - 1):
