@@ -79,5 +79,5 @@ def test_an_aarch64_cross_build_flies_the_same_commands(exported, tmp_path):
     u, status = _run(arm, steps, n, [qemu], flags)
     assert [C_STATUS[int(s)] for s in status] == py["status"]
     np.testing.assert_allclose(u, py["u"], rtol=0, atol=1e-6)
-    made = subprocess.run(["file", str(arm / "replay_main")], capture_output=True, text=True).stdout
-    assert "aarch64" in made or "ARM" in made  # the program run was the cross build
+    head = (arm / "replay_main").read_bytes()[:20]
+    assert head[:4] == b"\x7fELF" and int.from_bytes(head[18:20], "little") == 183  # EM_AARCH64: the cross build ran
