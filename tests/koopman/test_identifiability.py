@@ -167,3 +167,22 @@ def test_the_collective_gain_reads_the_climb_per_thrust_and_says_when_the_comman
     assert line.startswith("logs.npz: the vertical acceleration answers the commands") and "20 %" in line
     assert "measured rotor speeds: 100 %" in line and "rotor_source=measured" in line
     assert collective_gain(FlightSet([], {}), PELICAN, measured=False) is None
+
+
+def test_data_info_says_what_the_logs_identify_of_the_input_paths(tmp_path, capsys):
+    import json
+
+    from dkmpc.cli import main
+
+    fs = _flights(0.2)
+    fs.meta["vehicle"] = PELICAN.to_dict()
+    path = fs.save(tmp_path / "weak.npz")
+    assert main(["data", "info", str(path), "--json"]) == 0
+    paths = json.loads(capsys.readouterr().out)["input_paths"]
+    assert paths["vehicle"] == "pelican"
+    np.testing.assert_allclose(paths["moments"], 0.2, rtol=0.03, atol=0.005)
+    assert main(["data", "info", str(path)]) == 0
+    assert "input paths  moments roll 20 %, pitch 20 %, yaw 20 % of pelican's" in capsys.readouterr().out
+    bare = _flights(1.0)  # no vehicle named: nothing judged
+    assert main(["data", "info", str(bare.save(tmp_path / "bare.npz")), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["input_paths"] is None

@@ -128,11 +128,52 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def input_paths(fs: Any) -> dict[str, Any] | None:
+    """What the flights identify of their vehicle's input paths, against the vehicle they name
+    (:mod:`dkmpc.koopman.identifiability`): ``{"vehicle", "moments" (roll, pitch, yaw over the vehicle's, or
+    ``None``), "collective_measured", "collective_commands" (over the hover linearisation's, or ``None``)}``;
+    ``None`` for a set that names no vehicle or holds no flights."""
+    from dkmpc.data.loaders import stored_vehicle
+    from dkmpc.koopman.identifiability import collective_gain, moment_gains
+
+    stored = fs.meta.get("vehicle")
+    if stored is None or not len(fs):
+        return None
+    vehicle = stored_vehicle(stored, "data")
+    gains = moment_gains(fs, vehicle)
+    return {
+        "vehicle": vehicle.name,
+        "moments": None if gains is None else [float(g) for g in gains],
+        "collective_measured": collective_gain(fs, vehicle, measured=True),
+        "collective_commands": collective_gain(fs, vehicle, measured=False),
+    }
+
+
+def _paths_line(paths: dict[str, Any]) -> str | None:
+    """The human line of :func:`input_paths` (``None`` where nothing was judged)."""
+    said = []
+    if paths["moments"] is not None:
+        axes = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(("roll", "pitch", "yaw"), paths["moments"]))
+        said.append(f"moments {axes} of {paths['vehicle']}'s")
+    col = [(k, paths[f"collective_{k}"]) for k in ("measured", "commands") if paths[f"collective_{k}"] is not None]
+    if col:
+        said.append(
+            "collective " + ", ".join(f"{100 * g:.0f} % ({k})" for k, g in col) + " of the hover linearisation's"
+        )
+    return f"  input paths  {'; '.join(said)}" if said else None
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     fmt = "csv-mapped" if args.mapping else flight_format(args.file)
     fs = _read(args, args.file, allow_empty=True)
     info = summarize(fs, fmt, str(args.file))
-    print(json.dumps(info) if args.json else _human(info))
+    info["input_paths"] = input_paths(fs)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    text = _human(info)
+    line = None if info["input_paths"] is None or info.get("empty_reason") else _paths_line(info["input_paths"])
+    print(text if line is None else f"{text}\n{line}")
     return 0
 
 
