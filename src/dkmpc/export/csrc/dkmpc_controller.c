@@ -809,25 +809,39 @@ static int linear_term_and_limits(dkmpc_t *c, const dk_real *z0, dk_real *bu) {
     return 1;
 }
 
-static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
+/* DAQP on qp after the parts in mask changed: 1 with a finite solution x (n entries), else 0 */
+static int run_daqp(dkmpc_t *c, DAQPWorkspace *work, DAQPProblem *qp, int mask, dk_real *x, dk_real *lam, int n) {
     int i;
     DAQPResult res;
-    if (!linear_term_and_limits(c, z0, c->bu + DKMPC_NV)) return 0;
-    for (i = DKMPC_NU; i < DKMPC_NV; i++) c->f[i] = dk_f_slack[i - DKMPC_NU];
     c->solves_qp++;
-    if (daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d, &c->work, &c->qp) < 0) return 0;
-    res.x = c->x_qp;
-    res.lam = c->lam;
-    daqp_solve(&res, &c->work);
+    if (daqp_update_ldp(mask, work, qp) < 0) return 0;
+    res.x = x;
+    res.lam = lam;
+    daqp_solve(&res, work);
     c->qp_iterations = res.iter;
     if (res.exitflag <= 0) return 0;
-    for (i = 0; i < DKMPC_NV; i++)
-        if (!isfinite(c->x_qp[i])) return 0;
+    for (i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+/* the plan x (4H scaled inputs) clipped into the input bounds, into U (x may be U); 0 where x is not finite */
+static int clip_plan(const dk_real *x, dk_real *U) {
+    int i;
     for (i = 0; i < DKMPC_NU; i++) {
-        dk_real lo = dk_lb_sc[i % 4], hi = dk_ub_sc[i % 4], x = c->x_qp[i];
-        U[i] = x > lo ? (x < hi ? x : hi) : lo;
+        dk_real lo = dk_lb_sc[i % 4], hi = dk_ub_sc[i % 4], v = x[i];
+        if (!isfinite(v)) return 0;
+        U[i] = v > lo ? (v < hi ? v : hi) : lo;
     }
     return 1;
+}
+
+static int solve_qp(dkmpc_t *c, const dk_real *z0, dk_real *U) {
+    int i;
+    if (!linear_term_and_limits(c, z0, c->bu + DKMPC_NV)) return 0;
+    for (i = DKMPC_NU; i < DKMPC_NV; i++) c->f[i] = dk_f_slack[i - DKMPC_NU];
+    if (!run_daqp(c, &c->work, &c->qp, DAQP_UPDATE_v | DAQP_UPDATE_d, c->x_qp, c->lam, DKMPC_NV)) return 0;
+    return clip_plan(c->x_qp, U);
 }
 
 /*
@@ -966,9 +980,7 @@ static int keeps_out(const dkmpc_t *c, int m, const dk_real *U) {
 
 /* DAQP on the whitened QP with this step's keep-out rows; 1 with the solution in U (clipped), else 0 */
 static int solve_keep_out(dkmpc_t *c, int m, const dk_real *z0, dk_real *U) {
-    int i, k, j, r, u;
-    dk_real y[DKMPC_NU];
-    DAQPResult res;
+    int k, j, r, u;
     if (!linear_term_and_limits(c, z0, c->ko_bu + DKMPC_KO_NV + DKMPC_NU)) return 0;
     matvec_p(dk_ko_rinvt, c->f, DKMPC_NU, DKMPC_NU, c->ko_f); /* f in y: R^-T f */
     r = DKMPC_NU + DKMPC_M; /* the first keep-out row */
@@ -986,23 +998,11 @@ static int solve_keep_out(dkmpc_t *c, int m, const dk_real *z0, dk_real *U) {
         memset(c->ko_A + (long)r * DKMPC_KO_NV, 0, sizeof(dk_real) * DKMPC_NU);
         c->ko_bu[DKMPC_KO_NV + r] = DAQP_INF;
     }
-    c->solves_qp++;
-    if (daqp_update_ldp(DAQP_UPDATE_M | DAQP_UPDATE_v | DAQP_UPDATE_d, &c->ko_work, &c->ko_qp) < 0) return 0;
-    res.x = c->ko_x;
-    res.lam = c->ko_lam;
-    daqp_solve(&res, &c->ko_work);
-    c->qp_iterations = res.iter;
-    if (res.exitflag <= 0) return 0;
-    for (i = 0; i < DKMPC_KO_NV; i++)
-        if (!isfinite(c->ko_x[i])) return 0;
-    memcpy(y, c->ko_x, sizeof(dk_real) * DKMPC_NU);
-    matvec_p(dk_ko_rinv, y, DKMPC_NU, DKMPC_NU, U); /* U = R^-1 y */
-    for (i = 0; i < DKMPC_NU; i++) {
-        dk_real lo = dk_lb_sc[i % 4], hi = dk_ub_sc[i % 4], x = U[i];
-        if (!isfinite(x)) return 0;
-        U[i] = x > lo ? (x < hi ? x : hi) : lo;
-    }
-    return 1;
+    if (!run_daqp(c, &c->ko_work, &c->ko_qp, DAQP_UPDATE_M | DAQP_UPDATE_v | DAQP_UPDATE_d, c->ko_x, c->ko_lam,
+                  DKMPC_KO_NV))
+        return 0;
+    matvec_p(dk_ko_rinv, c->ko_x, DKMPC_NU, DKMPC_NU, U); /* U = R^-1 y */
+    return clip_plan(U, U);
 }
 #endif
 
