@@ -58,6 +58,11 @@ def _human(info: dict[str, Any]) -> str:
 
 def _read(args: argparse.Namespace, path: str, *, allow_empty: bool = False) -> Any:
     """``load_flights`` with the command's ``--vehicle`` and, for a Pelican ``.mat``, its options."""
+    return _read_judged(args, path, allow_empty=allow_empty)[0]
+
+
+def _read_judged(args: argparse.Namespace, path: str, *, allow_empty: bool = False) -> tuple[Any, dict | None]:
+    """:func:`_read`, and the input paths :func:`warn_vehicle` judged on the way (``None``: none)."""
     opts: dict[str, Any] = {}
     fmt = "csv-mapped" if args.mapping else flight_format(path)
     if fmt == "pelican-mat":
@@ -65,26 +70,31 @@ def _read(args: argparse.Namespace, path: str, *, allow_empty: bool = False) -> 
     elif fmt == "ulog":
         opts = {"require_valid": not args.keep_invalid_position}
     fs = load_flights(path, vehicle=args.vehicle, allow_empty=allow_empty, mapping=args.mapping, **opts)
-    warn_vehicle(fs, str(path))
-    return fs
+    return fs, warn_vehicle(fs, str(path))
 
 
-def warn_vehicle(fs: Any, source: str | None = None, vehicle: Any = None) -> None:
+def warn_vehicle(fs: Any, source: str | None = None, vehicle: Any = None) -> dict[str, Any] | None:
     """One line on stderr per sign that the flights are not their vehicle's: ``meta["vehicle_check"]``, and
     the moments and the collective thrust the logs identify against ``vehicle``'s, else the vehicle the set names
-    (:func:`~dkmpc.koopman.identifiability.moment_mismatch`, :func:`~dkmpc.koopman.identifiability.collective_mismatch`,
-    added to ``meta["vehicle_check"]``)."""
-    from dkmpc.data.loaders import stored_vehicle
-    from dkmpc.koopman.identifiability import collective_mismatch, moment_mismatch
+    (:func:`input_paths`; the lines of :func:`~dkmpc.koopman.identifiability.moment_warning` and
+    :func:`~dkmpc.koopman.identifiability.collective_warning`, added to ``meta["vehicle_check"]``).
 
-    stored = fs.meta.get("vehicle")
-    if vehicle is None and stored is not None:
-        vehicle = stored_vehicle(stored, source or "data")
-    if vehicle is not None:
-        checks = moment_mismatch(fs, vehicle, source) + collective_mismatch(fs, vehicle, source)
+    Returns:
+        The :func:`input_paths` it judged (``None``: no vehicle, no flights).
+    """
+    import numpy as np
+
+    from dkmpc.koopman.identifiability import collective_warning, moment_warning
+
+    paths = input_paths(fs, vehicle, source)
+    if paths is not None:
+        name, moments = paths["vehicle"], paths["moments"]
+        checks = moment_warning(None if moments is None else np.asarray(moments), name, source)
+        checks += collective_warning(paths["collective_commands"], paths["collective_measured"], name, source)
         fs.meta["vehicle_check"] = list(fs.meta.get("vehicle_check") or []) + checks
     for line in fs.meta.get("vehicle_check") or []:
         print(f"warning: {line}", file=sys.stderr)
+    return paths
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -128,18 +138,19 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return 0
 
 
-def input_paths(fs: Any) -> dict[str, Any] | None:
-    """What the flights identify of their vehicle's input paths, against the vehicle they name
+def input_paths(fs: Any, vehicle: Any = None, source: str | None = None) -> dict[str, Any] | None:
+    """What the flights identify of the input paths of ``vehicle``, else of the vehicle they name
     (:mod:`dkmpc.koopman.identifiability`): ``{"vehicle", "moments" (roll, pitch, yaw over the vehicle's, or
     ``None``), "collective_measured", "collective_commands" (over the hover linearisation's, or ``None``)}``;
-    ``None`` for a set that names no vehicle or holds no flights."""
+    ``None`` for a set without a vehicle or without flights."""
     from dkmpc.data.loaders import stored_vehicle
     from dkmpc.koopman.identifiability import collective_gain, moment_gains
 
     stored = fs.meta.get("vehicle")
-    if stored is None or not len(fs):
+    if vehicle is None and stored is not None:
+        vehicle = stored_vehicle(stored, source or "data")
+    if vehicle is None or not len(fs):
         return None
-    vehicle = stored_vehicle(stored, "data")
     gains = moment_gains(fs, vehicle)
     return {
         "vehicle": vehicle.name,
@@ -151,10 +162,11 @@ def input_paths(fs: Any) -> dict[str, Any] | None:
 
 def _paths_line(paths: dict[str, Any]) -> str | None:
     """The human line of :func:`input_paths` (``None`` where nothing was judged)."""
+    from dkmpc.koopman.identifiability import gains_text
+
     said = []
     if paths["moments"] is not None:
-        axes = ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(("roll", "pitch", "yaw"), paths["moments"]))
-        said.append(f"moments {axes} of {paths['vehicle']}'s")
+        said.append(f"moments {gains_text(paths['moments'])} of {paths['vehicle']}'s")
     col = [(k, paths[f"collective_{k}"]) for k in ("measured", "commands") if paths[f"collective_{k}"] is not None]
     if col:
         said.append(
@@ -165,9 +177,9 @@ def _paths_line(paths: dict[str, Any]) -> str | None:
 
 def cmd_info(args: argparse.Namespace) -> int:
     fmt = "csv-mapped" if args.mapping else flight_format(args.file)
-    fs = _read(args, args.file, allow_empty=True)
+    fs, paths = _read_judged(args, args.file, allow_empty=True)
     info = summarize(fs, fmt, str(args.file))
-    info["input_paths"] = input_paths(fs)
+    info["input_paths"] = paths
     if args.json:
         print(json.dumps(info))
         return 0

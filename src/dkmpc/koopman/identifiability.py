@@ -134,27 +134,38 @@ def _per_axis(fitted: np.ndarray, profile: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", fitted, profile) / np.einsum("ij,ij->i", profile, profile)
 
 
+def gains_text(gains) -> str:
+    """``"roll 16 %, pitch 2 %, yaw 10 %"``: moment gains (roll, pitch, yaw) as the warnings and ``data info``
+    say them."""
+    return ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
+
+
 def _outside(gains: np.ndarray | None) -> str | None:
-    """``"roll 16 %, pitch 2 %, yaw 10 %"`` where an axis of ``gains`` lies outside :data:`GAIN_RANGE`, else
-    ``None`` (also for no gains)."""
+    """:func:`gains_text` where an axis of ``gains`` lies outside :data:`GAIN_RANGE`, else ``None`` (also for no
+    gains)."""
     lo, hi = GAIN_RANGE
     if gains is None or np.all((gains >= lo) & (gains <= hi)):
         return None
-    return ", ".join(f"{a} {100 * g:.0f} %" for a, g in zip(AXES, gains))
+    return gains_text(gains)
 
 
 def moment_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = None) -> list[str]:
     """One line where :func:`moment_gains` lies outside :data:`GAIN_RANGE` on an axis, else none."""
-    said = _outside(moment_gains(fs, vehicle))
+    return moment_warning(moment_gains(fs, vehicle), vehicle.name, source)
+
+
+def moment_warning(gains: np.ndarray | None, vehicle_name: str, source: str | None = None) -> list[str]:
+    """:func:`moment_mismatch`'s line for the logs' gains already computed (``None``: none)."""
+    said = _outside(gains)
     if said is None:
         return []
     lo, hi = GAIN_RANGE
     where = f"{source}: " if source else ""
     return [
-        f"{where}the body rates answer the rotor speeds with {said} of {vehicle.name}'s moments (a least-squares "
+        f"{where}the body rates answer the rotor speeds with {said} of {vehicle_name}'s moments (a least-squares "
         f"fit of the angular accelerations; {lo:g}-{hi:g}x agrees): feedback in the logs hides the moments, or "
         "the vehicle's geometry, inertia or command map differ; a model learned from them may command the wrong "
-        f"differential thrust on a vehicle with {vehicle.name}'s moments (docs/REAL_FLIGHTS.md, 'Flying it')"
+        f"differential thrust on a vehicle with {vehicle_name}'s moments (docs/REAL_FLIGHTS.md, 'Flying it')"
     ]
 
 
@@ -165,14 +176,24 @@ def collective_mismatch(fs: FlightSet, vehicle: Vehicle, source: str | None = No
     lo, hi = GAIN_RANGE
     if cmd is None or lo <= cmd <= hi:
         return []
-    meas = collective_gain(fs, vehicle, measured=True)
+    return collective_warning(cmd, collective_gain(fs, vehicle, measured=True), vehicle.name, source)
+
+
+def collective_warning(
+    commands: float | None, measured: float | None, vehicle_name: str, source: str | None = None
+) -> list[str]:
+    """:func:`collective_mismatch`'s line for the gains already computed: of the ``commands`` and the
+    ``measured`` rotor speeds (``None``: not judged)."""
+    lo, hi = GAIN_RANGE
+    if commands is None or lo <= commands <= hi:
+        return []
     where = f"{source}: " if source else ""
-    seen = "" if meas is None else f" (the measured rotor speeds: {100 * meas:.0f} %)"
-    hint = " `--set rotor_source=measured` trains on those." if meas is not None and lo <= meas <= hi else ""
+    seen = "" if measured is None else f" (the measured rotor speeds: {100 * measured:.0f} %)"
+    hint = " `--set rotor_source=measured` trains on those." if measured is not None and lo <= measured <= hi else ""
     return [
-        f"{where}the vertical acceleration answers the commands (through {vehicle.name}'s command map and motor "
-        f"lag) with {100 * cmd:.0f} % of the collective thrust of the hover linearisation{seen}; {lo:g}-{hi:g}x "
-        f"agrees: a model trained on the commands learns that collective, and DK-MPC inverts it.{hint}"
+        f"{where}the vertical acceleration answers the commands (through {vehicle_name}'s command map and motor "
+        f"lag) with {100 * commands:.0f} % of the collective thrust of the hover linearisation{seen}; "
+        f"{lo:g}-{hi:g}x agrees: a model trained on the commands learns that collective, and DK-MPC inverts it.{hint}"
     ]
 
 
